@@ -1,0 +1,298 @@
+"""Contact surfaces phi(p) = 0: plane, sphere (eq. 47) and slightly curved plates (Experiment 5).
+
+Sign convention (one for the whole lab):
+    phi(p) < 0 on the free side (where the tool is), phi(p) > 0 inside the material,
+    so the gradient J_phix points from the tool INTO the surface. With the plant of eq. (1),
+    H qdd + ... = tau - J^T J_phix^T lambda, a positive lambda is then the force [N] with which
+    the tool presses on the surface (the surface pushes the tool back along -J_phix^T).
+Scaling (footnote 3): every phi is scaled so that |grad phi| = 1 on the surface:
+J_phix J_phix^T = 1.
+
+The paper writes the sphere as eq. (47), phi = |p - c|^2 / (2r) - r/2, which is positive outside.
+For a tool touching the sphere from outside (the convex cap of Experiment 4 and Section 5) this
+lab uses phi = -(47), so that lambda > 0 means pressing; `Sphere(side="inside")` is eq. (47) as
+printed (a tool pressing outwards on a spherical bowl).
+J_phix is the 1x6 row [grad phi, 0, 0, 0] (orientation does not enter the constraint, eq. 5).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+Vector = NDArray[np.float64]
+Matrix = NDArray[np.float64]
+
+
+def _unit(v: Vector) -> Vector:
+    n = float(np.linalg.norm(v))
+    if n == 0.0:
+        raise ValueError("a surface normal must not be the zero vector")
+    return np.asarray(v, dtype=float) / n
+
+
+def tangent_frame(normal: Vector, up: Vector | None = None) -> Matrix:
+    """3x3 rotation [t1 t2 n] with n the given unit normal and t1 as close to `up` as possible.
+
+    `up` defaults to the base z axis, so that t1 points up the slope (Section 4.1: the tool's
+    x axis points upwards, parallel to the surface). Falls back to base x on a horizontal surface.
+    """
+    n = _unit(normal)
+    for candidate in (np.array([0.0, 0.0, 1.0]) if up is None else _unit(up), np.eye(3)[0]):
+        t1 = candidate - (candidate @ n) * n
+        if np.linalg.norm(t1) > 1e-6:
+            t1 = _unit(t1)
+            return np.column_stack((t1, np.cross(n, t1), n))
+    raise ValueError("no tangent direction found")  # pragma: no cover - unreachable
+
+
+class Surface(ABC):
+    """A smooth contact surface phi(p) = 0 with the sign convention of this module."""
+
+    name: str
+
+    @abstractmethod
+    def phi(self, p: Vector) -> float:
+        """Constraint value phi(p) [m] (eq. 5): 0 on the surface, < 0 on the free side."""
+
+    @abstractmethod
+    def gradient(self, p: Vector) -> Vector:
+        """grad phi(p), 3-vector; unit length on the surface (footnote 3)."""
+
+    @abstractmethod
+    def hessian(self, p: Vector) -> Matrix:
+        """d^2 phi / dp^2 (3x3): the curvature term, d/dt J_phix = (hessian @ pdot)^T."""
+
+    @abstractmethod
+    def project(self, p: Vector) -> Vector:
+        """The point of the surface closest to p."""
+
+    @abstractmethod
+    def mesh(self) -> trimesh.Trimesh:
+        """A mesh of the part of the surface a student sees in the scene (base frame, metres)."""
+
+    def J_phix(self, p: Vector) -> Vector:
+        """J_phix = d phi / dx, eq. (6): the 6-vector [grad phi, 0, 0, 0] (a 1x6 row)."""
+        out = np.zeros(6)
+        out[:3] = self.gradient(p)
+        return out
+
+    def normal(self, p: Vector) -> Vector:
+        """Unit normal at (the projection of) p, pointing into the material."""
+        return _unit(self.gradient(self.project(p)))
+
+    def frame(self, p: Vector, up: Vector | None = None) -> Matrix:
+        """Tangent frame [t1 t2 n] at the projection of p (n into the material, t1 up-slope)."""
+        return tangent_frame(self.normal(p), up)
+
+    def phi_ddot_bias(self, p: Vector, pdot: Vector) -> float:
+        """pdot^T (d^2 phi/dp^2) pdot: the part of phi_ddot that J_phix pddot leaves out."""
+        return float(pdot @ self.hessian(p) @ pdot)
+
+
+@dataclass(frozen=True)
+class Plane(Surface):
+    """Plane through `point` with unit `normal` pointing into the material: phi = n.(p - point)."""
+
+    point: tuple[float, float, float]
+    normal_vector: tuple[float, float, float]
+    half_size: float = 0.25  # [m], only for the mesh
+    name: str = "plane"
+    _n: Vector = field(init=False, repr=False, compare=False)
+    _offset: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n = _unit(np.asarray(self.normal_vector, dtype=float))
+        object.__setattr__(self, "_n", n)
+        object.__setattr__(self, "_offset", float(n @ np.asarray(self.point, dtype=float)))
+
+    @property
+    def n(self) -> Vector:
+        return self._n
+
+    def phi(self, p: Vector) -> float:
+        return float(self.n @ p) - self._offset
+
+    def gradient(self, p: Vector) -> Vector:
+        return self.n
+
+    def hessian(self, p: Vector) -> Matrix:
+        return np.zeros((3, 3))
+
+    def phi_ddot_bias(self, p: Vector, pdot: Vector) -> float:
+        return 0.0
+
+    def project(self, p: Vector) -> Vector:
+        p = np.asarray(p, dtype=float)
+        return p - self.phi(p) * self.n
+
+    def mesh(self) -> trimesh.Trimesh:
+        thickness = 0.02
+        box = trimesh.creation.box(extents=(2 * self.half_size, 2 * self.half_size, thickness))
+        pose = np.eye(4)
+        pose[:3, :3] = tangent_frame(self.n)
+        pose[:3, 3] = np.asarray(self.point) + 0.5 * thickness * self.n  # top face on phi = 0
+        box.apply_transform(pose)
+        return box
+
+
+@dataclass(frozen=True)
+class Sphere(Surface):
+    """Sphere of eq. (47): centre (h, k, l), radius r [m].
+
+    side="outside": the tool is outside (a convex cap), phi = r/2 - |p - c|^2 / (2r) = -(47).
+    side="inside": the tool is inside (a bowl), phi = |p - c|^2 / (2r) - r/2, eq. (47) as printed.
+    On the surface |grad phi| = |p - c| / r = 1 (footnote 3); eq. (53) is grad phi for "inside".
+    """
+
+    center: tuple[float, float, float]
+    radius: float
+    side: Literal["outside", "inside"] = "outside"
+    name: str = "sphere"
+    _c: Vector = field(init=False, repr=False, compare=False)
+    _s: float = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.radius > 0.0:
+            raise ValueError(f"sphere radius must be positive, got {self.radius}")
+        if self.side not in ("outside", "inside"):
+            raise ValueError(f"sphere side must be 'outside' or 'inside', got {self.side!r}")
+        object.__setattr__(self, "_c", np.asarray(self.center, dtype=float))
+        object.__setattr__(self, "_s", -1.0 if self.side == "outside" else 1.0)
+
+    def phi(self, p: Vector) -> float:
+        d = p - self._c
+        return self._s * (float(d @ d) / (2.0 * self.radius) - 0.5 * self.radius)
+
+    def gradient(self, p: Vector) -> Vector:
+        return (self._s / self.radius) * (p - self._c)
+
+    def hessian(self, p: Vector) -> Matrix:
+        return (self._s / self.radius) * np.eye(3)
+
+    def phi_ddot_bias(self, p: Vector, pdot: Vector) -> float:
+        return (self._s / self.radius) * float(pdot @ pdot)
+
+    def project(self, p: Vector) -> Vector:
+        c = np.asarray(self.center, dtype=float)
+        return c + self.radius * _unit(np.asarray(p, dtype=float) - c)
+
+    def mesh(self) -> trimesh.Trimesh:
+        m = trimesh.creation.icosphere(subdivisions=4, radius=self.radius)
+        m.apply_translation(self.center)
+        return m
+
+
+@dataclass(frozen=True)
+class CurvedPlate(Surface):
+    """A plate that bulges slightly: a spherical cap of large radius (Experiment 5, Fig. 14).
+
+    The cap touches the plane (point, normal) at `point`; `sag` > 0 makes it concave (the middle
+    lies deeper, away from the tool), `sag` < 0 convex. radius R = half_size^2 / (2 |sag|):
+    the edge of the plate (at half_size from the point) lies |sag| off the flat plane.
+    phi is scaled like eq. (47) so that |grad phi| = 1 on the surface.
+    """
+
+    point: tuple[float, float, float]
+    normal_vector: tuple[float, float, float]
+    sag: float = 0.003  # [m] depth of the dish at its rim relative to the flat plane
+    half_size: float = 0.25  # [m]
+    name: str = "curved_plate"
+    _sphere: Sphere = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.sag == 0.0:
+            raise ValueError("a curved plate needs sag != 0; use Plane for a flat one")
+        if not 0.0 < abs(self.sag) < self.half_size:
+            raise ValueError(f"sag must be smaller than half_size, got {self.sag}")
+        n = _unit(np.asarray(self.normal_vector, dtype=float))
+        # concave (sag > 0): the tool is inside a huge bowl whose centre lies on the free side.
+        concave = self.sag > 0
+        c = np.asarray(self.point) - self.radius * n * (1.0 if concave else -1.0)
+        sphere = Sphere(
+            center=(float(c[0]), float(c[1]), float(c[2])),
+            radius=self.radius,
+            side="inside" if concave else "outside",
+        )
+        object.__setattr__(self, "_sphere", sphere)
+
+    @property
+    def n(self) -> Vector:
+        return _unit(np.asarray(self.normal_vector, dtype=float))
+
+    @property
+    def radius(self) -> float:
+        """Radius of curvature R = half_size^2 / (2 |sag|) [m]."""
+        return self.half_size**2 / (2.0 * abs(self.sag))
+
+    @property
+    def flat_model(self) -> Plane:
+        """The plane a controller that believes the plate is flat is given (Experiment 5)."""
+        return Plane(self.point, self.normal_vector, self.half_size, name="flat_model")
+
+    def phi(self, p: Vector) -> float:
+        return self._sphere.phi(p)
+
+    def gradient(self, p: Vector) -> Vector:
+        return self._sphere.gradient(p)
+
+    def hessian(self, p: Vector) -> Matrix:
+        return self._sphere.hessian(p)
+
+    def phi_ddot_bias(self, p: Vector, pdot: Vector) -> float:
+        return self._sphere.phi_ddot_bias(p, pdot)
+
+    def project(self, p: Vector) -> Vector:
+        return self._sphere.project(p)
+
+    def mesh(self) -> trimesh.Trimesh:
+        n_side = 40
+        u = np.linspace(-self.half_size, self.half_size, n_side)
+        R = tangent_frame(self.n)
+        verts = []
+        for a in u:
+            for b in u:
+                flat = np.asarray(self.point) + a * R[:, 0] + b * R[:, 1]
+                verts.append(self.project(flat))
+        faces = []
+        for i in range(n_side - 1):
+            for j in range(n_side - 1):
+                k = i * n_side + j
+                faces.append((k, k + n_side, k + 1))
+                faces.append((k + 1, k + n_side, k + n_side + 1))
+        return trimesh.Trimesh(vertices=np.array(verts), faces=np.array(faces), process=False)
+
+
+# --- presets --------------------------------------------------------------------------------
+#: The 45-degree slope of Experiments 1-3 (Fig. 2). The paper gives no position; this lab puts
+#: the plate 0.5 m in front of the robot and 0.5 m up, where the A465 is well conditioned along
+#: the whole path, facing the robot and tilted 45 degrees: outward normal (-1, 0, 1)/sqrt 2, so
+#: J_phix points into the plate along (1, 0, -1)/sqrt 2.
+SLOPE_POINT = (0.50, 0.0, 0.50)
+SLOPE_NORMAL = (math.sqrt(0.5), 0.0, -math.sqrt(0.5))
+
+
+def slope_45() -> Plane:
+    """The 45-degree plane of Experiments 1-3 (Section 4.1, Fig. 2)."""
+    return Plane(SLOPE_POINT, SLOPE_NORMAL, half_size=0.25, name="slope_45")
+
+
+def paper_sphere() -> Sphere:
+    """The sphere of Experiment 4 and Section 5: h = 0.6, k = 0, l = 0.55, r = 0.2 m (eq. 47)."""
+    return Sphere(center=(0.6, 0.0, 0.55), radius=0.2, side="outside", name="sphere")
+
+
+def concave_slope(sag: float = 0.003) -> CurvedPlate:
+    """Experiment 5: the 45-degree plate made slightly concave (Fig. 14); this lab's sag: 3 mm."""
+    return CurvedPlate(SLOPE_POINT, SLOPE_NORMAL, sag=sag, half_size=0.25, name="concave_slope")
+
+
+def convex_slope(sag: float = 0.003) -> CurvedPlate:
+    """The convex counterpart the paper mentions (Section 4.4) and omits for lack of room."""
+    return CurvedPlate(SLOPE_POINT, SLOPE_NORMAL, sag=-sag, half_size=0.25, name="convex_slope")
