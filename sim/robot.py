@@ -205,7 +205,8 @@ class A465:
         """A few lines a student can read: the model, its masses and motor terms."""
         m = self.motors
         lines = [
-            f"CRS A465 from {self.urdf_path.name}: {self.nq} revolute joints, tool frame {TOOL_FRAME}",
+            f"CRS A465 from {self.urdf_path.name}: {self.nq} revolute joints, "
+            f"tool frame {TOOL_FRAME}",
             "masses [kg]:            "
             + " ".join(f"{self.model.inertias[i].mass:7.3f}" for i in range(1, 7)),
             "armature r^2 J_m:       " + " ".join(f"{v:7.4f}" for v in self.armature),
@@ -243,6 +244,29 @@ class A465:
             dq = np.linalg.solve(J.T @ J + 1e-10 * np.eye(6), J.T @ e)
             q = q + dq
         raise IKError(position, rotation, float(np.sqrt(err)))
+
+
+class RobotKinematics:
+    """Only the kinematics of an A465: what the model-free controller is allowed to know.
+
+    The paper's controller needs the direct kinematics and the geometric Jacobian (Section 6:
+    "for implementation only the constraint equation and the manipulator Jacobian are
+    necessary"). Handing it this object instead of the A465 makes that a fact of the code.
+    """
+
+    __slots__ = ("_fk", "_jacobian")
+
+    def __init__(self, robot: A465) -> None:
+        self._fk = robot.fk
+        self._jacobian = robot.jacobian
+
+    def fk(self, q: Vector) -> Matrix:
+        """0T_n, 4x4."""
+        return self._fk(q)
+
+    def jacobian(self, q: Vector) -> Matrix:
+        """Geometric Jacobian J(q), 6x6, rows [linear; angular] in frame 0."""
+        return self._jacobian(q)
 
 
 class IKError(RuntimeError):

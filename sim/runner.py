@@ -1,0 +1,304 @@
+"""The closed loop at sampling time T: plant + controller + task, recorded sample by sample.
+
+    trace = run("sec5")                          # the preset as in the paper
+    trace = run("exp1", controller="ref10", xi2=0.001, duration=2.0)
+    trace.to_csv("trace.csv"); metrics(trace)
+
+`ClosedLoop` is the same loop one sample at a time, for the live lab: it takes changes (gains,
+friction, surface, ...) between two samples and records each as an event at its sample time.
+Progress is reported through an optional callback; nothing here prints, sleeps or threads.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.controller import (
+    CONTROLLER_NAMES,
+    Controller,
+    ControllerOutput,
+    ForceControlObserver,
+    Gains,
+    ModelBasedController,
+    rotation_angle,
+)
+from sim.experiments import Preset, get_preset, with_overrides
+from sim.plant import Plant, PlantConfig
+from sim.robot import A465, RobotKinematics
+
+Vector = NDArray[np.float64]
+
+#: Columns of trace.csv, one row per control sample (see Trace.columns for units).
+SCALAR_COLUMNS = ("t", "lambda", "lambda_d", "phi", "orient_err", "delta_F", "cond_J", "eta")
+VECTOR_COLUMNS: dict[str, tuple[str, ...]] = {
+    "p": ("px", "py", "pz"),
+    "pd": ("pdx", "pdy", "pdz"),
+    "dx": tuple(f"dx{i}" for i in range(1, 7)),  # Delta x, eq. (12)
+    "z": tuple(f"z{i}" for i in range(1, 7)),  # eq. (13)
+    "dxdot": tuple(f"dxdot{i}" for i in range(1, 7)),  # Delta x dot (true velocities)
+    "zdot": tuple(f"zdot{i}" for i in range(1, 7)),  # z dot (true minus estimated velocity)
+    "V": tuple(f"V{i}" for i in range(1, 7)),
+    "q": tuple(f"q{i}" for i in range(1, 7)),
+    "f_f": ("ffx", "ffy", "ffz"),
+    "dR": tuple(f"dR{i}{j}" for i in range(1, 4) for j in range(1, 4)),  # dR_n = R_d^T R_n
+    "Rn": tuple(f"Rn{i}{j}" for i in range(1, 4) for j in range(1, 4)),
+    "Rd": tuple(f"Rd{i}{j}" for i in range(1, 4) for j in range(1, 4)),
+}
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened at a sample: a gain change, a friction step, a lift-off, ..."""
+
+    t: float
+    kind: str
+    detail: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Trace:
+    """A recorded run: arrays of one row per control sample, plus events and settings."""
+
+    preset: str
+    controller: str
+    T: float
+    data: dict[str, Vector]
+    events: list[Event]
+    settings: dict[str, Any]
+    wall_time: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.data["t"])
+
+    @property
+    def t(self) -> Vector:
+        return self.data["t"]
+
+    def column(self, name: str) -> Vector:
+        for key, names in VECTOR_COLUMNS.items():
+            if name in names:
+                return self.data[key][:, names.index(name)]
+        return self.data[name]
+
+    def header(self) -> list[str]:
+        cols = list(SCALAR_COLUMNS)
+        for names in VECTOR_COLUMNS.values():
+            cols.extend(names)
+        return cols
+
+    def to_csv(self, path: Path | str) -> None:
+        """Write one row per sample with the columns of `header()`."""
+        n = len(self)
+        blocks = [self.data[c].reshape(n, 1) for c in SCALAR_COLUMNS]
+        blocks += [self.data[k].reshape(n, -1) for k in VECTOR_COLUMNS]
+        table = np.hstack(blocks)
+        with open(path, "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(self.header())
+            for row in table:
+                writer.writerow([f"{v:.10g}" for v in row])
+
+
+class Recorder:
+    """Preallocated arrays for n samples (no Python lists in the loop)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.k = 0
+        self.data: dict[str, Vector] = {c: np.full(n, np.nan) for c in SCALAR_COLUMNS}
+        for key, names in VECTOR_COLUMNS.items():
+            self.data[key] = np.full((n, len(names)), np.nan)
+
+    def record(self, t: float, out: ControllerOutput, plant: Plant) -> None:
+        k, d, s = self.k, self.data, plant.state
+        d["t"][k] = t
+        d["lambda"][k] = out.lam
+        d["lambda_d"][k] = out.lam_d
+        d["phi"][k] = s.phi
+        dR = out.R_d.T @ out.R_n
+        d["orient_err"][k] = rotation_angle(dR)
+        d["delta_F"][k] = out.delta_F
+        d["cond_J"][k] = out.cond_J
+        d["eta"][k] = out.eta
+        d["p"][k] = out.x[:3]
+        d["pd"][k] = out.x_a[:3]
+        d["dx"][k] = out.dx
+        d["z"][k] = out.z
+        xdot = np.concatenate((s.pdot, s.omega))
+        d["dxdot"][k] = xdot - out.xa_dot  # Delta x dot, Fig. 22 (true velocity: simulation only)
+        d["zdot"][k] = xdot - out.x_hat_dot  # z dot, Fig. 23
+        d["V"][k] = out.V
+        d["q"][k] = s.q
+        d["f_f"][k] = s.f_f
+        d["dR"][k] = dR.ravel()
+        d["Rn"][k] = out.R_n.ravel()
+        d["Rd"][k] = out.R_d.ravel()
+        self.k += 1
+
+    def trimmed(self) -> dict[str, Vector]:
+        return {key: arr[: self.k] for key, arr in self.data.items()}
+
+
+def make_controller(
+    name: str, preset: Preset, robot: A465, gains: Gains | None = None
+) -> Controller:
+    """The controller called `name` (paper, ref10, quat2, model_based) for this preset."""
+    gains = preset.gains if gains is None else gains
+    # D_K^-1 D_n of the control law in voltages (eq. 40): motor constants, not the dynamics.
+    vpt = robot.motors.volt_per_torque
+    kin = RobotKinematics(robot)  # the model-free controller gets the kinematics only
+    if name == "paper":
+        return ForceControlObserver(kin, preset.surface_model, gains, preset.T, vpt)
+    if name == "ref10":
+        return ForceControlObserver(
+            kin, preset.surface_model, gains, preset.T, vpt, observer="ref10"
+        )
+    if name == "quat2":
+        return ForceControlObserver(
+            kin, preset.surface_model, gains, preset.T, vpt, orientation="second_order"
+        )
+    if name == "model_based":
+        return ModelBasedController(robot, preset.surface_model, preset.T)
+    raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLER_NAMES)}")
+
+
+def initial_configuration(preset: Preset, robot: A465) -> Vector:
+    """q(0) with the tool on the path start, at the desired orientation (zero initial error)."""
+    d0 = preset.task(0.0)
+    p0 = preset.surface.project(d0.p)  # on the true surface (exp5: the dish)
+    return robot.ik(p0, d0.R, np.asarray(preset.q_guess))
+
+
+class ClosedLoop:
+    """Plant, controller and task stepping together at T; records every sample."""
+
+    def __init__(
+        self,
+        preset: Preset,
+        controller: str = "paper",
+        robot: A465 | None = None,
+        plant_robot: A465 | None = None,
+    ) -> None:
+        self.preset = preset
+        self.controller_name = controller
+        self.robot = robot if robot is not None else A465()
+        # The plant may run a different robot (e.g. masses off by 30%) than the controller knows.
+        self.plant_robot = plant_robot if plant_robot is not None else self.robot
+        self.q0 = initial_configuration(preset, self.robot)
+        self.plant = Plant(
+            self.plant_robot,
+            PlantConfig(
+                surface=preset.surface,
+                friction=preset.friction,
+                joint_friction=preset.joint_friction,
+                perturbation=preset.perturbation,
+                alpha=preset.alpha,
+                beta=preset.beta,
+                max_step=preset.max_step,
+            ),
+            self.q0,
+        )
+        self.controller = make_controller(controller, preset, self.robot)
+        self.k = 0
+        self.events: list[Event] = []
+        self.last: ControllerOutput | None = None
+
+    @property
+    def t(self) -> float:
+        return self.k * self.preset.T
+
+    def step(self, recorder: Recorder | None = None) -> ControllerOutput:
+        """One sample: measure, control, record, then the plant holds V for T."""
+        T = self.preset.T
+        t = self.t
+        q_meas, lam_meas = self.plant.measure(T)
+        out = self.controller.step(t, q_meas, lam_meas, self.preset.task(t))
+        if recorder is not None:
+            recorder.record(t, out, self.plant)
+        self.plant.step(out.V, T)
+        self.k += 1
+        self.last = out
+        return out
+
+
+def run(
+    preset: Preset | str,
+    controller: str = "paper",
+    progress: Callable[[int, int], None] | None = None,
+    robot: A465 | None = None,
+    plant_robot: A465 | None = None,
+    **overrides: Any,
+) -> Trace:
+    """Run a preset headless (with `overrides` by the CLI's --set names); return its Trace."""
+    p = get_preset(preset) if isinstance(preset, str) else preset
+    if overrides:
+        p = with_overrides(p, overrides)
+    loop = ClosedLoop(p, controller, robot=robot, plant_robot=plant_robot)
+    n = p.n_samples
+    rec = Recorder(n)
+    every = max(1, n // 100)
+    start = time.perf_counter()
+    for k in range(n):
+        loop.step(rec)
+        if progress is not None and (k % every == 0 or k == n - 1):
+            progress(k + 1, n)
+    wall = time.perf_counter() - start
+    events = loop.events + [
+        Event(e.t, e.kind, {"lambda": e.lam, "phi": e.phi}) for e in loop.plant.events
+    ]
+    return Trace(
+        preset=p.name,
+        controller=controller,
+        T=p.T,
+        data=rec.trimmed(),
+        events=events,
+        settings={"overrides": overrides, "duration": p.duration, "T": p.T},
+        wall_time=wall,
+    )
+
+
+def _rms(x: Vector) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
+
+
+def metrics(trace: Trace, settle_time: float | None = None) -> dict[str, float]:
+    """RMS and max of position, orientation and force errors, whole run and after settling."""
+    preset = get_preset(trace.preset)
+    t_settle = preset.settle_time if settle_time is None else settle_time
+    d = trace.data
+    pos_err = np.linalg.norm(d["dx"][:, :3], axis=1)
+    orient = d["orient_err"]
+    force_err = d["lambda"] - d["lambda_d"]
+    settled = trace.t >= t_settle
+    duration = float(trace.t[-1] + trace.T) if len(trace) else 0.0
+    out: dict[str, float] = {
+        "duration": duration,
+        "samples": float(len(trace)),
+        "rms_position_error": _rms(pos_err),
+        "max_position_error": float(np.max(pos_err)),
+        "rms_orientation_error": _rms(orient),
+        "max_orientation_error": float(np.max(orient)),
+        "rms_force_error": _rms(force_err),
+        "max_force_error": float(np.max(np.abs(force_err))),
+        "settle_time": t_settle,
+        "rms_position_error_settled": _rms(pos_err[settled]),
+        "max_position_error_settled": float(np.max(pos_err[settled], initial=0.0)),
+        "rms_orientation_error_settled": _rms(orient[settled]),
+        "max_orientation_error_settled": float(np.max(orient[settled], initial=0.0)),
+        "rms_force_error_settled": _rms(force_err[settled]),
+        "max_force_error_settled": float(np.max(np.abs(force_err[settled]), initial=0.0)),
+        "final_force_error": float(force_err[-1]),
+        "max_abs_phi": float(np.max(np.abs(d["phi"]))),
+        "wall_time": trace.wall_time,
+        "real_time_factor": duration / trace.wall_time if trace.wall_time > 0 else math.nan,
+    }
+    return out
