@@ -108,7 +108,12 @@ class LuGreFriction(ContactFriction):
     """The LuGre model of the paper's ref. [8] (Canudas de Wit et al. 1995), normal-force scaled.
 
         dw/dt = v_t - sigma0 |v_t| w / g(v_t),   g = mu_c + (mu_s - mu_c) exp(-(|v_t|/v_s)^2)
-        f_f   = |lambda| (sigma0 w + sigma1 dw/dt) + sigma2 v_t
+        f_f   = |lambda| (sigma0 w + sigma1(v_t) dw/dt) + sigma2 v_t
+        sigma1(v) = sigma1 exp(-(|v| / v_d)^2)
+
+The bristle damping fades with speed (Canudas de Wit et al. 1995, Section 3): with a constant
+sigma1 the friction coefficient sigma1 dw/dt ~ sigma1 v would exceed mu_s when sliding starts
+and make the contact problem inconsistent (Painleve's paradox).
 
     w [m] is the mean bristle deflection (tangential); the friction coefficient sigma0 w + ...
     is dimensionless. It has stiction (break-away at mu_s |lambda|), the Stribeck effect and
@@ -121,6 +126,7 @@ class LuGreFriction(ContactFriction):
     sigma0: float = 2000.0  # bristle stiffness per newton of normal force [1/m]
     sigma1: float = 20.0  # bristle damping per newton of normal force [s/m]
     sigma2: float = 0.0  # viscous [N s/m]
+    v_d: float = 0.001  # speed at which the bristle damping fades [m/s]
     name: str = "lugre"
     state_size: int = field(default=3, init=False)
 
@@ -136,7 +142,10 @@ class LuGreFriction(ContactFriction):
     def coefficients(self, v: Vector, n: Vector, w: Vector) -> tuple[Vector, Vector]:
         dw = self.state_derivative(v, n, w)
         w_t = _tangential(w, n)
-        return self.sigma2 * _tangential(v, n), self.sigma0 * w_t + self.sigma1 * _tangential(dw, n)
+        vt = _tangential(v, n)
+        speed = float(np.linalg.norm(vt))
+        sigma1 = self.sigma1 * np.exp(-((speed / self.v_d) ** 2))
+        return self.sigma2 * vt, self.sigma0 * w_t + sigma1 * _tangential(dw, n)
 
 
 @dataclass(frozen=True)

@@ -92,6 +92,18 @@ class ContactState:
     in_contact: bool
 
 
+class ContactError(RuntimeError):
+    """The contact problem has no consistent solution (friction too large: Painleve's paradox)."""
+
+    def __init__(self, t: float, lam_press: float, lam_pull: float) -> None:
+        super().__init__(
+            f"at t = {t:.6f} s the contact force has no consistent value (pressing gives "
+            f"{lam_press:.3g} N, pulling {lam_pull:.3g} N): the friction coefficient is too "
+            "large for this configuration (Painleve's paradox)"
+        )
+        self.t = t
+
+
 @dataclass(frozen=True)
 class PlantEvent:
     t: float
@@ -177,8 +189,11 @@ class Plant:
         lam = 0.0
         if active:
             lam = free / (AxA + Axb)  # assuming lambda >= 0: |lambda| = lambda
-            if lam < 0.0:
-                lam = free / (AxA - Axb)  # |lambda| = -lambda (bilateral pulling)
+            if lam < 0.0 or AxA + Axb <= 0.0:
+                lam_pull = free / (AxA - Axb)  # |lambda| = -lambda (bilateral pulling)
+                if lam_pull > 0.0 or AxA - Axb <= 0.0:
+                    raise ContactError(t, lam, lam_pull)
+                lam = lam_pull
         abs_lam = abs(lam)
         qdd = x0 - xA * lam - xb * abs_lam
         f_f = a + abs_lam * b

@@ -1,0 +1,274 @@
+"""Friction and perturbations (sim/friction.py): Appendix B eqs. (50)-(51), Remark 2.1, eq. (1).
+
+Convention under test: f_f = a + |lambda| b is the resisting force with the sign of the tool's
+velocity (the surface pushes the tool with -f_f), so a dissipative law has f_f . v > 0.
+Expected values are the printed formulas (eqs. 50-51, Table IV), Coulomb's law, and the LuGre
+model of the paper's ref. [8] integrated here by an independent explicit Euler loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.friction import (
+    CONTACT_FRICTION_PRESETS,
+    MU_STEEL_ALUMINIUM_KINETIC,
+    MU_STEEL_ALUMINIUM_STATIC,
+    ContactFriction,
+    CoulombFriction,
+    JointFriction,
+    LuGreFriction,
+    NoFriction,
+    PaperFriction,
+    Perturbation,
+)
+
+N_SAMPLES = 50
+# Table IV: b_x = b_y = b_z = 0.61 N s, cb_x = cb_y = cb_z = 0.47 N
+TABLE_IV_B = 0.61
+TABLE_IV_CB = 0.47
+
+
+def _random_normal(rng: np.random.Generator) -> np.ndarray:
+    n = rng.normal(size=3)
+    return n / np.linalg.norm(n)
+
+
+def _random_tangential(rng: np.random.Generator, n: np.ndarray, scale: float = 0.3) -> np.ndarray:
+    v = rng.normal(scale=scale, size=3)
+    return v - (v @ n) * n
+
+
+def _force(model: ContactFriction, v: np.ndarray, n: np.ndarray, w: np.ndarray, lam: float):
+    a, b = model.coefficients(v, n, w)
+    assert a.shape == (3,) and b.shape == (3,)
+    return a + abs(lam) * b
+
+
+def _lugre_steady_state(model: LuGreFriction, v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Integrate dw/dt = v - sigma0 |v| w / g(v) (ref. [8]) by explicit Euler until it settles."""
+    speed = np.linalg.norm(v)
+    g = model.mu_c + (model.mu_s - model.mu_c) * np.exp(-((speed / model.v_s) ** 2))
+    tau = g / (model.sigma0 * speed)  # time constant of the bristle equation
+    dt = tau / 200.0
+    w = np.zeros(3)
+    for _ in range(200 * 25):  # 25 time constants: e^-25 ~ 1e-11
+        w = w + dt * (v - model.sigma0 * speed * w / g)
+    return w
+
+
+# --- every contact model resists sliding ------------------------------------------------------
+CONTACT_MODELS: dict[str, ContactFriction] = {
+    name: factory()  # type: ignore[operator]
+    for name, factory in CONTACT_FRICTION_PRESETS.items()
+    if name != "none"
+}
+
+
+@pytest.mark.parametrize("name", list(CONTACT_MODELS))
+def test_contact_friction_opposes_sliding(name: str) -> None:
+    """f_f . v_t > 0 for every tangential velocity: friction dissipates (surface pushes -f_f)."""
+    model = CONTACT_MODELS[name]
+    rng = np.random.default_rng(1)
+    for _ in range(N_SAMPLES):
+        n = _random_normal(rng)
+        v = _random_tangential(rng, n)
+        lam = rng.uniform(-30.0, 30.0)  # |lambda|: pulling (bilateral) resists too
+        # a sliding contact: LuGre's bristles at their steady deflection for this velocity
+        w = (
+            _lugre_steady_state(model, v, n)
+            if isinstance(model, LuGreFriction)
+            else model.initial_state()
+        )
+        f = _force(model, v, n, w, lam)
+        assert f @ v > 0.0, f"{name}: f_f . v = {f @ v:.3g} for v = {v}, lambda = {lam}"
+
+
+def test_no_friction_is_zero() -> None:
+    """NoFriction: f_f = 0 for any velocity and normal force."""
+    a, b = NoFriction().coefficients(
+        np.array([0.3, -0.1, 0.2]), np.array([0.0, 0.0, 1.0]), np.zeros(0)
+    )
+    np.testing.assert_array_equal(a, 0.0)
+    np.testing.assert_array_equal(b, 0.0)
+
+
+@pytest.mark.parametrize(
+    "model",
+    [CoulombFriction(), CoulombFriction(viscous=0.61, v_smooth=1e-3), LuGreFriction()],
+    ids=["coulomb", "coulomb_smooth_viscous", "lugre"],
+)
+def test_normal_force_free_models_have_no_normal_component(model: ContactFriction) -> None:
+    """Coulomb / LuGre friction lies in the tangent plane (f_f . n = 0) even if v, w are not."""
+    rng = np.random.default_rng(2)
+    for _ in range(N_SAMPLES):
+        n = _random_normal(rng)
+        v = rng.normal(scale=0.3, size=3)  # with a normal component
+        w = rng.normal(scale=1e-4, size=model.state_size) if model.state_size else np.zeros(0)
+        f = _force(model, v, n, w, rng.uniform(0.0, 50.0))
+        assert abs(f @ n) < 1e-12 * max(1.0, float(np.linalg.norm(f)))
+        if model.state_size:
+            assert abs(model.state_derivative(v, n, w) @ n) < 1e-12  # the bristles stay tangential
+
+
+# --- Coulomb ----------------------------------------------------------------------------------
+def test_coulomb_magnitude_is_mu_lambda() -> None:
+    """Coulomb's law, v_smooth = 0: |f_f| = mu |lambda| exactly, along v_t, for any speed."""
+    model = CoulombFriction(mu=0.47)
+    rng = np.random.default_rng(3)
+    for _ in range(N_SAMPLES):
+        n = _random_normal(rng)
+        v = _random_tangential(rng, n, scale=10.0 ** rng.uniform(-6, 0))
+        lam = rng.uniform(-40.0, 40.0)
+        f = _force(model, v, n, np.zeros(0), lam)
+        assert np.linalg.norm(f) == pytest.approx(0.47 * abs(lam), rel=1e-14)
+        np.testing.assert_allclose(
+            np.cross(f, v), 0.0, atol=1e-12 * float(np.linalg.norm(v)) * abs(lam)
+        )
+    assert np.linalg.norm(_force(model, np.zeros(3), n, np.zeros(0), 10.0)) == 0.0  # at rest
+
+
+def test_coulomb_defaults_are_steel_on_aluminium() -> None:
+    """Default mu = 0.47 (kinetic), LuGre mu_s = 0.61: the materials of Appendix B."""
+    assert CoulombFriction().mu == MU_STEEL_ALUMINIUM_KINETIC == 0.47
+    assert LuGreFriction().mu_c == 0.47 and LuGreFriction().mu_s == MU_STEEL_ALUMINIUM_STATIC
+
+
+def test_smooth_coulomb_limits() -> None:
+    """tanh-regularised Coulomb: -> mu |lambda| for |v| >> v_smooth, -> 0 as v -> 0."""
+    mu, vs, lam = 0.47, 1e-3, 20.0
+    model = CoulombFriction(mu=mu, v_smooth=vs)
+    n = np.array([0.0, 0.0, 1.0])
+    u = np.array([0.6, 0.8, 0.0])
+    fast = np.linalg.norm(_force(model, 50 * vs * u, n, np.zeros(0), lam))
+    assert fast == pytest.approx(mu * lam, rel=1e-12)  # tanh(50) = 1 - 7e-44
+    mid = np.linalg.norm(_force(model, vs * u, n, np.zeros(0), lam))
+    assert mid == pytest.approx(mu * lam * np.tanh(1.0), rel=1e-12)
+    slow = [np.linalg.norm(_force(model, s * vs * u, n, np.zeros(0), lam)) for s in (1e-2, 1e-4)]
+    assert slow[0] == pytest.approx(mu * lam * 1e-2, rel=1e-3)  # linear: a viscous zone
+    assert slow[1] == pytest.approx(mu * lam * 1e-4, rel=1e-6)
+    assert slow[1] < slow[0] < mid < fast
+
+
+def test_coulomb_viscous_part_is_independent_of_lambda() -> None:
+    """viscous term: a = c v_t (N s/m), added to the mu |lambda| term."""
+    model = CoulombFriction(mu=0.3, viscous=0.61)
+    n = np.array([0.0, 0.0, 1.0])
+    v = np.array([0.1, -0.2, 0.05])
+    a, b = model.coefficients(v, n, np.zeros(0))
+    vt = np.array([0.1, -0.2, 0.0])
+    np.testing.assert_allclose(a, 0.61 * vt, atol=1e-16)
+    np.testing.assert_allclose(b, 0.3 * vt / np.linalg.norm(vt), atol=1e-16)
+
+
+# --- the paper's model, eqs. (50)-(51) --------------------------------------------------------
+def test_paper_friction_is_eq_50_51_with_table_iv() -> None:
+    """f_f = B_v xdot + B_C sign(xdot) per axis, B_v = 0.61 I, B_C = 0.47 I (Table IV)."""
+    model = PaperFriction()
+    rng = np.random.default_rng(4)
+    B_v = np.diag([TABLE_IV_B] * 3)  # eq. (50), linear part
+    B_C = np.diag([TABLE_IV_CB] * 3)  # eq. (51), linear part
+    velocities = list(rng.normal(scale=0.2, size=(N_SAMPLES, 3)))
+    velocities += [np.zeros(3), np.array([0.0, 0.1, -0.1]), np.array([-1e-9, 0.0, 2.0])]
+    for v in velocities:
+        n = _random_normal(rng)
+        expected = B_v @ v + B_C @ np.array([np.sign(c) for c in v])
+        for lam in (0.0, 7.0, -12.0):  # independent of the normal force
+            np.testing.assert_allclose(_force(model, v, n, np.zeros(0), lam), expected, atol=1e-15)
+
+
+# --- LuGre (ref. [8]) -------------------------------------------------------------------------
+@pytest.mark.parametrize("speed", [0.002, 0.01, 0.02, 0.2])
+def test_lugre_steady_state_is_stribeck_curve(speed: float) -> None:
+    """Steady sliding: friction coefficient is g(v) = mu_c + (mu_s - mu_c) exp(-(v/v_s)^2) [8]."""
+    model = LuGreFriction()
+    n = np.array([1.0, 0.0, -1.0]) / np.sqrt(2.0)  # the 45-degree slope
+    u = np.array([0.5, np.sqrt(0.5), 0.5])  # a unit tangent
+    assert abs(u @ n) < 1e-15 and np.linalg.norm(u) == pytest.approx(1.0)
+    v = speed * u
+    w = _lugre_steady_state(model, v, n)
+    np.testing.assert_allclose(model.state_derivative(v, n, w), 0.0, atol=1e-9)
+    lam = 25.0
+    f = _force(model, v, n, w, lam)
+    g = 0.47 + (0.61 - 0.47) * np.exp(-((speed / 0.01) ** 2))
+    assert np.linalg.norm(f) / lam == pytest.approx(g, rel=1e-8)
+    np.testing.assert_allclose(f / np.linalg.norm(f), u, atol=1e-10)  # opposes sliding
+
+
+def test_lugre_is_a_spring_before_sliding() -> None:
+    """Pre-sliding: a small displacement x deflects the bristles, w ~ x, f = sigma0 |lambda| x."""
+    model = LuGreFriction()
+    n = np.array([0.0, 0.0, 1.0])
+    u = np.array([1.0, 0.0, 0.0])
+    x_total, v_slow = 2e-6, 1e-4  # 2 um, far below the break-away mu_s / sigma0 = 0.3 mm
+    dt = 1e-4
+    w = np.zeros(3)
+    for _ in range(round(x_total / v_slow / dt)):  # move x_total at v_slow, explicit Euler
+        w = w + dt * model.state_derivative(v_slow * u, n, w)
+    lam = 30.0
+    at_rest = _force(model, np.zeros(3), n, w, lam)  # stop: what force holds the tool?
+    np.testing.assert_allclose(model.state_derivative(np.zeros(3), n, w), 0.0, atol=0)  # sticks
+    spring = model.sigma0 * lam * x_total
+    assert at_rest @ u == pytest.approx(spring, rel=1e-2)  # w = x (1 - O(sigma0 x / g))
+    assert at_rest @ u < spring  # the bristles slip a little, never more than the displacement
+    assert np.linalg.norm(at_rest - (at_rest @ u) * u) < 1e-15
+    # the force at rest can hold the tool against tangential loads: stiction up to ~mu_s |lambda|
+    assert 0.0 < at_rest @ u < model.mu_s * lam
+
+
+def test_lugre_breakaway_bounded_by_static_coefficient() -> None:
+    """However far the tool is pushed, sigma0 |w| <= mu_s: break-away at mu_s |lambda|."""
+    model = LuGreFriction()
+    n = np.array([0.0, 0.0, 1.0])
+    rng = np.random.default_rng(5)
+    w = np.zeros(3)
+    dt = 1e-5
+    for _ in range(5000):
+        v = _random_tangential(rng, n, scale=0.05)
+        w = w + dt * model.state_derivative(v, n, w)
+        assert model.sigma0 * np.linalg.norm(w) <= model.mu_s * (1 + 1e-9)
+
+
+# --- joint friction and perturbation (eq. 1) --------------------------------------------------
+def test_joint_friction_formula() -> None:
+    """tau_f = viscous qdot + coulomb sign(qdot), or tanh(qdot / v_smooth) when smoothed."""
+    visc = (0.5, 1.0, 1.5, 0.1, 0.2, 0.3)
+    coul = (2.0, 1.0, 0.5, 0.3, 0.2, 0.1)
+    hard = JointFriction(viscous=visc, coulomb=coul)
+    smooth = JointFriction(viscous=visc, coulomb=coul, v_smooth=0.01)
+    rng = np.random.default_rng(6)
+    for _ in range(N_SAMPLES):
+        dq = rng.normal(scale=0.5, size=6)
+        dq[rng.integers(6)] = 0.0
+        np.testing.assert_allclose(
+            hard.torque(dq), np.array(visc) * dq + np.array(coul) * np.sign(dq), atol=1e-15
+        )
+        np.testing.assert_allclose(
+            smooth.torque(dq), np.array(visc) * dq + np.array(coul) * np.tanh(dq / 0.01), atol=1e-15
+        )
+        assert np.all(hard.torque(dq) * dq >= 0.0)  # dissipative joint by joint
+    assert JointFriction().is_zero and not hard.is_zero
+    np.testing.assert_array_equal(JointFriction().torque(rng.normal(size=6)), 0.0)
+
+
+def test_perturbation_formula_and_bounds() -> None:
+    """tau_p = A sin(2 pi f t + phase): bounded by A, derivative bounded by 2 pi f A (Section 2)."""
+    amp = (1.0, 2.0, 0.5, 0.0, 0.3, 0.1)
+    phase = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5)
+    f = 3.0
+    pert = Perturbation(amplitude=amp, frequency=f, phase=phase)
+    A = np.array(amp)
+    t = np.linspace(0.0, 2.0, 20001)
+    tau = np.array([pert.torque(ti) for ti in t])
+    for i in (0, 1000, 12345):
+        np.testing.assert_allclose(
+            tau[i], A * np.sin(2 * np.pi * f * t[i] + np.array(phase)), atol=1e-15
+        )
+    assert np.all(np.abs(tau) <= A + 1e-15)
+    assert np.abs(tau).max(axis=0) == pytest.approx(A, rel=1e-6)  # the bound is attained
+    rate = np.diff(tau, axis=0) / np.diff(t)[:, None]
+    bound = 2 * np.pi * f * A
+    assert np.all(np.abs(rate) <= bound + 1e-9)
+    assert np.abs(rate).max(axis=0) == pytest.approx(bound, rel=1e-4)
+    assert Perturbation().is_zero and not pert.is_zero
