@@ -91,7 +91,7 @@
     <child link="link4_rotor"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="10.0"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="1000.0" velocity="10.0"/>
     <dynamics damping="1.8" friction="0.0"/>
   </joint>
   <link name="link4_rotor"/>
@@ -143,7 +143,7 @@
     <child link="link6_rotor"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="1000.0" velocity="10.0"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="1000.0" velocity="10.0"/>
     <dynamics damping="1.2" friction="0.0"/>
   </joint>
   <link name="link6_rotor"/>

@@ -73,8 +73,9 @@ INERTIAS = (
 # Table IV: joint viscous friction d_ii [N m s/rad] (URDF <dynamics damping>)
 JOINT_DAMPING = (3.0, 2.6, 2.5, 1.8, 1.5, 1.2)
 # Joint position limits are not given by the paper; these are wide enough for every experiment
-# and are used by the lab to stop a diverging run.
-JOINT_LIMIT = math.pi
+# and are used by the lab to stop a diverging run: +-pi, and +-2 pi for the two roll joints
+# (4: forearm roll, 6: tool roll), which the sphere paths turn by more than pi.
+JOINT_LIMITS = (math.pi, math.pi, math.pi, 2 * math.pi, math.pi, 2 * math.pi)
 EFFORT_LIMIT = 1000.0
 VELOCITY_LIMIT = 10.0
 
@@ -123,15 +124,16 @@ def urdf_text(
         f'  <link name="base_link">\n{visual("base_link")}  </link>\n',
     ]
     parent = "base_link"
-    for i, ((d, a, alpha), m, com, (ixx, iyy, izz), damping) in enumerate(
-        zip(DH, MASSES, com_positions(), INERTIAS, JOINT_DAMPING, strict=True), start=1
+    for i, ((d, a, alpha), m, com, (ixx, iyy, izz), damping, limit) in enumerate(
+        zip(DH, MASSES, com_positions(), INERTIAS, JOINT_DAMPING, JOINT_LIMITS, strict=True),
+        start=1,
     ):
         rotor, link = f"link{i}_rotor", f"link{i}"
         parts.append(
             f'  <joint name="joint{i}" type="revolute">\n'
             f'    <parent link="{parent}"/>\n    <child link="{rotor}"/>\n'
             '    <origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis xyz="0 0 1"/>\n'
-            f'    <limit lower="{-JOINT_LIMIT!r}" upper="{JOINT_LIMIT!r}" '
+            f'    <limit lower="{-limit!r}" upper="{limit!r}" '
             f'effort="{EFFORT_LIMIT!r}" velocity="{VELOCITY_LIMIT!r}"/>\n'
             f'    <dynamics damping="{damping!r}" friction="0.0"/>\n'
             "  </joint>\n"
