@@ -75,6 +75,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"real-time factor {m['real_time_factor']:.2f}"
     )
     print(f"wrote {out / 'trace.csv'} and {out / 'metrics.json'}")
+    for event in trace.events:
+        if event.kind == "diverged":
+            print(f"DIVERGED at t = {event.t:.4f} s: {event.detail['reason']}", file=sys.stderr)
+            return 3
     return 0
 
 

@@ -235,6 +235,15 @@ class Controller(ABC):
     """A controller sampled at T: step(t, q, lambda, desired) -> voltages."""
 
     name: ClassVar[str]
+    gains: Gains
+
+    @abstractmethod
+    def set_gains(self, gains: Gains) -> None:
+        """New gains from the next sample on; integral states are kept."""
+
+    @abstractmethod
+    def set_surface_model(self, surface: Surface) -> None:
+        """The constraint model (phi, J_phix) the controller uses from the next sample on."""
 
     @abstractmethod
     def reset(self) -> None:
@@ -248,8 +257,11 @@ class Controller(ABC):
 class ForceControlObserver(Controller):
     """The control-observer of Section 3 with the control law in voltages of Section 4.
 
-    observer="paper": eq. (24) with Q_x in the integrand (the curved-surface modification);
-    observer="ref10": the observer of ref. [10] without it, which works strictly on planes.
+    observer="paper": eq. (23), xhat = Q_x integral(xhat_dot) + P_x x, the integral "multiplied
+    by Q_x to deal with curved surfaces as well" (Section 3); observer="ref10": the observer of
+    ref. [10], xhat = integral(xhat_dot) + P_x x, which works strictly on planes: there Q_x is
+    constant and the two are the same, on a curve the integral keeps parts that the turning
+    normal has made normal, and the estimate leaves the surface.
     orientation="first_order": x_a by eq. (44), closed loop (45); "second_order": the
     quaternion loop of eq. (46) drives the orientation part of x_a instead.
     """
@@ -328,7 +340,10 @@ class ForceControlObserver(Controller):
         P = np.outer(Jphix_pinv, Jphix)
         Q = np.eye(6) - P
 
-        x_hat = Q @ st.int_xhat_dot + P @ x  # eq. (23)
+        if self.observer == "paper":
+            x_hat = Q @ st.int_xhat_dot + P @ x  # eq. (23)
+        else:
+            x_hat = st.int_xhat_dot + P @ x  # ref. [10]: the integral is not projected
         if not st.started:
             # Start the observer on x (z(0) = 0): the integral holds the tangential part of x.
             st.int_xhat_dot = Q @ x
@@ -338,7 +353,7 @@ class ForceControlObserver(Controller):
         x_bar = x_hat - x_a  # eq. (14)
         Lx, Lz = g.vec("lambda_x"), g.vec("lambda_z")
         inner = xa_dot - Lx * x_bar + g.kd * Lz * st.int_z + Lz * z + g.kd * z
-        x_hat_dot = Q @ inner if self.observer == "paper" else inner  # eq. (24) / ref. [10]
+        x_hat_dot = Q @ inner  # eq. (24)
 
         lam_d = desired.lam
         delta_lam = lam - lam_d  # eq. (15)

@@ -32,7 +32,7 @@ from sim.controller import (
     rotation_angle,
 )
 from sim.experiments import Preset, get_preset, with_overrides
-from sim.plant import Plant, PlantConfig
+from sim.plant import ContactError, Plant, PlantConfig
 from sim.robot import A465, RobotKinematics
 
 Vector = NDArray[np.float64]
@@ -55,6 +55,20 @@ VECTOR_COLUMNS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: A run is stopped as diverged beyond these bounds (Assumption 2.1 and the constraint).
+PHI_LIMIT = 1e-3  # [m] |phi|: the tool has left (or entered) the surface
+COND_LIMIT = 1e4  # condition number of J: the arm is at a singularity
+
+
+class DivergenceError(RuntimeError):
+    """The closed loop left the region where the paper's analysis holds; names what and when."""
+
+    def __init__(self, t: float, reason: str) -> None:
+        super().__init__(f"the run diverged at t = {t:.4f} s: {reason}")
+        self.t = t
+        self.reason = reason
+
+
 @dataclass(frozen=True)
 class Event:
     """Something that happened at a sample: a gain change, a friction step, a lift-off, ..."""
@@ -75,6 +89,7 @@ class Trace:
     events: list[Event]
     settings: dict[str, Any]
     wall_time: float = 0.0
+    status: str = "finished"  # or "diverged"
 
     def __len__(self) -> int:
         return len(self.data["t"])
@@ -216,18 +231,70 @@ class ClosedLoop:
     def t(self) -> float:
         return self.k * self.preset.T
 
+    # --- changes between two samples, each recorded as an event at its sample time -----------
+    def set_gains(self, **values: Any) -> Gains:
+        """Change gains by the paper's names from the next sample on; integral states are kept.
+
+        Raises GainError (and changes nothing) when a value is not allowed.
+        """
+        gains = self.controller.gains.with_values(**values)
+        self.controller.set_gains(gains)
+        self.events.append(Event(self.t, "gains", dict(values)))
+        return gains
+
+    def set_plant(self, **changes: Any) -> None:
+        """Change the world (surface, friction, joint_friction, perturbation) from next sample."""
+        self.plant.reconfigure(**changes)
+        detail = {k: getattr(v, "name", type(v).__name__) for k, v in changes.items()}
+        self.events.append(Event(self.t, "plant", detail))
+
+    def set_surface_model(self, surface: Any) -> None:
+        """Change the surface the controller believes in (phi, J_phix) from the next sample."""
+        self.controller.set_surface_model(surface)
+        self.events.append(Event(self.t, "surface_model", {"surface": surface.name}))
+
+    def reset(self) -> None:
+        """Back to t = 0 on the path start, integral states cleared (the events are kept)."""
+        self.events.append(Event(self.t, "reset"))
+        self.plant = Plant(self.plant_robot, self.plant.config, self.q0)
+        self.controller.reset()
+        self.k = 0
+        self.last = None
+
     def step(self, recorder: Recorder | None = None) -> ControllerOutput:
         """One sample: measure, control, record, then the plant holds V for T."""
         T = self.preset.T
         t = self.t
-        q_meas, lam_meas = self.plant.measure(T)
-        out = self.controller.step(t, q_meas, lam_meas, self.preset.task(t))
+        try:
+            q_meas, lam_meas = self.plant.measure(T)
+            out = self.controller.step(t, q_meas, lam_meas, self.preset.task(t))
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+            raise DivergenceError(t, f"the controller failed ({exc})") from exc
+        self._check(t, out)
         if recorder is not None:
             recorder.record(t, out, self.plant)
-        self.plant.step(out.V, T)
+        try:
+            self.plant.step(out.V, T)
+        except ContactError as exc:
+            raise DivergenceError(t, str(exc)) from exc
         self.k += 1
         self.last = out
         return out
+
+    def _check(self, t: float, out: ControllerOutput) -> None:
+        s = self.plant.state
+        if not (np.all(np.isfinite(out.V)) and np.all(np.isfinite(s.q)) and np.isfinite(s.lam)):
+            raise DivergenceError(t, "a state or the input is not finite (NaN or Inf)")
+        if abs(s.phi) > PHI_LIMIT:
+            raise DivergenceError(t, f"|phi| = {abs(s.phi):.3g} m > {PHI_LIMIT} m")
+        if out.cond_J > COND_LIMIT:
+            raise DivergenceError(
+                t, f"the Jacobian is near-singular, cond(J) = {out.cond_J:.3g} (Assumption 2.1)"
+            )
+        lo, hi = self.plant_robot.lower_limits, self.plant_robot.upper_limits
+        if np.any(s.q < lo) or np.any(s.q > hi):
+            joint = int(np.argmax((s.q < lo) | (s.q > hi))) + 1
+            raise DivergenceError(t, f"joint {joint} left its limits (q = {s.q[joint - 1]:.3f})")
 
 
 def run(
@@ -247,14 +314,22 @@ def run(
     rec = Recorder(n)
     every = max(1, n // 100)
     start = time.perf_counter()
-    for k in range(n):
-        loop.step(rec)
-        if progress is not None and (k % every == 0 or k == n - 1):
-            progress(k + 1, n)
+    status = "finished"
+    diverged: list[Event] = []
+    try:
+        for k in range(n):
+            loop.step(rec)
+            if progress is not None and (k % every == 0 or k == n - 1):
+                progress(k + 1, n)
+    except DivergenceError as exc:
+        status = "diverged"
+        diverged.append(Event(exc.t, "diverged", {"reason": exc.reason}))
     wall = time.perf_counter() - start
-    events = loop.events + [
-        Event(e.t, e.kind, {"lambda": e.lam, "phi": e.phi}) for e in loop.plant.events
-    ]
+    events = (
+        loop.events
+        + [Event(e.t, e.kind, {"lambda": e.lam, "phi": e.phi}) for e in loop.plant.events]
+        + diverged
+    )
     return Trace(
         preset=p.name,
         controller=controller,
@@ -263,6 +338,7 @@ def run(
         events=events,
         settings={"overrides": overrides, "duration": p.duration, "T": p.T},
         wall_time=wall,
+        status=status,
     )
 
 
@@ -281,6 +357,7 @@ def metrics(trace: Trace, settle_time: float | None = None) -> dict[str, float]:
     settled = trace.t >= t_settle
     duration = float(trace.t[-1] + trace.T) if len(trace) else 0.0
     out: dict[str, float] = {
+        "diverged": float(trace.status == "diverged"),
         "duration": duration,
         "samples": float(len(trace)),
         "rms_position_error": _rms(pos_err),

@@ -1,0 +1,131 @@
+"""The controller against the paper's claims, in closed loop with the plant (Sections 3 and 5)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from sim.experiments import Q_GUESS_PLANE, get_preset
+from sim.robot import A465
+from sim.runner import Trace, metrics, run
+from sim.surfaces import slope_45
+from sim.trajectory import ForceProfile, PlaneCircleTask
+
+
+@pytest.fixture(scope="module")
+def sec5() -> Trace:
+    """Section 5 as in the paper: 8 s on the sphere at T = 0.1 ms with the Section 5 gains."""
+    return run("sec5")
+
+
+def test_sec5_force_error_tends_to_zero(sec5: Trace) -> None:
+    """Section 5, Fig. 21: the force error tends to zero with a residual of about 0.1 N."""
+    m = metrics(sec5)
+    # Paper: "a small residual term of about 0.1 N". Measured here: about 0.02 N at t = 8 s.
+    assert abs(m["final_force_error"]) < 0.2, m["final_force_error"]
+    assert m["rms_force_error_settled"] < 0.2, m
+    # lambda_d really goes from 200 N to about 10 N (Section 5)
+    lam_d = sec5.data["lambda_d"]
+    assert lam_d[0] == pytest.approx(200.0) and lam_d[-1] == pytest.approx(10.0, abs=0.01)
+
+
+def test_sec5_tracking_well_under_a_millimetre(sec5: Trace) -> None:
+    """Section 5, Fig. 19: Delta x tends to zero: position errors well under 1 mm after 1 s."""
+    m = metrics(sec5)
+    assert m["max_position_error_settled"] < 0.5e-3, m["max_position_error_settled"]
+
+
+def test_sec5_orientation_is_the_desired_one(sec5: Trace) -> None:
+    """Section 5, Fig. 24: dR_n = R_d^T R_n is the identity during the whole simulation."""
+    dR = sec5.data["dR"].reshape(-1, 3, 3)
+    assert np.abs(dR - np.eye(3)).max() < 0.01
+    assert metrics(sec5)["max_orientation_error"] < 0.01
+
+
+def test_sec5_constraint_drift(sec5: Trace) -> None:
+    """Baumgarte (eq. 54) with RK4 keeps |phi| below 1e-5 m over the whole Section 5 run."""
+    assert np.abs(sec5.data["phi"]).max() < 1e-5
+
+
+def test_ref10_observer_fails_on_the_sphere(sec5: Trace) -> None:
+    """Section 1: ref. [10]'s observer "would simply not work" for the Section 5 sphere path.
+
+    Its integral in eq. (23) is not multiplied by Q_x: the estimate leaves the sphere, the
+    tracking error grows to millimetres within a second and the loop diverges (measured here:
+    about 5 mm at t = 1 s, divergence at about 1.1 s; the paper's observer stays below 0.3 mm).
+    """
+    ref10 = run("sec5", controller="ref10", duration=2.0)
+    n = len(ref10)
+    err_ref10 = np.linalg.norm(ref10.data["dx"][:, :3], axis=1)
+    err_paper = np.linalg.norm(sec5.data["dx"][:n, :3], axis=1)
+    assert err_ref10.max() > 5.0 * err_paper.max(), (err_ref10.max(), err_paper.max())
+    assert ref10.status == "diverged", "expected ref. [10]'s observer to diverge on the sphere"
+
+
+def _sec5_on_the_plane() -> object:
+    """Section 5's gains and T on the 45-degree plane of Section 4 (2 s of the A-B line)."""
+    sec5 = get_preset("sec5")
+    plane = slope_45()
+    task = PlaneCircleTask(plane, force_profile=ForceProfile(20.0))
+    return replace(
+        sec5, task=task, surface=plane, surface_model=plane, q_guess=Q_GUESS_PLANE,
+        duration_override=0.5,
+    )  # fmt: skip
+
+
+def test_on_a_plane_both_observers_agree() -> None:
+    """On a plane Q_x is constant, so Q_x integral(.) = integral(Q_x .): ref. [10] = eq. (24)."""
+    preset = _sec5_on_the_plane()
+    paper = run(preset)  # type: ignore[arg-type]
+    ref10 = run(preset, controller="ref10")  # type: ignore[arg-type]
+    assert np.allclose(paper.data["dx"], ref10.data["dx"], atol=1e-9)
+    assert np.allclose(paper.data["lambda"], ref10.data["lambda"], atol=1e-6)
+    assert metrics(paper)["max_position_error"] < 1e-3
+
+
+def _heavier(factor: float) -> A465:
+    robot = A465()
+    for i in range(1, robot.model.njoints):
+        old = robot.model.inertias[i]
+        robot.model.inertias[i] = pin.Inertia(
+            old.mass * factor, np.array(old.lever), np.array(old.inertia) * factor
+        )
+    return robot
+
+
+def test_model_free_tracks_a_robot_30_percent_heavier() -> None:
+    """The controller never uses H, C, g: masses and inertias +30% in the plant, still tracks."""
+    heavy = _heavier(1.3)
+    nominal = run("sec5", duration=1.5)
+    changed = run("sec5", duration=1.5, plant_robot=heavy)
+    m = metrics(changed, settle_time=0.5)
+    assert m["max_position_error_settled"] < 1e-3, m
+    assert m["rms_force_error_settled"] < 1.0, m
+    # and the plant really is different: the joint torques needed differ
+    assert np.abs(changed.data["V"] - nominal.data["V"]).max() > 0.5
+
+
+def test_gains_change_between_samples_keeping_integrals() -> None:
+    """A gain change lands at a known sample, keeps the integral states and is logged."""
+    from sim.controller import GainError
+    from sim.runner import ClosedLoop
+
+    loop = ClosedLoop(get_preset("sec5"))
+    for _ in range(50):
+        loop.step()
+    before = loop.step()
+    loop.set_gains(xi2=10.0, Kp=0.5)
+    after = loop.step()
+    assert loop.controller.gains.xi2 == 10.0 and loop.controller.gains.Kp == (0.5,) * 6
+    # Delta F (eq. 17) continues from its value: one more sample of T * Delta lambda
+    assert after.delta_F == pytest.approx(before.delta_F + 1e-4 * (before.lam - before.lam_d))
+    assert loop.events[-1].kind == "gains" and loop.events[-1].t == pytest.approx(51 * 1e-4)
+    with pytest.raises(GainError, match=r"eq. \(24\)"):
+        loop.set_gains(kd=-1.0)
+    assert loop.controller.gains.kd == 5000.0  # unchanged
+    loop.reset()
+    first = loop.step()
+    assert first.delta_F == 0.0 and np.abs(first.dx).max() < 1e-12
