@@ -121,7 +121,7 @@ def test_discrete_integrals_are_explicit_sums(robot: A465) -> None:
 
 
 def test_zero_error_start_and_sign_term(robot: A465) -> None:
-    """At rest on the path start: Delta x = z = 0; sigma integrates K_beta s1 + sign(s1) (eq. 31)."""
+    """At rest on the path start: Delta x = z = 0; sigma integrates K_beta s1 + sign(s1), eq. 31."""
     preset = get_preset("sec5")
     q0 = initial_configuration(preset, robot)
     T = 1e-4
