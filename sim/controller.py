@@ -158,6 +158,30 @@ class Gains:
         )
 
     @classmethod
+    def section4_lab(cls) -> Gains:
+        """This lab's gains for T = 10 ms: the printed Section 4.1 set diverges on the plant.
+
+        On the Appendix B plant the printed set is unstable even holding still (a 0.45 Hz
+        integral-driven oscillation of the wrist; see docs/section4_gains.md): the motors make
+        each joint a velocity source of speed c_i = Kp_i (D_n^-1 D_K)_i / (D + D_n^-1 D_f)_i
+        per unit of s_o, twenty times slower on joints 4-5 than elsewhere. Kp is chosen per joint
+        so that every c_i = 0.5 (Cartesian loop gain c I); then kd, lambda_z, xi1 and k_eps were
+        tuned in the order of Remark 5.1. lambda_x, k_gamma, k_beta, xi2, k1 are as printed.
+        """
+        return cls(
+            Kp=(7.23, 7.22, 7.22, 60.6, 60.0, 3.44),
+            lambda_x=(46.5, 44.0, 47.0, 46.5, 44.0, 46.5),
+            lambda_z=(70.0,) * 6,
+            k_gamma=(0.07, 0.07, 0.07, 0.7, 0.7, 0.07),
+            k_beta=(20.0, 19.0, 20.0, 19.0, 19.0, 19.0),
+            xi1=40.0,
+            xi2=1e-5,
+            kd=75.0,
+            k1=0.001,
+            k_eps=0.5,
+        )
+
+    @classmethod
     def section5(cls) -> Gains:
         """The gains of Section 5 (T = 0.1 ms), as printed."""
         return cls()

@@ -44,7 +44,7 @@ class Preset:
     title: str
     section: str  # where in the paper
     T: float  # sampling time [s]
-    gains: Gains
+    gains: Gains  # as printed in the paper for this section
     task: Task
     surface: Surface  # the true surface (the plant)
     surface_model: Surface  # what the controller is told (differs in exp5)
@@ -58,6 +58,10 @@ class Preset:
     q_guess: tuple[float, ...] = Q_GUESS_PLANE
     settle_time: float = 1.0  # [s] metrics "after settling" start here
     duration_override: float | None = None
+    #: The lab's gains where the printed ones do not work on the simulated plant
+    #: (Section 4 at T = 10 ms: see Gains.section4_lab); selected by the setting gains=lab.
+    lab_gains: Gains | None = None
+    gain_set: str = "paper"
 
     @property
     def duration(self) -> float:
@@ -106,7 +110,8 @@ def _sec5_task() -> SpherePathTask:
 
 
 def _build() -> dict[str, Preset]:
-    s4 = Gains.section4()  # Section 4.1 gains, T = 10 ms
+    s4 = Gains.section4()  # Section 4.1 gains, T = 10 ms, as printed
+    s4_lab = Gains.section4_lab()  # what works on this plant at T = 10 ms
     plane = slope_45()
     sphere = paper_sphere()
     concave = concave_slope()
@@ -117,6 +122,7 @@ def _build() -> dict[str, Preset]:
             section="Section 4.1, Figs. 2-6",
             T=0.01,
             gains=s4,
+            lab_gains=s4_lab,
             task=_plane_task(),
             surface=plane,
             surface_model=plane,
@@ -129,6 +135,7 @@ def _build() -> dict[str, Preset]:
             section="Section 4.1, Figs. 2-6",
             T=0.01,
             gains=s4,
+            lab_gains=s4_lab,
             task=_plane_task(),
             surface=plane,
             surface_model=plane,
@@ -141,6 +148,7 @@ def _build() -> dict[str, Preset]:
             section="Section 4.2, Figs. 7-9",
             T=0.01,
             gains=s4,
+            lab_gains=s4_lab,
             task=_plane_task(time_scale=3.0),
             surface=plane,
             surface_model=plane,
@@ -153,6 +161,7 @@ def _build() -> dict[str, Preset]:
             section="Section 4.3, Figs. 10-13",
             T=0.01,
             gains=s4,
+            lab_gains=s4_lab,
             task=_exp4_task(),
             surface=sphere,
             surface_model=sphere,
@@ -166,6 +175,7 @@ def _build() -> dict[str, Preset]:
             section="Section 4.4, Figs. 14-17",
             T=0.01,
             gains=s4,
+            lab_gains=s4_lab,
             task=_plane_task(),
             surface=concave,  # the plant: 3 mm deep dish (lab's choice)
             surface_model=concave.flat_model,  # the controller believes it is flat
@@ -206,7 +216,7 @@ GAIN_NAMES = tuple(f.name for f in fields(Gains))
 FRICTION_PARAMS = ("mu", "mu_s", "b", "cb", "v_smooth", "sigma0", "sigma1", "v_s")
 OVERRIDE_NAMES = (
     GAIN_NAMES
-    + ("T", "duration", "max_step", "friction", "sag", "alpha", "beta")
+    + ("gains", "T", "duration", "max_step", "friction", "sag", "alpha", "beta")
     + FRICTION_PARAMS
     + ("joint_viscous", "joint_coulomb", "perturbation_amplitude", "perturbation_frequency")
 )
@@ -276,8 +286,19 @@ def with_overrides(preset: Preset, overrides: dict[str, Any]) -> Preset:
         )
     gains = {k: v for k, v in overrides.items() if k in GAIN_NAMES}
     changes: dict[str, Any] = {}
+    base_gains = preset.gains
+    if "gains" in overrides:
+        choice = overrides["gains"]
+        if choice == "lab":
+            if preset.lab_gains is None:
+                raise PresetError(f"{preset.name} has no lab gains: its printed gains work")
+            base_gains = preset.lab_gains
+        elif choice != "paper":
+            raise PresetError(f"gains must be 'paper' (as printed) or 'lab', got {choice!r}")
+        changes["gains"] = base_gains
+        changes["gain_set"] = choice
     if gains:
-        changes["gains"] = preset.gains.with_values(**gains)
+        changes["gains"] = base_gains.with_values(**gains)
     if "T" in overrides:
         changes["T"] = _positive("T", overrides["T"])
     if "duration" in overrides:
