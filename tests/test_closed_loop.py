@@ -129,3 +129,28 @@ def test_gains_change_between_samples_keeping_integrals() -> None:
     loop.reset()
     first = loop.step()
     assert first.delta_F == 0.0 and np.abs(first.dx).max() < 1e-12
+
+
+def test_printed_section4_gains_diverge_on_this_plant() -> None:
+    """Section 4.1's printed gains are unstable on the Appendix B plant (docs/section4_gains.md).
+
+    A finding, not a tolerance: the wrist motors (Table III) make joints 4-5 twenty times slower
+    than the others and the printed integral gains then drive a 0.45 Hz oscillation. Measured:
+    |Delta p| passes 50 mm at about 1.4 s and the run stops as diverged.
+    """
+    tr = run("exp2", duration=4.0)
+    assert tr.status == "diverged"
+    pos = np.linalg.norm(tr.data["dx"][:, :3], axis=1)
+    # bounded at first (the arm sags by about 10 mm under gravity), then the oscillation grows
+    assert pos.max() > 10.0 * pos[tr.t < 1.0].max(), (pos.max(), pos[tr.t < 1.0].max())
+
+
+def test_lab_section4_gains_track_on_the_plane() -> None:
+    """With Gains.section4_lab at T = 10 ms, exp2 meets Section 4.1's bounds (2 mm, +-10 N)."""
+    tr = run("exp2", gains="lab")
+    m = metrics(tr)
+    assert tr.status == "finished"
+    pos = np.linalg.norm(tr.data["dx"][:, :3], axis=1)[tr.t >= 1.0]
+    assert np.percentile(pos, 90) < 2e-3, np.percentile(pos, 90)  # "under 2 mm most of the time"
+    assert m["max_force_error_settled"] < 10.0, m["max_force_error_settled"]  # "+-10 N"
+    assert m["max_orientation_error"] < 0.1  # "about 0.1 rad" at most
