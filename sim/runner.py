@@ -29,7 +29,7 @@ from sim.controller import (
     ForceControlObserver,
     Gains,
     ModelBasedController,
-    rotation_angle,
+    quaternion_angle,
 )
 from sim.experiments import Preset, get_preset, with_overrides
 from sim.plant import ContactError, Plant, PlantConfig
@@ -140,7 +140,7 @@ class Recorder:
         d["lambda_d"][k] = out.lam_d
         d["phi"][k] = s.phi
         dR = out.R_d.T @ out.R_n
-        d["orient_err"][k] = rotation_angle(dR)
+        d["orient_err"][k] = quaternion_angle(out.eta, out.eps)
         d["delta_F"][k] = out.delta_F
         d["cond_J"][k] = out.cond_J
         d["eta"][k] = out.eta
@@ -303,12 +303,22 @@ def run(
     progress: Callable[[int, int], None] | None = None,
     robot: A465 | None = None,
     plant_robot: A465 | None = None,
+    fast: bool = True,
     **overrides: Any,
 ) -> Trace:
-    """Run a preset headless (with `overrides` by the CLI's --set names); return its Trace."""
+    """Run a preset headless (with `overrides` by the CLI's --set names); return its Trace.
+
+    fast=True: the compiled loop of sim.fastloop when it supports the preset and controller
+    (the same trace, to 1e-9 relative or better: docs/performance.md), else this module's loop;
+    fast=False: always this module's loop, the reference.
+    """
     p = get_preset(preset) if isinstance(preset, str) else preset
     if overrides:
         p = with_overrides(p, overrides)
+    if fast:
+        trace = _run_fast(p, controller, progress, robot, plant_robot, overrides)
+        if trace is not None:
+            return trace
     loop = ClosedLoop(p, controller, robot=robot, plant_robot=plant_robot)
     n = p.n_samples
     rec = Recorder(n)
@@ -340,6 +350,31 @@ def run(
         wall_time=wall,
         status=status,
     )
+
+
+# --- run(fast=True): the compiled loop of sim.fastloop --------------------------------------
+def _run_fast(
+    p: Preset,
+    controller: str,
+    progress: Callable[[int, int], None] | None,
+    robot: A465 | None,
+    plant_robot: A465 | None,
+    overrides: dict[str, Any],
+) -> Trace | None:
+    """run() by sim.fastloop, or None when it does not support this preset and controller."""
+    try:
+        from sim import fastloop  # here, so that importing sim.runner does not need numba
+    except ImportError:
+        return None
+    if not fastloop.supports(p, controller):
+        return None
+    try:
+        loop = fastloop.FastLoop(p, controller, robot=robot, plant_robot=plant_robot)
+    except NotImplementedError:
+        return None
+    trace = loop.run(progress=progress)
+    trace.settings["overrides"] = overrides
+    return trace
 
 
 def _rms(x: Vector) -> float:

@@ -1,0 +1,324 @@
+"""How fast is the closed loop? One command, every number measured in this one run:
+
+    .venv/bin/python benchmarks/run.py            # about 3-4 minutes on the lab machine
+    .venv/bin/python benchmarks/run.py --quick    # shorter runs, no cold compile
+
+Prints, for sec5 (T = 0.1 ms, 1 RK4 step per sample) and exp1 (T = 10 ms, 10 RK4 steps,
+LuGre): microseconds per closed-loop sample of the reference loop (sim.runner, split into
+task(t), controller, recording and plant) and of the compiled loop (sim.fastloop), the
+real-time factor of each (T / time per sample), numba's first-call time (cache load) and cold
+compile time (a fresh cache, in a subprocess), a sweep estimate (10 short runs), and MuJoCo
+(mj_step with RK4 at the same T, same URDF, armature and damping) stepped with the reference
+controller in Python, with and without MuJoCo's own (soft) contact.
+
+Not a test: numbers drift by about 1.5x on the shared machine (each figure is the fastest of a
+few repeats); same-run ratios are what to trust. MuJoCo is optional (pip install mujoco, or
+the `bench` extra); without it that part is skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sim.experiments import get_preset, with_overrides  # noqa: E402
+from sim.robot import A465, URDF_PATH  # noqa: E402
+from sim.runner import ClosedLoop, Recorder  # noqa: E402
+from sim.trajectory import Desired  # noqa: E402
+
+
+def reference_split(name: str, duration: float, repeats: int = 3) -> dict[str, float]:
+    """The reference loop, each part timed separately; per part the fastest of `repeats` runs."""
+    runs = [_reference_split_once(name, duration) for _ in range(repeats)]
+    return {k: min(r[k] for r in runs) for k in runs[0]}
+
+
+def _reference_split_once(name: str, duration: float) -> dict[str, float]:
+    """The reference loop (sim.runner.ClosedLoop.step) with each part timed separately."""
+    preset = with_overrides(get_preset(name), {"duration": duration})
+    loop = ClosedLoop(preset, "paper")
+    n = preset.n_samples
+    rec = Recorder(n)
+    T = preset.T
+    parts = dict.fromkeys(("measure", "task", "controller", "record", "plant"), 0.0)
+    clock = time.perf_counter
+    start = clock()
+    for k in range(n):
+        t = k * T
+        c0 = clock()
+        q, lam = loop.plant.measure(T)
+        c1 = clock()
+        desired = preset.task(t)
+        c2 = clock()
+        out = loop.controller.step(t, q, lam, desired)
+        c3 = clock()
+        rec.record(t, out, loop.plant)
+        c4 = clock()
+        loop.plant.step(out.V, T)
+        c5 = clock()
+        parts["measure"] += c1 - c0
+        parts["task"] += c2 - c1
+        parts["controller"] += c3 - c2
+        parts["record"] += c4 - c3
+        parts["plant"] += c5 - c4
+    total = clock() - start
+    us = {k: 1e6 * v / n for k, v in parts.items()}
+    us["total"] = 1e6 * total / n
+    us["T"] = T
+    return us
+
+
+def fast_steady(name: str, duration: float, repeats: int = 5) -> dict[str, float]:
+    """The compiled loop: microseconds per sample, steady state (compiled, cache loaded)."""
+    from sim.fastloop import FastLoop
+
+    preset = with_overrides(get_preset(name), {"duration": duration})
+    fl = FastLoop(preset, "paper")
+    fl.run(n_samples=10)  # load or compile
+    n = preset.n_samples
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        tr = fl.run()
+        walls.append(time.perf_counter() - t0)
+        assert len(tr) == n and tr.status == "finished", (name, tr.events)
+    t_des = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(0, n, fl.chunk):  # as run() does it, chunk by chunk
+            fl.desired(k, min(n, k + fl.chunk))
+        t_des.append(time.perf_counter() - t0)
+    return {
+        "total": 1e6 * min(walls) / n,
+        "median": 1e6 * statistics.median(walls) / n,
+        "desired": 1e6 * min(t_des) / n,
+        "T": preset.T,
+    }
+
+
+def first_call() -> dict[str, float]:
+    """Import, construction and the first run in this process (numba loads its cache)."""
+    t0 = time.perf_counter()
+    from sim.fastloop import FastLoop
+
+    t1 = time.perf_counter()
+    fl = FastLoop("sec5")
+    t2 = time.perf_counter()
+    fl.run(n_samples=10)
+    t3 = time.perf_counter()
+    fl.run(n_samples=10)
+    t4 = time.perf_counter()
+    return {"import": t1 - t0, "construct": t2 - t1, "first": t3 - t2, "second": t4 - t3}
+
+
+COLD = """
+import time
+c0, w0 = time.process_time(), time.perf_counter()
+from sim.fastloop import FastLoop
+FastLoop("sec5").run(n_samples=10)
+print(time.perf_counter() - w0, time.process_time() - c0)
+"""
+
+
+def cold_compile() -> tuple[float, float]:
+    """Wall and CPU seconds to compile everything from an empty numba cache (subprocess)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        out = subprocess.run(
+            [sys.executable, "-c", COLD], cwd=ROOT, env=env, capture_output=True, text=True,
+            check=True,
+        )  # fmt: skip
+    wall, cpu = (float(v) for v in out.stdout.split()[-2:])
+    return wall, cpu
+
+
+def sweep(n_runs: int = 10, duration: float = 0.5) -> float:
+    """Wall time of n_runs short sec5 runs with different gains (a student's parameter sweep)."""
+    from sim.fastloop import FastLoop
+
+    robot = A465()
+    t0 = time.perf_counter()
+    for i in range(n_runs):
+        p = with_overrides(get_preset("sec5"), {"duration": duration, "Kp": 0.5 + 0.05 * i})
+        tr = FastLoop(p, "paper", robot=robot).run()
+        assert tr.status == "finished"
+    return time.perf_counter() - t0
+
+
+# --- MuJoCo ---------------------------------------------------------------------------------
+def mujoco_model(robot: A465, T: float, contact: bool):  # type: ignore[no-untyped-def]
+    """The A465 in MuJoCo from the same URDF, with pinocchio's armature, damping and gravity."""
+    import mujoco
+
+    urdf = URDF_PATH.read_text()
+    head = urdf.index(">", urdf.index("<robot")) + 1
+    tag = (
+        '<mujoco><compiler discardvisual="true" fusestatic="false" '
+        'balanceinertia="false" strippath="true"/></mujoco>'
+    )
+    spec = mujoco.MjSpec.from_string(urdf[:head] + tag + urdf[head:])
+    if contact:  # the sphere of eq. (47), and a 5 mm ball whose surface is the tool point
+        sphere = get_preset("sec5").surface
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[sphere.radius, 0, 0], pos=list(sphere.center)
+        )
+        spec.body("link6").add_geom(  # the tool's z axis points into the surface
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.005, 0, 0], pos=[0.0, 0.0, -0.005]
+        )
+    m = spec.compile()
+    m.dof_armature[:] = robot.armature
+    m.dof_damping[:] = robot.viscous
+    m.opt.gravity[:] = np.asarray(robot.model.gravity.linear)
+    m.opt.timestep = T
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    return m
+
+
+def mujoco_loop(contact: bool, duration: float = 0.2, repeats: int = 3) -> dict[str, float]:
+    """sec5's controller (Python) driving MuJoCo; per part the fastest of `repeats` runs."""
+    runs = [_mujoco_loop_once(contact, duration) for _ in range(repeats)]
+    return {k: min(r[k] for r in runs) for k in runs[0]}
+
+
+def _mujoco_loop_once(contact: bool, duration: float) -> dict[str, float]:
+    """sec5's controller (sim.controller.ForceControlObserver, Python) driving MuJoCo."""
+    import mujoco
+
+    from sim.fastloop import desired_arrays
+    from sim.runner import initial_configuration, make_controller
+
+    preset = with_overrides(get_preset("sec5"), {"duration": duration})
+    robot = A465()
+    m = mujoco_model(robot, preset.T, contact)
+    d = mujoco.MjData(m)
+    q0 = initial_configuration(preset, robot)
+    d.qpos[:] = q0
+    mujoco.mj_forward(m, d)
+    ctrl = make_controller("paper", preset, robot)
+    n = preset.n_samples
+    t = np.arange(n) * preset.T
+    des = desired_arrays(preset.task, t)
+    desired = [
+        Desired(des["p"][k], des["dp"][k], des["R"][k], des["omega"][k], des["domega"][k],
+                float(des["lam"][k]), 0.0)
+        for k in range(n)
+    ]  # fmt: skip
+    k_volt = robot.motors.torque_per_volt
+    clock = time.perf_counter
+    t_ctrl = t_step = 0.0
+    force = np.zeros(6)
+    start = clock()
+    for k in range(n):
+        c0 = clock()
+        lam = 0.0
+        if contact and d.ncon:
+            mujoco.mj_contactForce(m, d, 0, force)
+            lam = float(force[0])
+        out = ctrl.step(float(t[k]), d.qpos.copy(), lam, desired[k])
+        c1 = clock()
+        d.qfrc_applied[:] = k_volt * out.V
+        mujoco.mj_step(m, d)
+        c2 = clock()
+        t_ctrl += c1 - c0
+        t_step += c2 - c1
+    total = clock() - start
+    # mj_step alone, in a tight loop (the physics' own cost per sample)
+    d2 = mujoco.MjData(m)
+    d2.qpos[:] = q0
+    reps = 2000
+    c0 = clock()
+    for _ in range(reps):
+        mujoco.mj_step(m, d2)
+    alone = (clock() - c0) / reps
+    return {
+        "total": 1e6 * total / n, "controller": 1e6 * t_ctrl / n, "mj_step": 1e6 * t_step / n,
+        "mj_step_alone": 1e6 * alone, "T": preset.T,
+    }  # fmt: skip
+
+
+def rtf(T: float, us: float) -> str:
+    return f"{T / (us * 1e-6):7.2f}x"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short runs, no cold compile")
+    args = ap.parse_args()
+    q = args.quick
+    print(
+        f"ForceLab closed-loop benchmark ({os.cpu_count()} cores, load {os.getloadavg()[0]:.1f})\n"
+    )
+
+    fc = first_call()
+    cold = None if q else cold_compile()
+
+    ref = {"sec5": reference_split("sec5", 0.05 if q else 0.2),
+           "exp1": reference_split("exp1", 0.3 if q else 1.0)}  # fmt: skip
+    fast = {"sec5": fast_steady("sec5", 0.5 if q else 2.0),
+            "exp1": fast_steady("exp1", 1.0 if q else 2.0)}  # fmt: skip
+    try:
+        import mujoco  # noqa: F401
+
+        mj = {c: mujoco_loop(c, 0.05 if q else 0.2) for c in (False, True)}
+    except ImportError:
+        mj = None
+
+    print("us per closed-loop sample (real-time factor = T / time per sample)")
+    print(f"{'':38s} {'sec5 (T=0.1 ms)':>22s} {'exp1 (T=10 ms)':>22s}")
+    for label, key in (("reference: task(t)", "task"), ("reference: controller", "controller"),
+                       ("reference: recording", "record"), ("reference: plant (RK4)", "plant"),
+                       ("reference: measure", "measure")):  # fmt: skip
+        print(f"  {label:36s} {ref['sec5'][key]:10.1f}            {ref['exp1'][key]:10.1f}")
+    for label, r in (("reference loop (sim.runner)", ref), ("fast loop (sim.fastloop)", fast)):
+        s, e = r["sec5"], r["exp1"]
+        print(f"  {label:36s} {s['total']:10.1f} {rtf(s['T'], s['total'])} "
+              f"{e['total']:10.1f} {rtf(e['T'], e['total'])}")  # fmt: skip
+    print(f"  {'  of which desired values':36s} {fast['sec5']['desired']:10.2f}"
+          f"            {fast['exp1']['desired']:10.2f}")  # fmt: skip
+    up_s = ref["sec5"]["total"] / fast["sec5"]["total"]
+    up_e = ref["exp1"]["total"] / fast["exp1"]["total"]
+    print(f"  {'speed-up fast / reference':36s} {up_s:10.0f}x           {up_e:10.0f}x")
+    if mj is not None:
+        for c, label in ((False, "MuJoCo + Python controller, free"),
+                         (True, "MuJoCo + Python controller, contact")):  # fmt: skip
+            r = mj[c]
+            print(f"  {label:36s} {r['total']:10.1f} {rtf(r['T'], r['total'])}"
+                  f"   (mj_step {r['mj_step']:.1f}, alone {r['mj_step_alone']:.1f};"
+                  f" controller {r['controller']:.1f})")  # fmt: skip
+        r = mj[True]
+        print(
+            f"  {'ratio MuJoCo+Python / fast (sec5)':36s} "
+            f"{r['total'] / fast['sec5']['total']:10.1f}x   "
+            f"(mj_step alone / fast: {r['mj_step_alone'] / fast['sec5']['total']:.2f})"
+        )
+    print()
+    print(f"numba first call in this process (cache load): import {fc['import']:.2f} s, "
+          f"FastLoop() {fc['construct']:.2f} s, first run {fc['first']:.2f} s, "
+          f"second run {1e3 * fc['second']:.1f} ms")  # fmt: skip
+    if cold is not None:
+        print(
+            f"numba cold compile (empty cache, subprocess): {cold[0]:.1f} s wall, "
+            f"{cold[1]:.1f} s CPU"
+        )
+    n_sweep = 10
+    t_sweep = sweep(n_sweep, 0.5)
+    est_ref = n_sweep * 5000 * ref["sec5"]["total"] * 1e-6
+    print(
+        f"sweep: {n_sweep} runs of sec5, 0.5 s each (5000 samples): fast {t_sweep:.2f} s "
+        f"measured, reference about {est_ref:.0f} s (from its time per sample)"
+    )
+
+
+if __name__ == "__main__":
+    main()
