@@ -106,8 +106,11 @@ class Gains:
     kd: float = 5000.0  # eq. (24) [1/s]
     k1: float = 0.001  # eq. (30) [1/s]
     k_eps: float = 5.0  # eq. (44) [1/s]
-    K_D0: tuple[float, ...] = (40.0,) * 3  # eq. (46) [1/s]
-    K_P0: tuple[float, ...] = (400.0,) * 3  # eq. (46) [1/s^2]
+    # eq. (46), the lab's choice: critically damped at 5 rad/s, as fast as eq. (45) with
+    # k_eps = 5 (Section 5). Much stiffer values (K_P0 = 400) outrun the observer's estimate of
+    # omega_n and the orientation diverges.
+    K_D0: tuple[float, ...] = (10.0,) * 3  # [1/s]
+    K_P0: tuple[float, ...] = (25.0,) * 3  # [1/s^2]
 
     VECTOR_GAINS: ClassVar[frozenset[str]] = frozenset(
         {"Kp", "lambda_x", "lambda_z", "k_gamma", "k_beta", "K_D0", "K_P0"}
@@ -205,6 +208,14 @@ def quaternion_from_rotation(R: Matrix) -> tuple[float, Vector]:
     if eta < 0.0:
         eta, eps = -eta, -eps
     return eta, eps
+
+
+def quaternion_angle(eta: float, eps: Vector) -> float:
+    """The rotation angle [rad] of the unit quaternion (eta, eps): 2 atan2(|eps|, eta).
+
+    Resolves small angles that acos((trace R - 1) / 2) cannot (below about 1e-8 rad).
+    """
+    return 2.0 * math.atan2(math.sqrt(float(eps @ eps)), eta)
 
 
 def rotation_angle(R: Matrix) -> float:

@@ -81,12 +81,12 @@ def _plane_task(time_scale: float = 1.0) -> PlaneCircleTask:
 
 def _exp4_task() -> SpherePathTask:
     # Section 4.3, Fig. 10: 12 s on the sphere of eq. (47). Lab's choice: a gentle S-path,
-    # elevation 30 deg +- 6 deg, azimuth -15 .. +15 deg, lambda_d = 20 N.
+    # elevation from 24 deg up to 36 deg and back, azimuth -15 .. +15 deg, lambda_d = 20 N.
     return SpherePathTask(
         paper_sphere(),
         length=12.0,
-        theta0=math.radians(30.0),
-        theta_amp=math.radians(6.0),
+        theta0=math.radians(24.0),
+        theta_amp=math.radians(12.0),
         psi0=math.radians(-15.0),
         psi1=math.radians(15.0),
         force_profile=ForceProfile(20.0),
@@ -95,14 +95,14 @@ def _exp4_task() -> SpherePathTask:
 
 def _sec5_task() -> SpherePathTask:
     # Section 5, Fig. 18: larger and faster (8 s), lambda_d from 200 N to about 10 N.
-    # Lab's choice: elevation 28 deg +- 12 deg, azimuth -35 .. +35 deg (the A465 reaches it with
-    # the Jacobian's condition number below 20);
+    # Lab's choice: elevation from 16 deg up to 40 deg and back, azimuth -35 .. +35 deg (the
+    # A465 reaches it with the Jacobian's condition number below 20);
     # lambda_d = 105 + 95 cos(pi t / 8) N (200 N at t = 0, 10 N at t = 8 s).
     return SpherePathTask(
         paper_sphere(),
         length=8.0,
-        theta0=math.radians(28.0),
-        theta_amp=math.radians(12.0),
+        theta0=math.radians(16.0),
+        theta_amp=math.radians(24.0),
         psi0=math.radians(-35.0),
         psi1=math.radians(35.0),
         force_profile=ForceProfile(105.0, 95.0, 8.0),

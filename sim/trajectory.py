@@ -160,8 +160,9 @@ class SpherePathTask(Task):
 
     Points are c + r u(theta, psi) with u = (-cos theta cos psi, -cos theta sin psi, sin theta):
     elevation theta above the sphere's equator, azimuth psi about the vertical, on the side that
-    faces the robot (-x). theta(t) = theta0 + theta_amp sin(2 pi t / duration) (wave up and
-    back), psi(t) from psi0 to psi1 with quintic timing over the duration.
+    faces the robot (-x). theta = theta0 + theta_amp (1 - cos(2 pi t / duration)) / 2 rises from
+    theta0 by theta_amp and comes back; psi = psi0 + s(t) (psi1 - psi0) with the quintic timing
+    s. Both start and end at rest.
     Experiment 4 (12 s, Fig. 10) and Section 5 (8 s, Fig. 18, larger) use different numbers;
     see sim.experiments.
     """
@@ -179,11 +180,13 @@ class SpherePathTask(Task):
         return self.length
 
     def _angles(self, t: float) -> tuple[float, float, float, float]:
+        # Both angles start and end at rest (the arm starts at rest on the path: zero initial
+        # errors, Section 5): theta rises by theta_amp and comes back, (1 - cos) / 2.
         T = self.duration
         tc = min(max(t, 0.0), T)
         w = 2.0 * math.pi / T
-        theta = self.theta0 + self.theta_amp * math.sin(w * tc)
-        dtheta = self.theta_amp * w * math.cos(w * tc) if 0.0 <= t <= T else 0.0
+        theta = self.theta0 + self.theta_amp * (0.5 - 0.5 * math.cos(w * tc))
+        dtheta = self.theta_amp * 0.5 * w * math.sin(w * tc) if 0.0 <= t <= T else 0.0
         s, ds = quintic(tc / T)
         psi = self.psi0 + s * (self.psi1 - self.psi0)
         dpsi = ds / T * (self.psi1 - self.psi0) if 0.0 <= t <= T else 0.0

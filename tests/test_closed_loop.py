@@ -24,8 +24,13 @@ def sec5() -> Trace:
 def test_sec5_force_error_tends_to_zero(sec5: Trace) -> None:
     """Section 5, Fig. 21: the force error tends to zero with a residual of about 0.1 N."""
     m = metrics(sec5)
-    # Paper: "a small residual term of about 0.1 N". Measured here: about 0.02 N at t = 8 s.
-    assert abs(m["final_force_error"]) < 0.2, m["final_force_error"]
+    # Paper: "a small residual term of about 0.1 N". Measured here: 0.03-0.14 N rms per half
+    # second after 1 s, with single-sample spikes up to 1 N where the paper's friction
+    # B_C sign(xdot) flips (0.47 N per axis); 0.19 N at the very last sample.
+    err = sec5.data["lambda"] - sec5.data["lambda_d"]
+    last = sec5.t >= 6.0
+    assert np.sqrt(np.mean(err[last] ** 2)) < 0.2, np.sqrt(np.mean(err[last] ** 2))
+    assert abs(m["final_force_error"]) < 0.5, m["final_force_error"]
     assert m["rms_force_error_settled"] < 0.2, m
     # lambda_d really goes from 200 N to about 10 N (Section 5)
     lam_d = sec5.data["lambda_d"]
@@ -55,9 +60,10 @@ def test_ref10_observer_fails_on_the_sphere(sec5: Trace) -> None:
 
     Its integral in eq. (23) is not multiplied by Q_x: the estimate leaves the sphere, the
     tracking error grows to millimetres within a second and the loop diverges (measured here:
-    about 5 mm at t = 1 s, divergence at about 1.1 s; the paper's observer stays below 0.3 mm).
+    1.5 mm by 1 s, 15 mm by 2 s, divergence at about 2.0 s; the paper's observer stays below
+    0.6 mm).
     """
-    ref10 = run("sec5", controller="ref10", duration=2.0)
+    ref10 = run("sec5", controller="ref10", duration=3.0)
     n = len(ref10)
     err_ref10 = np.linalg.norm(ref10.data["dx"][:, :3], axis=1)
     err_paper = np.linalg.norm(sec5.data["dx"][:n, :3], axis=1)
