@@ -2,6 +2,8 @@
 
 forcelab model                 print the A465 model summary (Appendix B)
 forcelab run PRESET [...]      run a preset headless and write trace.csv and metrics.json
+forcelab reproduce --out DIR   reproduce Sections 4 and 5: every preset, figures, report.md
+forcelab sweep --out DIR       the sampling-time study (T = 10 ms .. 0.1 ms) alone
 forcelab serve                 the live lab in the browser
 """
 
@@ -9,7 +11,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -75,10 +78,108 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"real-time factor {m['real_time_factor']:.2f}"
     )
     print(f"wrote {out / 'trace.csv'} and {out / 'metrics.json'}")
+    # A diverged run is a result (the trace up to that sample is written), not a failure of
+    # the command: metrics.json says "diverged": 1.
     for event in trace.events:
         if event.kind == "diverged":
             print(f"DIVERGED at t = {event.t:.4f} s: {event.detail['reason']}", file=sys.stderr)
-            return 3
+    return 0
+
+
+def _progress_bar(desc: str, quiet: bool, unit: str) -> tuple[Any, Callable[[int, int, str], None]]:
+    """A tqdm bar and a progress(done, total, label) callback that drives it."""
+    from tqdm import tqdm
+
+    class _Lazy:
+        """Opens the bar at the first report (its clock starts when its work does)."""
+
+        bar: Any = None
+
+        def close(self) -> None:
+            if self.bar is not None:
+                self.bar.close()
+
+    lazy = _Lazy()
+
+    def progress(done: int, total: int, label: str) -> None:
+        if lazy.bar is None:
+            lazy.bar = tqdm(total=total, unit=unit, desc=desc, disable=quiet,
+                            unit_scale=unit == "sample")  # fmt: skip
+        bar = lazy.bar
+        if bar.total != total:
+            bar.total = total
+        bar.set_postfix_str(label, refresh=False)
+        bar.update(done - bar.n)
+
+    return lazy, progress
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sim.reproduce import publish, reproduce
+
+    bar, progress = _progress_bar("reproduce", args.quiet, "sample")
+    sweep_bar: Any = None
+    sweep_progress: Callable[[int, int, str], None] | None = None
+    if not args.no_sweep:
+        sweep_bar, sweep_progress = _progress_bar("sweep", args.quiet, "run")
+    try:
+        res = reproduce(
+            Path(args.out),
+            quick=args.quick,
+            progress=progress,
+            sweep=not args.no_sweep,
+            svg=not args.no_svg,
+            workers=args.workers,
+            sweep_progress=sweep_progress,
+        )
+    finally:
+        bar.close()
+        if sweep_bar is not None:
+            sweep_bar.close()
+    counts = {v: sum(c.verdict == v for c in res.claims) for v in ("holds", "differs")}
+    print(
+        f"{len(res.claims)} claims: {counts['holds']} hold, {counts['differs']} differ; "
+        f"{len(res.figures)} figures; {res.wall_time:.0f} s"
+    )
+    print(f"wrote {res.report_path}")
+    if args.publish:
+        written = publish(args.out, args.publish)
+        print(f"published {written[0]} and {len(written) - 1} figures")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sim.sweep import run_sweep, sweep_markdown
+
+    bar, progress = _progress_bar("sweep", args.quiet, "run")
+    try:
+        sw = run_sweep(
+            Path(args.out), quick=args.quick, progress=progress, workers=args.workers,
+            svg=not args.no_svg,
+        )  # fmt: skip
+    finally:
+        bar.close()
+    (Path(args.out) / "sweep.md").write_text(sweep_markdown(sw) + "\n")
+    for r in sw.rows:
+        state = (
+            "finished" if r["status"] == "finished" else f"diverged at t = {r['diverged_at']:.2f} s"
+        )
+        print(
+            f"T = {r['T'] * 1e3:g} ms: {state}, p90 force error {r['force_p90']:.3g} N, "
+            f"p90 position error {r['position_p90'] * 1e3:.3g} mm"
+        )
+    print(f"wrote {Path(args.out) / 'sweep.md'} and {sw.figure} ({sw.wall_time:.0f} s)")
+    return 0
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from app.server import serve
+
+    serve(host=args.host, port=args.port, data_dir=args.data_dir, max_concurrent_runs=args.max_runs)
     return 0
 
 
@@ -107,6 +208,48 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--out", required=True, help="directory for trace.csv and metrics.json")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
     p_run.set_defaults(func=_cmd_run)
+    p_rep = sub.add_parser(
+        "reproduce",
+        help="reproduce Sections 4 and 5: every preset, the baselines, the figures, report.md",
+    )
+    p_rep.add_argument("--out", required=True, help="directory for report.md and figures/")
+    p_rep.add_argument("--quick", action="store_true", help="shortened runs (CI), quick sweep")
+    p_rep.add_argument("--no-sweep", action="store_true", help="skip the sampling-time sweep")
+    p_rep.add_argument("--no-svg", action="store_true", help="PNG figures only")
+    p_rep.add_argument("--workers", type=int, default=2, help="processes of the sweep (2)")
+    p_rep.add_argument(
+        "--publish",
+        metavar="DOCS_DIR",
+        default=None,
+        help="then copy report.md to DOCS_DIR/reproduction.md and the PNGs to DOCS_DIR/figures",
+    )
+    p_rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_rep.set_defaults(func=_cmd_reproduce)
+    p_sweep = sub.add_parser(
+        "sweep", help="the sampling-time study alone: best errors at T = 10 ms .. 0.1 ms"
+    )
+    p_sweep.add_argument("--out", required=True, help="directory for sweep.md, .json, .png")
+    p_sweep.add_argument("--quick", action="store_true", help="T = 10, 1, 0.1 ms, short runs")
+    p_sweep.add_argument("--no-svg", action="store_true", help="PNG figures only")
+    p_sweep.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p_sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_sweep.set_defaults(func=_cmd_sweep)
+    p_serve = sub.add_parser(
+        "serve", help="the live lab, the API and its docs in the browser, on one port"
+    )
+    p_serve.add_argument(
+        "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)"
+    )
+    p_serve.add_argument("--port", type=int, default=8000, help="port (default 8000; 0: any free)")
+    p_serve.add_argument(
+        "--data-dir",
+        default=None,
+        help="where runs are stored (default $FORCELAB_DATA_DIR or ./data)",
+    )
+    p_serve.add_argument(
+        "--max-runs", type=int, default=2, help="headless API runs computed at once (default 2)"
+    )
+    p_serve.set_defaults(func=_cmd_serve)
     return parser
 
 
