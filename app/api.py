@@ -1,0 +1,391 @@
+"""The HTTP API under /api: presets, headless runs, their traces and figures (FastAPI).
+
+    GET  /api/health
+    GET  /api/presets
+    POST /api/runs                      {"preset": "exp1", "controller": "paper",
+                                         "set": {"xi2": 0.001, "duration": 2.0}}
+    GET  /api/runs                      the latest runs
+    GET  /api/runs/{id}                 status, progress, metrics, events
+    GET  /api/runs/{id}/trace.csv
+    GET  /api/runs/{id}/figures/{name}.png
+
+Settings are validated by sim.experiments.with_overrides, the same rules as `forcelab run
+--set`: a refused setting is a 422 whose detail names the field and the reason.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path as PathLib
+from typing import Annotated, Any, Literal, Protocol
+
+from fastapi import APIRouter, HTTPException, Path
+from fastapi.responses import FileResponse, Response
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.figures import FIGURES, render
+from app.jobs import Busy, RunExecutor
+from app.live import surface_choice
+from app.snapshot import Snapshot
+from app.store import RunRecord, RunStore, json_safe, write_atomic
+from sim.controller import CONTROLLER_NAMES, GainError
+from sim.experiments import OVERRIDE_NAMES, PRESETS, Preset, PresetError, with_overrides
+
+#: Most samples one API run may compute (duration / T); sec5 as printed is 80 000.
+MAX_SAMPLES = 1_000_000
+
+PresetName = Literal["exp1", "exp2", "exp3", "exp4", "exp5", "sec5"]
+ControllerName = Literal["paper", "ref10", "quat2", "model_based"]
+SettingValue = float | str | list[float]
+
+RunId = Annotated[str, Path(pattern=r"^[0-9a-f]{1,32}$", description="the id POST /api/runs gave")]
+
+
+class RunRequest(BaseModel):
+    """A headless run of a preset with some settings changed."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {"preset": "exp1", "controller": "paper", "set": {"xi2": 0.001, "duration": 2.0}}
+            ]
+        }
+    )
+
+    preset: PresetName = Field(description="exp1 .. exp5 (Section 4) or sec5 (Section 5)")
+    controller: ControllerName = Field(
+        "paper", description="the paper's control-observer or a baseline"
+    )
+    set: dict[str, SettingValue] = Field(
+        default_factory=dict,
+        description=(
+            "settings by name, as `forcelab run --set`: gains by the paper's names (a number sets "
+            "all entries of a diagonal gain, or a list of 6), T, duration, friction, mu, ..."
+        ),
+    )
+
+
+class RunCreated(BaseModel):
+    id: str
+    status: str
+    url: str
+
+
+class RunInfo(BaseModel):
+    id: str
+    source: str = Field(description="'api' or 'live' (saved from the live lab)")
+    preset: str
+    controller: str
+    set: dict[str, Any]
+    status: str = Field(description="queued, running, done, failed or interrupted")
+    progress: float = Field(description="fraction of the samples computed")
+    created: float
+    started: float | None
+    finished: float | None
+    metrics: dict[str, float | None] | None
+    events: list[dict[str, Any]] | None
+    error: str | None
+    links: dict[str, str]
+
+
+class PresetInfo(BaseModel):
+    name: str
+    title: str
+    section: str
+    T: float = Field(description="sampling time [s]")
+    duration: float = Field(description="[s]")
+    samples: int
+    surface: str
+    friction: str
+    tool: str
+    gains: dict[str, Any]
+
+
+class LiveSession(BaseModel):
+    """What one live session of the lab shows now (read from its latest snapshot)."""
+
+    session: int
+    preset: str
+    controller: str
+    status: str
+    t: float = Field(description="simulated time [s]")
+    T: float = Field(description="sampling time [s]")
+    real_time_factor: float | None
+    speed: float | None = Field(description="asked real-time factor; null = as fast as possible")
+    surface: str
+    friction: str
+    lam: float | None = Field(description="measured contact force [N]")
+    lam_d: float | None = Field(description="desired contact force [N]")
+    gains: dict[str, Any]
+    events: list[dict[str, Any]]
+    message: str = Field(description="the last note shown to the student")
+    failure: str = Field(description="why the run failed ('' unless status is failed)")
+
+
+class SnapshotSource(Protocol):
+    """Anything that lists the latest snapshot of each live session (app.lab.Lab)."""
+
+    def snapshots(self) -> dict[int, Snapshot | None]: ...
+
+
+class Health(BaseModel):
+    status: str
+    runs_running: int
+    max_concurrent_runs: int
+    live_sessions: int
+
+
+def _field_error(field: str, reason: str, value: Any = None) -> dict[str, Any]:
+    return {"loc": ["body", "set", field], "msg": reason, "type": "value_error", "input": value}
+
+
+def validate_settings(preset: Preset, settings: dict[str, Any]) -> Preset:
+    """The preset with the settings, or an HTTP 422 naming the field and the reason."""
+    try:
+        changed = with_overrides(preset, settings)
+    except (PresetError, GainError, ValueError) as exc:
+        errors = []
+        unknown = [k for k in settings if k not in OVERRIDE_NAMES]
+        for key in unknown:
+            errors.append(
+                _field_error(
+                    key, f"unknown setting; settings are: {', '.join(OVERRIDE_NAMES)}", key
+                )
+            )
+        for key, value in settings.items():
+            if key in unknown:
+                continue
+            try:
+                with_overrides(preset, {key: value})
+            except GainError as e:
+                errors.append(
+                    _field_error(key, f"{e.name} = {e.value!r} is not allowed: {e.rule}", value)
+                )
+            except (PresetError, ValueError) as e:
+                errors.append(_field_error(key, str(e), value))
+        if not errors:  # only the combination is refused
+            errors.append(
+                {"loc": ["body", "set"], "msg": str(exc), "type": "value_error", "input": settings}
+            )
+        raise HTTPException(status_code=422, detail=errors) from exc
+    n = changed.n_samples
+    if n > MAX_SAMPLES:
+        raise HTTPException(
+            status_code=422,
+            detail=[
+                _field_error(
+                    "duration",
+                    f"duration / T = {n} samples; this server computes at most {MAX_SAMPLES}",
+                    changed.duration,
+                )
+            ],
+        )
+    if n < 1:
+        raise HTTPException(
+            status_code=422,
+            detail=[
+                _field_error("duration", "the run needs at least one sample", changed.duration)
+            ],
+        )
+    return changed
+
+
+def _gains_json(gains: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, value in vars(gains).items():
+        out[name] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def _info(rec: RunRecord) -> RunInfo:
+    base = f"/api/runs/{rec.id}"
+    links = {"self": base}
+    if rec.status == "done":
+        links["trace.csv"] = f"{base}/trace.csv"
+        links.update({f"figure {n}": f"{base}/figures/{n}.png" for n in FIGURES})
+    metrics = (
+        {
+            k: (v if isinstance(v, float | int) and math.isfinite(v) else None)
+            for k, v in rec.metrics.items()
+        }
+        if rec.metrics
+        else None
+    )
+    return RunInfo(
+        id=rec.id,
+        source=rec.source,
+        preset=rec.preset,
+        controller=rec.controller,
+        set=rec.settings,
+        status=rec.status,
+        progress=rec.progress,
+        created=rec.created,
+        started=rec.started,
+        finished=rec.finished,
+        metrics=metrics,
+        events=rec.events,
+        error=rec.error,
+        links=links,
+    )
+
+
+def make_router(
+    store: RunStore, executor: RunExecutor, lab: SnapshotSource | None = None
+) -> APIRouter:
+    router = APIRouter(prefix="/api")
+
+    def get_done(run_id: str) -> RunRecord:
+        rec = store.get(run_id)
+        if rec is None:
+            raise HTTPException(status_code=404, detail=f"no run with id {run_id!r}")
+        if rec.status != "done":
+            raise HTTPException(
+                status_code=409,
+                detail=f"run {run_id} is {rec.status}; its files exist once it is done"
+                + (f" ({rec.error})" if rec.error else ""),
+            )
+        return rec
+
+    @router.get("/health", response_model=Health, summary="Is the server up?")
+    def health() -> Health:
+        return Health(
+            status="ok",
+            runs_running=executor.running,
+            max_concurrent_runs=executor.max_concurrent,
+            live_sessions=len(lab.snapshots()) if lab is not None else 0,
+        )
+
+    @router.get(
+        "/live", response_model=list[LiveSession], summary="The live sessions of the lab, now"
+    )
+    def live_sessions() -> list[LiveSession]:
+        out = []
+        for cid, snap in (lab.snapshots() if lab is not None else {}).items():
+            if snap is None:
+                continue
+            out.append(
+                LiveSession(
+                    session=cid,
+                    preset=snap.base_preset,
+                    controller=snap.controller,
+                    status=snap.status,
+                    t=snap.t,
+                    T=snap.preset.T,
+                    real_time_factor=snap.rate,
+                    speed=snap.speed,
+                    surface=surface_choice(snap.preset.surface),
+                    friction=snap.preset.friction.name,
+                    lam=json_safe(snap.lam),
+                    lam_d=json_safe(snap.lam_d),
+                    gains=_gains_json(snap.gains),
+                    events=[
+                        {"t": e.t, "kind": e.kind, "detail": json_safe(e.detail)}
+                        for e in snap.recent_events
+                    ],
+                    message=snap.message,
+                    failure=snap.failure,
+                )
+            )
+        return out
+
+    @router.get("/presets", response_model=list[PresetInfo], summary="The experiments of the paper")
+    def presets() -> list[PresetInfo]:
+        return [
+            PresetInfo(
+                name=p.name,
+                title=p.title,
+                section=p.section,
+                T=p.T,
+                duration=p.duration,
+                samples=p.n_samples,
+                surface=p.surface.name,
+                friction=p.friction.name,
+                tool=p.tool,
+                gains=_gains_json(p.gains),
+            )
+            for p in PRESETS.values()
+        ]
+
+    @router.post(
+        "/runs",
+        response_model=RunCreated,
+        status_code=202,
+        summary="Start a headless run",
+        responses={
+            422: {"description": "a setting is refused: detail names the field and the reason"},
+            429: {"description": "the limit of concurrent runs is reached; try again later"},
+        },
+    )
+    def create_run(body: RunRequest) -> RunCreated:
+        if body.controller not in CONTROLLER_NAMES:  # pragma: no cover - Literal guards it
+            raise HTTPException(status_code=422, detail=f"unknown controller {body.controller}")
+        preset = validate_settings(PRESETS[body.preset], dict(body.set))
+        try:
+            run_id = executor.submit(preset, body.controller, dict(body.set))
+        except Busy as exc:
+            raise HTTPException(
+                status_code=429, detail=str(exc), headers={"Retry-After": "5"}
+            ) from exc
+        return RunCreated(id=run_id, status="queued", url=f"/api/runs/{run_id}")
+
+    @router.get("/runs", response_model=list[RunInfo], summary="The latest runs")
+    def list_runs(limit: int = 20) -> list[RunInfo]:
+        return [_info(r) for r in store.list(max(1, min(limit, 200)))]
+
+    @router.get(
+        "/runs/{run_id}",
+        response_model=RunInfo,
+        summary="Status and metrics of a run",
+        responses={404: {"description": "no such run"}},
+    )
+    def get_run(run_id: RunId) -> RunInfo:
+        rec = store.get(run_id)
+        if rec is None:
+            raise HTTPException(status_code=404, detail=f"no run with id {run_id!r}")
+        return _info(rec)
+
+    @router.get(
+        "/runs/{run_id}/trace.csv",
+        summary="The trace, one row per sample",
+        response_class=FileResponse,
+        responses={404: {"description": "no such run"}, 409: {"description": "not done yet"}},
+    )
+    def trace_csv(run_id: RunId) -> FileResponse:
+        get_done(run_id)
+        return FileResponse(
+            store.trace_csv(run_id), media_type="text/csv", filename=f"forcelab-{run_id}.csv"
+        )
+
+    @router.get(
+        "/runs/{run_id}/figures/{name}.png",
+        summary="A figure of the run: " + ", ".join(FIGURES),
+        response_class=Response,
+        responses={
+            200: {"content": {"image/png": {}}},
+            404: {"description": "no such run or figure"},
+            409: {"description": "not done yet"},
+        },
+    )
+    def figure(run_id: RunId, name: str) -> Response:
+        if name not in FIGURES:
+            raise HTTPException(
+                status_code=404,
+                detail=f"no figure {name!r}; figures are: {', '.join(FIGURES)}",
+            )
+        rec = get_done(run_id)
+        path = store.figure_path(run_id, name)
+        if not path.exists():
+            title = f"{rec.preset}, {rec.controller}" + (
+                f", {', '.join(f'{k}={v}' for k, v in rec.settings.items() if k not in ('live',))}"
+                if rec.settings and rec.source == "api"
+                else ""
+            )
+            png = render(name, store.load_arrays(run_id), rec.events or [], title)
+
+            def write(tmp: PathLib) -> None:
+                tmp.write_bytes(png)
+
+            write_atomic(path, write)
+        return Response(content=path.read_bytes(), media_type="image/png")
+
+    return router

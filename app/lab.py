@@ -1,0 +1,79 @@
+"""The live lab: a viser server on an internal loopback port, one Session per browser client.
+
+The browser never talks to this port: FastAPI serves viser's client under /lab/ and relays its
+websocket here (app.relay), so the lab has one public port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import threading
+
+import viser
+
+from app.jobs import RunExecutor
+from app.session import Session
+from app.snapshot import Snapshot
+
+log = logging.getLogger(__name__)
+
+LAB_TITLE = "ForceLab · CRS A465"
+
+
+class Lab:
+    """Viser server plus the sessions of its clients (sandbox mode: one loop per client)."""
+
+    def __init__(self, executor: RunExecutor | None = None, host: str = "127.0.0.1") -> None:
+        self.executor = executor
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
+            self.server = viser.ViserServer(host=host, port=0, label=LAB_TITLE, verbose=False)
+        self.server.gui.configure_theme(
+            show_share_button=False,
+            control_layout="collapsible",
+            control_width="large",
+            brand_color=(40, 90, 160),
+        )
+        self.sessions: dict[int, Session] = {}
+        self._lock = threading.Lock()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def session_count(self) -> int:
+        with self._lock:
+            return len(self.sessions)
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        try:
+            session = Session(client, self.executor)
+        except Exception:
+            log.exception("could not start a session for client %s", client.client_id)
+            raise
+        with self._lock:
+            self.sessions[client.client_id] = session
+        session.start()
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            session = self.sessions.pop(client.client_id, None)
+        if session is not None:
+            session.close()
+
+    def snapshots(self) -> dict[int, Snapshot | None]:
+        with self._lock:
+            sessions = dict(self.sessions)
+        return {cid: s.latest() for cid, s in sessions.items()}
+
+    def stop(self) -> None:
+        with self._lock:
+            sessions = list(self.sessions.values())
+            self.sessions.clear()
+        for s in sessions:
+            s.close()
+        self.server.stop()

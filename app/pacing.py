@@ -1,0 +1,91 @@
+"""Real-time pacing of a live run against the wall clock, and the real-time factor it achieves.
+
+Simulated time is anchored to the wall clock: at speed s the run should have reached
+t_target = t_anchor + s (wall - wall_anchor). The worker computes the samples that are due (at
+most one chunk's worth, so that it looks at its inbox often) and sleeps when it is ahead. When
+the loop cannot keep up (t_target - t > MAX_LAG_WALL s), it does not try to catch up in a
+burst: it re-anchors at the present (the run goes slower than asked, and says so through the
+achieved real-time factor). As in MuJoCo's Python viewer.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+#: Speeds of the speed control: real-time factors to hold; None = as fast as possible.
+SPEEDS: dict[str, float | None] = {
+    "0.1x": 0.1,
+    "0.25x": 0.25,
+    "0.5x": 0.5,
+    "1x": 1.0,
+    "as fast as possible": None,
+}
+DEFAULT_SPEED = "1x"
+
+#: Largest lag of simulated behind wall time [s of wall time] before the pacer re-anchors.
+MAX_LAG_WALL = 0.1
+#: Longest stretch of computing [s] before the worker looks at its inbox again.
+CHUNK_WALL_BUDGET = 1.0 / 60.0
+#: Longest sleep [s] while ahead of the wall clock (the worker wakes early for any message).
+MAX_SLEEP = 1.0 / 30.0
+#: Time window [s of wall time] of the achieved real-time factor.
+RATE_WINDOW = 1.0
+
+
+class Pacer:
+    """Decides how many samples are due now, from the wall clock and the simulated time."""
+
+    def __init__(self, speed: float | None = 1.0) -> None:
+        self.speed = speed
+        self.resyncs = 0
+        self._wall0 = 0.0
+        self._sim0 = 0.0
+
+    def anchor(self, wall: float, sim_t: float) -> None:
+        """From now on, sim_t corresponds to the wall time `wall`."""
+        self._wall0, self._sim0 = wall, sim_t
+
+    def set_speed(self, speed: float | None, wall: float, sim_t: float) -> None:
+        self.speed = speed
+        self.anchor(wall, sim_t)
+
+    def plan(self, wall: float, sim_t: float, T: float, cost: float) -> tuple[int, float]:
+        """(samples to compute now, wall seconds to sleep first if none are due).
+
+        cost: the recent wall time of one sample [s], which bounds the chunk to
+        CHUNK_WALL_BUDGET.
+        """
+        chunk = max(1, int(CHUNK_WALL_BUDGET / cost)) if cost > 0.0 else 1
+        if self.speed is None:
+            return chunk, 0.0
+        target = self._sim0 + (wall - self._wall0) * self.speed
+        behind = target - sim_t  # [s of simulated time]
+        if behind > MAX_LAG_WALL * self.speed:
+            self.resyncs += 1
+            self.anchor(wall, sim_t)  # give up the backlog: slower than asked, never a burst
+            return chunk, 0.0
+        if behind >= T * (1.0 - 1e-9):
+            return min(chunk, max(1, int(behind / T + 1e-9))), 0.0
+        return 0, min(MAX_SLEEP, (T - behind) / self.speed)
+
+
+class RateMeter:
+    """Simulated seconds per wall second over the last RATE_WINDOW seconds."""
+
+    def __init__(self, window: float = RATE_WINDOW) -> None:
+        self.window = window
+        self._points: deque[tuple[float, float]] = deque()
+
+    def clear(self) -> None:
+        self._points.clear()
+
+    def add(self, wall: float, sim_t: float) -> None:
+        self._points.append((wall, sim_t))
+        while len(self._points) > 2 and wall - self._points[1][0] > self.window:
+            self._points.popleft()
+
+    def rate(self) -> float | None:
+        if len(self._points) < 2:
+            return None
+        (w0, s0), (w1, s1) = self._points[0], self._points[-1]
+        return (s1 - s0) / (w1 - w0) if w1 > w0 else None

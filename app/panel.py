@@ -1,0 +1,601 @@
+"""The control panel of one client: controls that post messages, status and live traces.
+
+Callbacks never touch the loop. Each one validates its value with sim's own rules (Gains,
+with_overrides) on immutable objects (the latest snapshot's preset), shows a refusal next to the
+control and puts the previous value back, or posts a message to the session's Inbox. Values
+the server sets itself (after a preset is loaded, ...) arrive through `show(snapshot)`; viser
+calls update callbacks for those too, with `event.client` None, and the callbacks ignore them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+
+from app import messages as m
+from app.live import surface_choice
+from app.pacing import DEFAULT_SPEED, SPEEDS
+from app.scene import LabScene
+from app.snapshot import Snapshot
+from sim.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
+from sim.experiments import PRESETS, Preset, PresetError, with_overrides
+from sim.friction import CONTACT_FRICTION_PRESETS, ContactFriction
+
+log = logging.getLogger(__name__)
+
+#: The gain sliders, grouped by the part of the controller they tune (Section 3).
+GAIN_GROUPS: dict[str, tuple[str, ...]] = {
+    "observer": ("kd", "lambda_z"),
+    "position": ("lambda_x", "Kp"),
+    "force": ("xi1", "xi2"),
+    "orientation": ("k_eps",),
+    "integral": ("k_gamma", "k_beta", "k1"),
+}
+#: Slider ranges over log10 of each gain (every range spans decades). Section 4.1 and Section 5
+#: values are both inside; k_gamma and k_beta may also be typed as 0 (Remark 5.1).
+GAIN_LOG10_RANGE: dict[str, tuple[float, float]] = {
+    "kd": (0.0, 5.0),
+    "lambda_z": (0.0, 5.0),
+    "lambda_x": (0.0, 5.0),
+    "Kp": (-2.0, 2.0),
+    "xi1": (-1.0, 3.0),
+    "xi2": (-7.0, 3.0),
+    "k_eps": (-5.0, 3.0),
+    "k_gamma": (-4.0, 2.0),
+    "k_beta": (-3.0, 3.0),
+    "k1": (-5.0, 2.0),
+}
+LOG10_STEP = 0.01
+#: Sampling times offered [s] (label -> T).
+SAMPLING_TIMES: dict[str, float] = {
+    "10 ms": 1e-2,
+    "5 ms": 5e-3,
+    "2 ms": 2e-3,
+    "1 ms": 1e-3,
+    "0.5 ms": 5e-4,
+    "0.2 ms": 2e-4,
+    "0.1 ms": 1e-4,
+}
+FRICTION_MODELS = tuple(CONTACT_FRICTION_PRESETS)
+PLOT_HEIGHT = 170
+#: uPlot scales: x is seconds, not a date; both axes follow the data. (A fixed-tuple x range,
+#: even (None, None), makes viser 1.1.1 pin the x axis to the first data: the window would not
+#: move.) The plots start with two points: from empty data uPlot never finds a y range.
+SCALES: dict[str, Any] = {"x": {"time": False, "auto": True}, "y": {"auto": True}}
+T_SERIES: Any = {"label": "t [s]"}
+
+
+def _series(label: str, color: str, **extra: Any) -> Any:
+    return {"label": label, "stroke": color, **extra}
+
+
+def set_value(handle: Any, value: object) -> None:
+    """handle.value = value (viser's setter takes more types than its getter; mypy cannot tell)."""
+    handle.value = value
+
+
+def fmt_gain(value: object) -> str:
+    """A gain as the text box shows it: one number, or six if the entries differ."""
+    if isinstance(value, tuple):
+        if all(v == value[0] for v in value):
+            return f"{value[0]:.4g}"
+        return ", ".join(f"{v:.4g}" for v in value)
+    return f"{float(value):.4g}"  # type: ignore[arg-type]
+
+
+def parse_gain(text: str) -> float | tuple[float, ...]:
+    """'20', '1e-5' or six comma-separated numbers; ValueError otherwise."""
+    parts = [p.strip() for p in text.strip("()[] ").split(",") if p.strip()]
+    if not parts:
+        raise ValueError("needs a number")
+    numbers = tuple(float(p) for p in parts)
+    return numbers[0] if len(numbers) == 1 else numbers
+
+
+def _gain_value(value: object) -> float | tuple[float, ...]:
+    """A gain as parse_gain reads its box: one number if all entries are equal."""
+    if isinstance(value, tuple):
+        return float(value[0]) if all(v == value[0] for v in value) else tuple(value)
+    return float(value)  # type: ignore[arg-type]
+
+
+def _first(value: object) -> float:
+    return float(value[0]) if isinstance(value, tuple) else float(value)  # type: ignore[arg-type]
+
+
+def _t_label(T: float) -> str:
+    for label, value in SAMPLING_TIMES.items():
+        if math.isclose(value, T, rel_tol=1e-9):
+            return label
+    return f"{T * 1e3:g} ms"
+
+
+def friction_params(f: ContactFriction) -> dict[str, float | None]:
+    """mu, B_v, B_C of a model where they apply (None where not)."""
+    mu = getattr(f, "mu", getattr(f, "mu_c", None))
+    b = getattr(f, "b", None)
+    cb = getattr(f, "cb", None)
+    return {
+        "mu": None if mu is None else float(mu),
+        "b": None if b is None else float(b[0]),
+        "cb": None if cb is None else float(cb[0]),
+    }
+
+
+class LabPanel:
+    """The GUI of one client; posts to `inbox`, shows snapshots."""
+
+    def __init__(self, client: viser.ClientHandle, inbox: m.Inbox, scene: LabScene) -> None:
+        self.client = client
+        self.inbox = inbox
+        self.scene = scene
+        self.snap: Snapshot | None = None
+        self._settings_version = -1
+        gui = client.gui
+        self.status = gui.add_markdown("**ForceLab** starting ...")
+        self.note = gui.add_markdown("")
+
+        with gui.add_folder("Run"):
+            self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value="exp1")
+            self.title = gui.add_markdown("")
+            self.gain_set = gui.add_dropdown(
+                "Gain set",
+                ("lab", "paper"),
+                initial_value="lab",
+                hint="Section 4 presets: lab = this lab's gains for T = 10 ms; paper = Section "
+                "4.1's as printed, which make the simulated arm diverge after about 2 s "
+                "(docs/section4_gains.md says why)",
+            )
+            self.controller = gui.add_dropdown(
+                "Controller",
+                CONTROLLER_NAMES,
+                initial_value="paper",
+                hint="paper: the control-observer of Section 3; ref10: the observer of ref. [10]; "
+                "quat2: the orientation loop of eq. (46); model_based: computed torque with the "
+                "full model (ignores these gains)",
+            )
+            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            self.step = gui.add_button(
+                "Step",
+                icon=viser.Icon.PLAYER_TRACK_NEXT,
+                hint="advance one sample T, then stay paused",
+            )
+            self.reset = gui.add_button(
+                "Reset",
+                icon=viser.Icon.REFRESH,
+                hint="t = 0 again, with the settings as they are now",
+            )
+            self.speed = gui.add_dropdown(
+                "Speed",
+                tuple(SPEEDS),
+                initial_value=DEFAULT_SPEED,
+                hint="real-time factor to hold; the achieved one is shown above",
+            )
+            self.T = gui.add_dropdown(
+                "Sampling time T",
+                tuple(SAMPLING_TIMES),
+                initial_value="10 ms",
+                hint="the controller's sampling time; changing it restarts the run at t = 0",
+            )
+            self.save = gui.add_button(
+                "Save run",
+                icon=viser.Icon.DEVICE_FLOPPY,
+                hint="store the run so far: trace.csv and figures under /api/runs/{id}",
+            )
+        with gui.add_folder("Camera"):
+            self.cam_overview = gui.add_button("Overview", icon=viser.Icon.CAMERA)
+            self.cam_close = gui.add_button("Contact close-up", icon=viser.Icon.ZOOM_IN)
+
+        with gui.add_folder("Surface"):
+            self.surface = gui.add_dropdown(
+                "Surface",
+                m.SURFACE_CHOICES,
+                initial_value="plane",
+                hint="plane and plates switch at the next sample; to or from the sphere the run "
+                "restarts on a path of that surface",
+            )
+            self.knows = gui.add_checkbox(
+                "Controller knows curvature",
+                False,
+                hint="off: the controller is told the plate is flat (Experiment 5)",
+            )
+            self.surface_msg = gui.add_markdown("")
+
+        with gui.add_form("Friction") as self.friction_form:
+            self.f_model = gui.add_dropdown(
+                "Contact friction",
+                FRICTION_MODELS,
+                initial_value="none",
+                hint="takes effect at the next sample. paper: eqs. (50)-(51); coulomb: "
+                "mu |lambda|; lugre: ref. [8]; polished_rolling and unpolished_finger: the two "
+                "set-ups of Fig. 3",
+            )
+            self.f_mu = gui.add_number(
+                "mu", 0.47, min=0.0, step=0.01, hint="friction coefficient (coulomb, lugre models)"
+            )
+            self.f_b = gui.add_number(
+                "B_v [N s/m]",
+                0.61,
+                min=0.0,
+                step=0.01,
+                hint="viscous contact friction, eq. (50) (paper model)",
+            )
+            self.f_cb = gui.add_number(
+                "B_C [N]",
+                0.47,
+                min=0.0,
+                step=0.01,
+                hint="Coulomb contact friction, eq. (51) (paper model)",
+            )
+            self.j_visc = gui.add_number(
+                "joint viscous [N m s/rad]",
+                0.0,
+                min=0.0,
+                step=0.1,
+                hint="extra viscous friction at every joint",
+            )
+            self.j_coul = gui.add_number(
+                "joint Coulomb [N m]",
+                0.0,
+                min=0.0,
+                step=0.1,
+                hint="extra Coulomb friction at every joint",
+            )
+            self.p_amp = gui.add_number(
+                "perturbation [N m]",
+                0.0,
+                min=0.0,
+                step=0.1,
+                hint="tau_p = A sin(2 pi f t) at every joint (Remark 2.1)",
+            )
+            self.p_freq = gui.add_number("perturbation f [Hz]", 1.0, min=0.01, step=0.1)
+            self.f_apply = gui.add_button(
+                "Inject",
+                icon=viser.Icon.BOLT,
+                hint="apply the numbers above from the next sample (Enter in a box does too)",
+            )
+            self.friction_msg = gui.add_markdown("")
+
+        self.gain_slider: dict[str, viser.GuiSliderHandle[float]] = {}
+        self.gain_text: dict[str, viser.GuiTextHandle] = {}
+        self.gain_msg: dict[str, viser.GuiMarkdownHandle] = {}
+        self._gain_group: dict[str, str] = {}
+        with gui.add_folder("Gains", expand_by_default=False):
+            gui.add_markdown(
+                "Sliders move log10 of a gain, live. The box below each shows its value: type "
+                "one and press Enter. A number sets all six entries of a diagonal gain."
+            )
+            self.gain_forms: dict[str, viser.GuiFormHandle] = {}
+            for group, names in GAIN_GROUPS.items():
+                with gui.add_form(group) as self.gain_forms[group]:
+                    for name in names:
+                        lo, hi = GAIN_LOG10_RANGE[name]
+                        self.gain_slider[name] = gui.add_slider(
+                            f"log10 {name}",
+                            lo,
+                            hi,
+                            LOG10_STEP,
+                            (lo + hi) / 2,
+                            hint=f"{GAIN_EQUATIONS[name]}; the slider is over log10({name})",
+                        )
+                        self.gain_text[name] = gui.add_text(
+                            name, "", hint=f"{GAIN_EQUATIONS[name]}; type a value, press Enter"
+                        )
+                        self._gain_group[name] = group
+                    self.gain_msg[group] = gui.add_markdown("")
+
+        with gui.add_folder("Live traces"):
+            colors = ("#1f77b4", "#ff7f0e", "#2ca02c", "#8c564b", "#e377c2", "#7f7f7f")
+            self.plot_force = self._plot(
+                gui,
+                "contact force λ and λ_d [N]",
+                _series("λ [N]", "#d62728", width=1.5),
+                _series("λ_d [N]", "#2ca02c", dash=(6.0, 4.0)),
+            )
+            self.plot_dlam = self._plot(gui, "Δλ = λ − λ_d [N]", _series("Δλ [N]", "#9467bd"))
+            self.plot_dxp = self._plot(
+                gui,
+                "Δx, position part [mm] (eq. 12)",
+                *(_series(f"Δx{i + 1} [mm]", colors[i]) for i in range(3)),
+            )
+            self.plot_dxo = self._plot(
+                gui,
+                "Δx, orientation part [mrad]",
+                *(_series(f"Δx{i + 4} [mrad]", colors[i]) for i in range(3)),
+            )
+            self.plot_z = self._plot(
+                gui,
+                "z = x − x̂, observation error (eq. 13)",
+                *(_series(f"z{i + 1} [{'mm' if i < 3 else 'mrad'}]", colors[i]) for i in range(6)),
+            )
+        # What the controls show of the server's settings: a control is only rewritten when
+        # the server's value differs from what it last showed (never while a student types).
+        self._shown_gain: dict[str, float | tuple[float, ...]] = {}
+        self._shown_world: dict[str, object] = {}
+        self._posted: dict[str, object] = {}
+        self._plots = (self.plot_force, self.plot_dlam, self.plot_dxp, self.plot_dxo, self.plot_z)
+        self._plotted = False
+        self.events_md = gui.add_markdown("")
+        self._connect()
+
+    @staticmethod
+    def _plot(gui: viser.GuiApi, title: str, *series: Any) -> viser.GuiUplotHandle:
+        start = np.array([0.0, 1.0])
+        zeros = np.zeros(2)
+        return gui.add_uplot(
+            (start, *((zeros,) * len(series))),
+            (T_SERIES, *series),
+            title=title,
+            scales=SCALES,
+            height=PLOT_HEIGHT,
+        )
+
+    # --- callbacks (viser's thread pool): validate, then post --------------------------------
+    def _on(self, handle: Any, action: Callable[[], None]) -> None:
+        # async: viser awaits it on its event loop, in the order the messages came, so two
+        # actions never interleave (a slider's update and the Enter that sent it, ...). The
+        # actions are short: validate, post, set a few handles.
+        async def callback(event: viser.GuiEvent) -> None:
+            if event.client is None:  # set by the server itself (show): not a request
+                return
+            log.debug("gui %s = %r", getattr(handle, "label", "?"), getattr(handle, "value", None))
+            action()
+
+        if isinstance(handle, viser.GuiButtonHandle):
+            handle.on_click(callback)
+        else:
+            handle.on_update(callback)
+
+    def _connect(self) -> None:
+        post = self.inbox.post
+        self._on(self.play, lambda: post(m.Play()))
+        self._on(self.pause, lambda: post(m.Pause()))
+        self._on(self.step, lambda: post(m.Step(1)))
+        self._on(self.reset, lambda: post(m.Reset()))
+        self._on(self.save, lambda: post(m.SaveRun()))
+        self._on(self.preset, lambda: post(m.LoadPreset(self.preset.value)))
+        self._on(self.controller, lambda: post(m.SelectController(self.controller.value)))
+        self._on(self.gain_set, lambda: post(m.SelectGainSet(self.gain_set.value)))
+        self._on(self.speed, lambda: self.inbox.set_speed(SPEEDS[self.speed.value]))
+        self._on(self.T, lambda: post(m.SetSamplingTime(SAMPLING_TIMES[self.T.value])))
+        self._on(self.cam_overview, self.scene.camera_overview)
+        self._on(self.cam_close, self.scene.camera_close_up)
+        self._on(self.surface, self._surface_changed)
+        self._on(self.knows, self._surface_changed)
+        self._on(self.f_model, self._friction_model_changed)
+        self._on(self.f_apply, self._friction_submitted)
+        self._on_submit(self.friction_form, self._friction_submitted)
+        for name in self.gain_slider:
+            self._on(self.gain_slider[name], lambda n=name: self._gain_slider_moved(n))  # type: ignore[misc]
+        for group, form in self.gain_forms.items():
+            self._on_submit(form, lambda g=group: self._gains_submitted(g))  # type: ignore[misc]
+
+    def _on_submit(self, form: viser.GuiFormHandle, action: Callable[[], None]) -> None:
+        async def callback(event: viser.GuiEvent) -> None:  # in order, as in _on
+            if event.client is not None:
+                log.debug("gui submit %s", form.label)
+                action()
+
+        form.on_submit(callback)
+
+    def _preset(self) -> Preset:
+        return self.snap.preset if self.snap is not None else PRESETS[self.preset.value]
+
+    def _surface_changed(self) -> None:
+        self.inbox.post(m.SetSurface(self.surface.value, bool(self.knows.value)))
+
+    def _gain_slider_moved(self, name: str) -> None:
+        value = float(f"{10.0 ** self.gain_slider[name].value:.4g}")
+        self._post_gain(name, value, from_slider=True)
+
+    def _gains_submitted(self, group: str) -> None:
+        """Enter in a gain box: post every gain of the group whose box was changed."""
+        for name in GAIN_GROUPS[group]:
+            text = self.gain_text[name].value
+            try:
+                value = parse_gain(text)
+            except ValueError:
+                self._refuse_gain(name, f"{name}: {text!r} is not a number (or six numbers)")
+                continue
+            if value != self._shown_gain.get(name):
+                self._post_gain(name, value, from_slider=False)
+
+    def _post_gain(self, name: str, value: float | tuple[float, ...], from_slider: bool) -> None:
+        try:
+            Gains.section5().with_values(**{name: value})  # sim's rule for this gain
+        except GainError as exc:
+            self._refuse_gain(name, str(exc))
+            return
+        self.gain_msg[self._gain_group[name]].content = ""
+        self._shown_gain[name] = value  # first: a concurrent Enter must not post it again
+        if from_slider:
+            set_value(self.gain_text[name], fmt_gain(value))
+        else:
+            self._set_slider(name, value)
+        self.inbox.set_gain(name, value)
+
+    def _refuse_gain(self, name: str, reason: str) -> None:
+        """Say why next to the control and put the value in force back."""
+        self.gain_msg[self._gain_group[name]].content = f"⚠ {reason}; kept {name} = " + (
+            fmt_gain(getattr(self.snap.gains, name)) if self.snap else "as it was"
+        )
+        if self.snap is not None:
+            current = getattr(self.snap.gains, name)
+            set_value(self.gain_text[name], fmt_gain(current))
+            self._set_slider(name, current)
+            self._shown_gain[name] = _gain_value(current)
+
+    def _set_slider(self, name: str, value: object) -> None:
+        v = _first(value)
+        if v > 0.0:
+            lo, hi = GAIN_LOG10_RANGE[name]
+            set_value(self.gain_slider[name], round(min(hi, max(lo, math.log10(v))), 2))
+
+    def _friction_model_changed(self) -> None:
+        """A new contact friction model, with its own parameters, at the next sample."""
+        try:
+            friction = with_overrides(self._preset(), {"friction": self.f_model.value}).friction
+        except (PresetError, ValueError) as exc:
+            self.friction_msg.content = f"⚠ {exc}; the friction in force is kept"
+            self._show_friction(self._preset().friction)
+            return
+        self.friction_msg.content = ""
+        self._show_friction(friction)
+        self._post_world(m.SetFriction(friction))
+
+    def _friction_submitted(self) -> None:
+        """Inject (or Enter): post what changed of contact friction, joint friction, tau_p."""
+        preset = self._preset()
+        model = self.f_model.value
+        defaults = friction_params(CONTACT_FRICTION_PRESETS[model]())  # type: ignore[operator]
+        contact: dict[str, Any] = {"friction": model}
+        if defaults["mu"] is not None:
+            contact["mu"] = self.f_mu.value
+        if defaults["b"] is not None:
+            contact.update(b=self.f_b.value, cb=self.f_cb.value)
+        joints = {"joint_viscous": self.j_visc.value, "joint_coulomb": self.j_coul.value}
+        pert = {
+            "perturbation_amplitude": self.p_amp.value,
+            "perturbation_frequency": self.p_freq.value,
+        }
+        try:
+            new = with_overrides(preset, {**contact, **joints, **pert})
+        except (PresetError, ValueError) as exc:
+            self.friction_msg.content = f"⚠ {exc}; the friction in force is kept"
+            self._show_friction(preset.friction)
+            self._show_joint(preset)
+            return
+        self.friction_msg.content = ""
+        self._post_world(m.SetFriction(new.friction))
+        self._post_world(m.SetJointFriction(new.joint_friction))
+        self._post_world(m.SetPerturbation(new.perturbation))
+
+    def _post_world(self, msg: m.SetFriction | m.SetJointFriction | m.SetPerturbation) -> None:
+        """Post a change of the world unless it is what is in force (or was just posted)."""
+        key = type(msg).__name__
+        preset = self._preset()
+        current = {
+            "SetFriction": preset.friction,
+            "SetJointFriction": preset.joint_friction,
+            "SetPerturbation": preset.perturbation,
+        }[key]
+        value = next(iter(vars(msg).values()))
+        if value == self._posted.get(key, current):
+            log.debug("not posted (in force already): %r", value)
+            return
+        self._posted[key] = value
+        self._shown_world[key] = value  # the boxes show it already
+        self.inbox.post(msg)
+
+    # --- showing what the server has (publisher thread) --------------------------------------
+    def _show_friction(self, f: ContactFriction) -> None:
+        self._shown_world["SetFriction"] = f
+        params = friction_params(f)
+        if f.name in FRICTION_MODELS:
+            set_value(self.f_model, f.name)
+        for handle, key in ((self.f_mu, "mu"), (self.f_b, "b"), (self.f_cb, "cb")):
+            value = params[key]
+            handle.disabled = value is None
+            if value is not None:
+                set_value(handle, round(value, 6))
+
+    def _show_joint(self, p: Preset) -> None:
+        self._shown_world["SetJointFriction"] = p.joint_friction
+        self._shown_world["SetPerturbation"] = p.perturbation
+        set_value(self.j_visc, float(p.joint_friction.viscous[0]))
+        set_value(self.j_coul, float(p.joint_friction.coulomb[0]))
+        set_value(self.p_amp, float(p.perturbation.amplitude[0]))
+        set_value(self.p_freq, float(p.perturbation.frequency))
+
+    def _show_settings(self, snap: Snapshot) -> None:
+        p = snap.preset
+        set_value(self.preset, snap.base_preset)
+        self.title.content = (
+            f"*{PRESETS[snap.base_preset].title}* ({PRESETS[snap.base_preset].section})"
+        )
+        set_value(self.controller, snap.controller)
+        label = _t_label(p.T)
+        if label not in self.T.options:
+            self.T.options = (*self.T.options, label)
+        set_value(self.T, label)
+        set_value(self.surface, surface_choice(p.surface))
+        self._posted.clear()  # what was posted is in force now (or was refused)
+        if p.friction != self._shown_world.get("SetFriction"):
+            self._show_friction(p.friction)
+        if (p.joint_friction, p.perturbation) != (
+            self._shown_world.get("SetJointFriction"),
+            self._shown_world.get("SetPerturbation"),
+        ):
+            self._show_joint(p)
+        for name in self.gain_slider:
+            value = _gain_value(getattr(snap.gains, name))
+            if value != self._shown_gain.get(name):  # changed on the server: show it
+                set_value(self.gain_text[name], fmt_gain(value))
+                self._set_slider(name, value)
+                self._shown_gain[name] = value
+
+    def show(self, snap: Snapshot) -> None:
+        """Status, settings (when they changed) and the live traces."""
+        self.snap = snap
+        if snap.settings_version != self._settings_version:
+            self._settings_version = snap.settings_version
+            self._show_settings(snap)
+        speed = "as fast as possible" if snap.speed is None else f"{snap.speed:g}x"
+        rate = "–" if snap.rate is None else f"{snap.rate:.3f}"
+        p = snap.preset
+        self._set(
+            self.status,
+            (
+                f"**{snap.base_preset}** · {snap.controller} · {surface_choice(p.surface)}"
+                f" · **{snap.status}**  \n"
+                f"t = **{snap.t:.3f} s** of {p.duration:g} s · T = {p.T * 1e3:g} ms"
+                f"  \nreal-time factor **{rate}** (asked {speed})"
+            ),
+        )
+        note = snap.message
+        if snap.failure:
+            note = f"⚠ **{snap.failure}**" + (f"  \n{note}" if note else "")
+        if snap.saved_run:
+            run = snap.saved_run
+            note += (
+                f"  \nSaved run: [status](/api/runs/{run}) · [trace.csv](/api/runs/{run}/trace.csv)"
+                f" · [force figure](/api/runs/{run}/figures/force.png)"
+            )
+        self._set(self.note, note)
+        w = snap.window
+        if len(w.t) >= 2:
+            s = w.series
+            self.plot_force.data = (w.t, s["lambda"], s["lambda_d"])
+            self.plot_dlam.data = (w.t, s["delta_lambda"])
+            self.plot_dxp.data = (w.t, s["dx1"], s["dx2"], s["dx3"])
+            self.plot_dxo.data = (w.t, s["dx4"], s["dx5"], s["dx6"])
+            self.plot_z.data = (w.t, *(s[f"z{i}"] for i in range(1, 7)))
+        elif self._plotted:  # a new run: back to the placeholder (uPlot needs two points)
+            for plot in self._plots:
+                plot.data = (np.array([0.0, 1.0]), *((np.zeros(2),) * (len(plot.data) - 1)))
+        self._plotted = len(w.t) >= 2
+        events = "  \n".join(
+            f"t = {e.t:.3f} s · {e.kind} "
+            + ", ".join(f"{k}={_short(v)}" for k, v in e.detail.items())
+            for e in snap.recent_events
+        )
+        self._set(self.events_md, f"**Events of this run**  \n{events}" if events else "")
+
+    @staticmethod
+    def _set(handle: viser.GuiMarkdownHandle, content: str) -> None:
+        if handle.content != content:  # send only what changed
+            handle.content = content
+
+
+def _short(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, tuple):
+        return fmt_gain(v)
+    return str(v)

@@ -1,0 +1,95 @@
+"""What the browser tests share: Chromium's flags, waiting, screenshots, the live session."""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+from playwright.sync_api import Locator, Page
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = Path("/usr/bin/chromium")
+ARTIFACTS = Path(os.environ.get("FORCELAB_ARTIFACTS", ROOT / "tmp" / "artifacts"))
+#: The flags that give WebGL2 through SwiftShader in headless Debian Chromium.
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+VIEWPORT = {"width": 1400, "height": 900}
+SCENE = {"x": 0, "y": 0, "width": 960, "height": 900}  # left of the control panel
+SCENE_TIMEOUT = 90.0  # [s] the 3D scene took 8-13 s on 2 busy cores
+MIN_SCENE_STD = 10.0  # grey-level standard deviation of a drawn scene (blank: about 0-3)
+
+
+def wait_until(
+    what: str,
+    cond: Callable[[], Any],
+    timeout: float = 30.0,
+    explain: Callable[[], Any] | None = None,
+) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.25)
+    extra = f"; state: {explain()}" if explain is not None else ""
+    pytest.fail(f"timed out after {timeout} s waiting for {what}{extra}")
+
+
+#: Viser's client sends all GUI messages through one throttle (50 ms) that keeps only the
+#: latest message: a message followed within 50 ms by another is lost. Focusing a box can make
+#: the control that loses focus send its value (blur); typing into the new box at once, or
+#: pressing Enter (the form's submit) at once after typing, would then drop the typed value. A
+#: person is slower than that; the tests wait as long.
+CLIENT_THROTTLE = 0.05  # [s]
+
+
+def enter(box: Locator, text: str) -> None:
+    """Focus an input, type `text`, press Enter: with a person's pauses (see CLIENT_THROTTLE)."""
+    box.click()
+    time.sleep(4 * CLIENT_THROTTLE)
+    box.fill(text)
+    time.sleep(4 * CLIENT_THROTTLE)
+    box.press("Enter")
+
+
+def grey(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+
+
+def scene_shot(page: Page, name: str | None = None) -> np.ndarray:
+    png = page.screenshot(clip=SCENE)  # type: ignore[arg-type]
+    if name is not None:
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        (ARTIFACTS / name).write_bytes(png)
+    return grey(png)
+
+
+def live(client: httpx.Client) -> dict[str, Any]:
+    sessions = client.get("/api/live").json()
+    assert len(sessions) == 1, sessions
+    session: dict[str, Any] = sessions[0]
+    return session
+
+
+def sim_time_shown(page: Page) -> float:
+    text = page.locator("p", has_text="real-time factor").first.inner_text()
+    match = re.search(r"t = ([0-9.]+) s", text)
+    assert match, text
+    return float(match.group(1))

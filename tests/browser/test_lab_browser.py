@@ -1,0 +1,156 @@
+"""The lab in a real browser: Debian's Chromium, headless, driven by Playwright.
+
+One server (`python -m app.cli serve --port 0`), one page, one scenario, as a student would:
+open /lab/, wait for the 3D scene to show (pixel variance of the canvas), move a gain slider
+and see the server's gain change (GET /api/live), press Play and see the simulated time advance
+and the force plot change (and its time axis follow), inject friction mid-run, switch the
+surface and see the scene change. Screenshots are saved
+under tmp/artifacts/ (or $FORCELAB_ARTIFACTS) to be looked at.
+
+Skips only when /usr/bin/chromium is missing (run-tests installs it when it runs as root).
+Playwright's own browsers are never used: `executable_path` points at the Debian package.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+if not Path("/usr/bin/chromium").exists():
+    pytest.skip(
+        "Chromium is not installed at /usr/bin/chromium (./run-tests installs it with apt-get "
+        "when it runs as root; or `apt-get install chromium`)",
+        allow_module_level=True,
+    )
+
+from lab_page import (  # noqa: E402
+    ARTIFACTS,
+    CHROMIUM,
+    FLAGS,
+    MIN_SCENE_STD,
+    SCENE_TIMEOUT,
+    VIEWPORT,
+    enter,
+    grey,
+    live,
+    scene_shot,
+    sim_time_shown,
+    wait_until,
+)
+from playwright.sync_api import Page, sync_playwright  # noqa: E402
+
+
+def plot_x_range(page: Page) -> tuple[float, float]:
+    """x range of the first live plot, from viser's uPlot test point."""
+    ranges = page.evaluate(
+        "() => Object.values(window.__viserTestpoints?.uplots ?? {})"
+        ".map(p => [p.chart.scales.x.min, p.chart.scales.x.max, p.chart.root.offsetTop])"
+    )
+    assert ranges, "no uPlot chart registered"
+    lo, hi, _ = min(ranges, key=lambda r: r[2])
+    return float(lo), float(hi)
+
+
+def test_a_student_session_in_chromium(server: str) -> None:
+    with sync_playwright() as pw, httpx.Client(base_url=server, timeout=10.0) as api:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        try:
+            page = browser.new_page(viewport=VIEWPORT)  # type: ignore[arg-type]
+            page.goto(f"{server}/lab/")
+
+            # The session exists once the client has sent its first camera message.
+            wait_until("the live session", lambda: api.get("/api/live").json(), 60.0)
+            first = live(api)
+            assert first["preset"] == "exp1" and first["status"] == "paused"
+
+            # The 3D scene shows: the canvas is no longer blank.
+            wait_until(
+                "the 3D scene to draw",
+                lambda: scene_shot(page).std() > MIN_SCENE_STD,
+                SCENE_TIMEOUT,
+            )
+            notice = page.locator(".mantine-Notification-root button")
+            if notice.count():
+                notice.first.click()
+            time.sleep(1.0)
+            plane_scene = scene_shot(page, "lab-loaded.png")
+
+            # A gain slider moves in the page; the server's gain follows.
+            page.get_by_text("Gains", exact=True).click()
+            label = page.locator("label", has_text="log10 xi2").first
+            slider_id = label.get_attribute("for")
+            box = page.locator(f'[id="{slider_id}"] + .mantine-NumberInput-root input')
+            enter(box, "-2.5")
+            xi2 = wait_until(
+                "the server's xi2 to change",
+                lambda: (g := live(api)["gains"]["xi2"]) != first["gains"]["xi2"] and g,
+            )
+            assert xi2 == pytest.approx(10**-2.5, rel=1e-3)
+            assert page.locator("[role=slider]").count() >= 10
+            text_box = page.locator(
+                ".mantine-Flex-root", has=page.get_by_text("xi2", exact=True)
+            ).last.locator("input")
+            assert float(text_box.input_value()) == pytest.approx(xi2, rel=1e-3)
+
+            # A value the analysis forbids is refused next to the control; the gain is kept.
+            enter(text_box, "-1")
+            warning = page.get_by_text("⚠").first
+            warning.wait_for(timeout=15000)
+            assert "xi_2 > 0" in warning.inner_text()
+            assert float(text_box.input_value()) == pytest.approx(xi2, rel=1e-3)
+            assert live(api)["gains"]["xi2"] == xi2
+
+            # Play: simulated time advances, in the status line and on the server; the force
+            # plot is redrawn.
+            plot = page.locator(".uplot").first
+            plot.scroll_into_view_if_needed()
+            before_plot = grey(plot.screenshot())
+            page.get_by_role("button", name="Play").click()
+            wait_until("simulated time to advance", lambda: live(api)["t"] > 0.3, 30.0)
+            wait_until("the status line to show it", lambda: sim_time_shown(page) > 0.3)
+            after_plot = grey(plot.screenshot())
+            assert before_plot.shape == after_plot.shape
+            assert np.abs(after_plot - before_plot).mean() > 0.5, "the force plot did not change"
+            # ... and its time axis follows the simulated time (a moving window, not pinned).
+            t_now = live(api)["t"]
+            x_max = wait_until(
+                "the plot's time axis to follow",
+                lambda: (x := plot_x_range(page)[1]) > 0.5 * t_now and x,
+            )
+            assert x_max > 0.3
+            # Inject friction mid-run: a model at once, then mu typed and Enter.
+            page.get_by_label("Contact friction", exact=True).click()
+            page.get_by_role("option", name="coulomb", exact=True).click()
+            wait_until("coulomb friction", lambda: live(api)["friction"] == "coulomb")
+            mu = page.locator(
+                ".mantine-Flex-root", has=page.get_by_text("mu", exact=True)
+            ).last.locator("input")
+            enter(mu, "0.2")
+            wait_until(
+                "mu = 0.2 in force",
+                lambda: any(e["detail"].get("mu") == 0.2 for e in live(api)["events"]),
+                explain=lambda: live(api),
+            )
+            page.get_by_role("button", name="Pause").click()
+            wait_until("the pause", lambda: live(api)["status"] in ("paused", "failed"))
+            scene_shot(page, "lab-played.png")
+
+            # Switch the surface: the server runs on the sphere and the scene shows it.
+            page.get_by_label("Surface", exact=True).click()
+            page.get_by_role("option", name="sphere").click()
+            wait_until("the sphere", lambda: live(api)["surface"] == "sphere")
+            assert any(e["kind"] == "surface" for e in live(api)["events"])
+            time.sleep(3.0)
+            sphere_scene = scene_shot(page, "lab-sphere.png")
+            assert np.abs(sphere_scene - plane_scene).mean() > 2.0, "the scene did not change"
+        except BaseException:
+            for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
+                ARTIFACTS.mkdir(parents=True, exist_ok=True)
+                pg.screenshot(path=ARTIFACTS / f"lab-failure-{i}.png", full_page=True)
+            raise
+        finally:
+            browser.close()

@@ -1,0 +1,299 @@
+"""The server of `forcelab serve` over real HTTP: API, landing page, lab files, websocket relay.
+
+One real server (a subprocess: `python -m app.cli serve --port 0`, data in a temporary
+directory, at most one API run at a time) for the whole module. Every check goes through the
+public port as a browser or `curl` would.
+"""
+
+from __future__ import annotations
+
+import queue
+import re
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, get_args
+
+import httpx
+import msgspec
+import pytest
+from websockets.sync.client import connect
+
+from app.api import ControllerName, PresetName
+from app.figures import FIGURES
+from sim.controller import CONTROLLER_NAMES
+from sim.experiments import PRESETS
+from sim.runner import SCALAR_COLUMNS, VECTOR_COLUMNS
+
+ROOT = Path(__file__).resolve().parents[1]
+START_TIMEOUT = 90.0  # [s] importing pinocchio and starting viser on a busy machine
+RUN_TIMEOUT = 120.0  # [s] for a 0.2 s run
+SHORT = {"duration": 0.2}
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """Base URL of a real server on a free port."""
+    data = tmp_path_factory.mktemp("forcelab-data")
+    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data-dir", str(data)]
+    proc = subprocess.Popen(
+        [*cmd, "--max-runs", "1"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    lines: queue.Queue[str] = queue.Queue()
+    assert proc.stdout is not None
+    out = proc.stdout
+    threading.Thread(target=lambda: [lines.put(ln) for ln in out], daemon=True).start()
+    url, seen, deadline = None, [], time.monotonic() + START_TIMEOUT
+    while url is None and time.monotonic() < deadline and proc.poll() is None:
+        try:
+            line = lines.get(timeout=0.5)
+        except queue.Empty:
+            continue
+        seen.append(line)
+        match = re.search(r"open (http://\S+?)/?\s*$", line)
+        url = match.group(1) if match else None
+    if url is None:
+        proc.kill()
+        pytest.fail("the server did not start:\n" + "".join(seen))
+    try:
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@pytest.fixture(scope="module")
+def http(server: str) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=server, timeout=30.0) as client:
+        yield client
+
+
+def wait_for_run(http: httpx.Client, run_id: str, timeout: float = RUN_TIMEOUT) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        info: dict[str, Any] = http.get(f"/api/runs/{run_id}").json()
+        if info["status"] not in ("queued", "running"):
+            return info
+        time.sleep(0.2)
+    pytest.fail(f"run {run_id} did not finish in {timeout} s")
+
+
+@pytest.fixture(scope="module")
+def short_run(http: httpx.Client) -> dict[str, Any]:
+    """exp1 for 0.2 s with xi2 changed, run to completion."""
+    body = {"preset": "exp1", "controller": "paper", "set": {"xi2": 0.001, **SHORT}}
+    r = http.post("/api/runs", json=body)
+    assert r.status_code == 202, r.text
+    return wait_for_run(http, r.json()["id"])
+
+
+# --- the model of the API matches sim --------------------------------------------------------
+def test_the_api_offers_exactly_the_presets_and_controllers_of_sim() -> None:
+    assert set(get_args(PresetName)) == set(PRESETS)
+    assert set(get_args(ControllerName)) == set(CONTROLLER_NAMES)
+
+
+# --- health and presets ------------------------------------------------------------------------
+def test_health(http: httpx.Client) -> None:
+    r = http.get("/api/health")
+    assert r.status_code == 200
+    body = r.json()
+    assert body["status"] == "ok"
+    assert body["max_concurrent_runs"] == 1
+
+
+def test_presets_are_the_papers_experiments(http: httpx.Client) -> None:
+    presets = {p["name"]: p for p in http.get("/api/presets").json()}
+    assert set(presets) == set(PRESETS)
+    for name, p in presets.items():
+        assert p["T"] == PRESETS[name].T
+        assert p["samples"] == PRESETS[name].n_samples
+        assert set(p["gains"]) >= {"Kp", "xi1", "xi2", "kd", "k_eps"}
+    assert presets["sec5"]["T"] == pytest.approx(1e-4)
+
+
+# --- a run, its trace and its figures ----------------------------------------------------------
+def test_a_short_run_completes_with_metrics(short_run: dict[str, Any]) -> None:
+    assert short_run["status"] == "done", short_run
+    assert short_run["progress"] == 1.0
+    assert short_run["set"] == {"xi2": 0.001, "duration": 0.2}
+    metrics = short_run["metrics"]
+    assert metrics["samples"] == 20  # 0.2 s at T = 10 ms
+    assert metrics["duration"] == pytest.approx(0.2)
+    assert short_run["events"] is not None
+    assert short_run["links"]["trace.csv"].endswith("/trace.csv")
+
+
+def test_trace_csv_has_every_column_and_one_row_per_sample(
+    http: httpx.Client, short_run: dict[str, Any]
+) -> None:
+    r = http.get(f"/api/runs/{short_run['id']}/trace.csv")
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("text/csv")
+    rows = r.text.strip().splitlines()
+    header = rows[0].split(",")
+    expected = list(SCALAR_COLUMNS) + [c for cols in VECTOR_COLUMNS.values() for c in cols]
+    assert header == expected
+    assert len(rows) - 1 == 20
+    t = [float(line.split(",")[0]) for line in rows[1:]]
+    assert t[0] == 0.0
+    assert t[-1] == pytest.approx(0.19)
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_figures_are_png(http: httpx.Client, short_run: dict[str, Any], name: str) -> None:
+    r = http.get(f"/api/runs/{short_run['id']}/figures/{name}.png")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "image/png"
+    png = r.content
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", png[16:24])  # the IHDR chunk
+    assert (width, height) == (800, 550)
+
+
+# --- refusals ------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("settings", "field", "words"),
+    [
+        ({"xi2": -1.0}, "xi2", ("xi_2 > 0", "eq. (16)")),
+        ({"kd": 0.0}, "kd", ("k_d > 0", "eq. (24)")),
+        ({"Kp": "abc"}, "Kp", ("Kp",)),
+        ({"k_gamma": -0.5}, "k_gamma", (">= 0",)),
+        ({"no_such_gain": 1.0}, "no_such_gain", ("unknown setting",)),
+        ({"duration": -1.0}, "duration", ("positive",)),
+        ({"T": 1e-8}, "duration", ("samples",)),
+        ({"friction": "glue"}, "friction", ("unknown friction model",)),
+    ],
+)
+def test_bad_settings_are_422_naming_field_and_reason(
+    http: httpx.Client, settings: dict[str, Any], field: str, words: tuple[str, ...]
+) -> None:
+    r = http.post("/api/runs", json={"preset": "exp1", "set": settings})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    hit = [d for d in detail if d["loc"][-1] == field]
+    assert hit, detail
+    for word in words:
+        assert word in hit[0]["msg"], hit[0]["msg"]
+
+
+def test_unknown_preset_and_controller_are_422(http: httpx.Client) -> None:
+    r = http.post("/api/runs", json={"preset": "exp9"})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "preset"]
+    r = http.post("/api/runs", json={"preset": "exp1", "controller": "pid"})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "controller"]
+
+
+def test_unknown_ids_and_figures_are_404(http: httpx.Client, short_run: dict[str, Any]) -> None:
+    for path in ("", "/trace.csv", "/figures/force.png"):
+        r = http.get(f"/api/runs/0123456789ab{path}")
+        assert r.status_code == 404, path
+        assert "no run" in r.json()["detail"]
+    r = http.get(f"/api/runs/{short_run['id']}/figures/nonsense.png")
+    assert r.status_code == 404
+    assert "force" in r.json()["detail"]  # names the figures there are
+
+
+def test_the_concurrency_limit_answers_429_and_files_wait_with_409(http: httpx.Client) -> None:
+    r = http.post("/api/runs", json={"preset": "sec5", "set": {"duration": 0.3}})
+    assert r.status_code == 202, r.text
+    long_id = r.json()["id"]
+    r2 = http.post("/api/runs", json={"preset": "exp1", "set": SHORT})
+    assert r2.status_code == 429
+    assert "limit" in r2.json()["detail"]
+    assert r2.headers["retry-after"] == "5"
+    r3 = http.get(f"/api/runs/{long_id}/trace.csv")
+    if r3.status_code != 200:  # done already on a fast machine
+        assert r3.status_code == 409
+    assert wait_for_run(http, long_id)["status"] == "done"
+    listed = [run["id"] for run in http.get("/api/runs").json()]
+    assert long_id in listed
+
+
+# --- pages ----------------------------------------------------------------------------------------
+def test_landing_page_says_how_to_run_the_first_lesson(http: httpx.Client) -> None:
+    r = http.get("/")
+    assert r.status_code == 200
+    page = r.text
+    assert 'href="/lab/"' in page
+    for words in ("exp1", "Play", "Friction", "mu", "sphere", "sec5", "/docs"):
+        assert words in page
+
+
+def test_openapi_docs(http: httpx.Client) -> None:
+    assert http.get("/docs").status_code == 200
+    spec = http.get("/openapi.json").json()
+    assert {"/api/health", "/api/presets", "/api/runs", "/api/runs/{run_id}"} <= set(spec["paths"])
+
+
+def test_the_lab_page_is_viser_client(http: httpx.Client) -> None:
+    r = http.get("/lab/", headers={"accept-encoding": "gzip"})
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("text/html")
+    assert '<div id="root">' in r.text
+    r = http.get("/lab", follow_redirects=False)
+    assert r.status_code == 307
+    assert r.headers["location"] == "/lab/"
+    assert http.get("/lab/../pyproject.toml").status_code == 404
+
+
+# --- the websocket relay and the sessions -------------------------------------------------------
+CAMERA = {
+    "type": "ViewerCameraMessage",
+    "wxyz": [1.0, 0.0, 0.0, 0.0],
+    "position": [1.0, -1.0, 1.0],
+    "fov": 1.0,
+    "near": 0.01,
+    "far": 100.0,
+    "image_height": 480,
+    "image_width": 640,
+    "look_at": [0.4, 0.0, 0.4],
+    "up_direction": [0.0, 0.0, 1.0],
+}
+
+
+def live_sessions(http: httpx.Client) -> list[dict[str, Any]]:
+    sessions: list[dict[str, Any]] = http.get("/api/live").json()
+    return sessions
+
+
+def wait_sessions(http: httpx.Client, count: int, timeout: float = 30.0) -> list[dict[str, Any]]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        sessions = live_sessions(http)
+        if len(sessions) == count:
+            return sessions
+        time.sleep(0.2)
+    pytest.fail(f"expected {count} live sessions, have {live_sessions(http)}")
+
+
+def test_the_websocket_is_relayed_and_a_closed_socket_ends_its_session(
+    server: str, http: httpx.Client
+) -> None:
+    import viser
+
+    protocol = f"viser-v{viser.__version__}"
+    url = server.replace("http://", "ws://") + "/lab"
+    with connect(url, subprotocols=[protocol], max_size=None) as ws:  # type: ignore[list-item]
+        assert ws.subprotocol == protocol
+        first = ws.recv(timeout=20)
+        assert isinstance(first, bytes) and first  # viser's messages arrive through the relay
+        ws.send(msgspec.msgpack.encode(CAMERA))  # a client is registered on its first camera
+        (session,) = wait_sessions(http, 1)
+        assert session["preset"] == "exp1"
+        assert session["status"] == "paused"
+        assert session["t"] == 0.0
+    wait_sessions(http, 0)  # the tab is closed: its loop ends

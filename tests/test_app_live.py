@@ -1,0 +1,353 @@
+"""The live loop of a session without a browser: messages, pacing, the worker, snapshots, store.
+
+* Inbox: events keep their order and are never dropped; gains and speed are latest-wins;
+  loading a preset drops gain values posted before it.
+* LiveRun: every change lands between two samples and is an Event at that sample time;
+  a refused gain changes nothing; plate switches keep the run, the sphere restarts it.
+* Pacer: the samples due follow the wall clock; it re-anchors instead of bursting.
+* Worker: a real thread driven only through its Inbox, as the GUI drives it.
+* Display decimation is a fixed grid; the store writes atomically.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app import messages as m
+from app.jobs import RunExecutor
+from app.live import LiveRun, make_surface, surface_choice
+from app.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, Pacer, RateMeter
+from app.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
+from app.store import RunStore, write_atomic
+from app.worker import Worker
+from sim.controller import CONTROLLER_NAMES, GainError
+from sim.experiments import PRESETS
+from sim.friction import CoulombFriction, NoFriction
+from sim.surfaces import CurvedPlate, Plane, Sphere
+
+T4 = PRESETS["exp2"].T  # 10 ms
+
+
+@pytest.fixture
+def live() -> LiveRun:
+    return LiveRun("exp2")
+
+
+# --- inbox ------------------------------------------------------------------------------------
+def test_inbox_keeps_events_in_order_and_values_latest_wins() -> None:
+    inbox = m.Inbox()
+    inbox.post(m.Play())
+    inbox.set_gain("xi1", 1.0)
+    inbox.set_gain("xi1", 2.0)
+    inbox.set_gain("kd", 50.0)
+    inbox.post(m.Step(3))
+    inbox.set_speed(0.5)
+    inbox.set_speed(None)
+    pending = inbox.take()
+    assert pending.events == (m.Play(), m.Step(3))
+    assert pending.gains == {"xi1": 2.0, "kd": 50.0}
+    assert pending.speed is None and pending.speed_changed
+    empty = inbox.take()
+    assert empty.events == () and empty.gains == {} and not empty.speed_changed
+
+
+def test_values_keep_their_place_among_the_events() -> None:
+    inbox = m.Inbox()
+    inbox.set_gain("xi1", 1.0)
+    inbox.post(m.Step(4))
+    inbox.set_gain("kd", 7.0)
+    inbox.set_gain("xi1", 2.0)  # the latest post wins, at its own place
+    inbox.post(m.Step(2))
+    pending = inbox.take()
+    assert pending.gains_before(0) == {}
+    assert pending.gains_before(1) == {"kd": 7.0, "xi1": 2.0}
+    assert pending.gains_before(2) == {}
+
+
+def test_loading_a_preset_drops_gains_posted_before_it() -> None:
+    inbox = m.Inbox()
+    inbox.set_gain("xi1", 1.0)
+    inbox.post(m.LoadPreset("sec5"))
+    inbox.set_gain("kd", 7.0)
+    pending = inbox.take()
+    assert pending.events == (m.LoadPreset("sec5"),)
+    assert pending.gains == {"kd": 7.0}
+
+
+def test_posting_wakes_the_worker() -> None:
+    inbox = m.Inbox()
+    assert not inbox.wait(0.01)
+    inbox.post(m.Pause())
+    assert inbox.wait(0.01)
+
+
+# --- the live run -------------------------------------------------------------------------------
+def test_changes_are_events_at_the_sample_where_they_take_effect(live: LiveRun) -> None:
+    live.advance(5)
+    live.set_gains({"xi2": 0.001})
+    live.set_friction(CoulombFriction(mu=0.1, v_smooth=1e-3))
+    live.advance(2)
+    kinds = [(e.kind, e.t) for e in live.events]
+    assert kinds[0] == ("load", 0.0)
+    assert ("gains", pytest.approx(5 * T4)) in kinds
+    assert any(k == "plant" and t == pytest.approx(5 * T4) for k, t in kinds)
+    friction_event = next(e for e in live.events if e.kind == "plant")
+    assert friction_event.detail["friction"] == "coulomb"
+    assert friction_event.detail["mu"] == 0.1
+    assert live.loop.plant.config.friction == CoulombFriction(mu=0.1, v_smooth=1e-3)
+    assert live.gains.xi2 == 0.001
+    assert live.preset.gains.xi2 == 0.001  # a reset keeps what the student set
+    live.reset()
+    assert live.t == 0.0 and live.gains.xi2 == 0.001
+    assert live.preset.friction == CoulombFriction(mu=0.1, v_smooth=1e-3)
+
+
+def test_a_refused_gain_changes_nothing(live: LiveRun) -> None:
+    before = live.gains
+    n_events = len(live.events)
+    with pytest.raises(GainError, match="xi_2 > 0"):
+        live.set_gains({"xi2": -1.0})
+    assert live.gains == before
+    assert len(live.events) == n_events
+
+
+def test_plate_switches_keep_the_run_and_the_sphere_restarts_it(live: LiveRun) -> None:
+    live.advance(3)
+    world = live.world.version
+    assert not live.set_surface("concave plate")
+    assert live.t == pytest.approx(3 * T4)
+    assert isinstance(live.loop.plant.config.surface, CurvedPlate)
+    assert isinstance(live.loop.controller.surface_model, Plane)  # told it is flat (exp5)
+    assert live.world.version > world and live.world.model_differs
+    assert not live.set_surface("convex plate", controller_knows=True)
+    assert isinstance(live.loop.controller.surface_model, CurvedPlate)
+    assert live.set_surface("sphere")
+    assert live.t == 0.0
+    assert isinstance(live.preset.surface, Sphere)
+    assert live.preset.task is PRESETS["exp4"].task  # a path on the sphere
+    assert live.preset.T == T4 and live.base.name == "exp2"  # the rest is kept
+    live.advance(2)
+    assert live.set_surface("plane")
+    assert live.preset.task is PRESETS["exp2"].task  # back on the preset's own path
+
+
+@pytest.mark.parametrize("controller", CONTROLLER_NAMES)
+def test_every_controller_runs_live_and_takes_gains(controller: str) -> None:
+    live = LiveRun("exp2", controller)
+    assert live.advance(3) == 3
+    live.set_gains({"xi1": 5.0})
+    assert live.gains.xi1 == 5.0 and live.advance(2) == 2
+    live.select_controller("paper")
+    assert live.t == 0.0 and live.controller == "paper" and live.gains.xi1 == 5.0
+
+
+def test_exp5_shows_the_controllers_flat_model() -> None:
+    assert LiveRun("exp5").world.model_differs
+    assert not LiveRun("exp2").world.model_differs
+
+
+def test_surface_names_round_trip() -> None:
+    for choice in m.SURFACE_CHOICES:
+        assert surface_choice(make_surface(choice)) == choice
+
+
+def test_a_new_sampling_time_restarts_the_run(live: LiveRun) -> None:
+    live.advance(4)
+    live.set_sampling_time(2e-3)
+    assert live.t == 0.0 and live.T == 2e-3
+    assert live.remaining == round(live.duration / 2e-3)
+    assert live.events[0].kind == "sampling_time"
+
+
+def test_the_run_stops_at_its_end_and_the_recorder_keeps_every_sample() -> None:
+    live = LiveRun("exp2")
+    live.preset = replace(live.preset, duration_override=0.05)
+    live.reset()
+    assert live.advance(100) == 5
+    assert live.finished and live.advance(1) == 0
+    trace = live.trace()
+    assert len(trace) == 5
+    assert np.allclose(trace.t, np.arange(5) * T4)
+
+
+# --- pacing ---------------------------------------------------------------------------------
+def test_pacer_computes_the_samples_due_and_sleeps_when_ahead() -> None:
+    pacer = Pacer(1.0)
+    pacer.anchor(wall=100.0, sim_t=0.0)
+    n, sleep = pacer.plan(wall=100.0, sim_t=0.0, T=0.01, cost=1e-4)
+    assert n == 0 and sleep == pytest.approx(0.01)
+    n, _ = pacer.plan(wall=100.05, sim_t=0.0, T=0.01, cost=1e-4)
+    assert n == 5
+    pacer.set_speed(0.5, wall=200.0, sim_t=1.0)
+    n, _ = pacer.plan(wall=200.05, sim_t=1.0, T=0.01, cost=1e-4)
+    assert n == 2  # half speed: 25 ms of simulated time in 50 ms
+
+
+def test_pacer_chunks_are_bounded_by_the_wall_budget() -> None:
+    pacer = Pacer(None)  # as fast as possible
+    n, sleep = pacer.plan(wall=0.0, sim_t=0.0, T=1e-4, cost=1e-3)
+    assert n == int(CHUNK_WALL_BUDGET / 1e-3) and sleep == 0.0
+
+
+def test_pacer_re_anchors_instead_of_bursting_when_it_falls_behind() -> None:
+    pacer = Pacer(1.0)
+    pacer.anchor(wall=0.0, sim_t=0.0)
+    n, _ = pacer.plan(wall=10 * MAX_LAG_WALL, sim_t=0.0, T=1e-4, cost=1e-3)
+    assert pacer.resyncs == 1
+    assert n == int(CHUNK_WALL_BUDGET / 1e-3)  # one chunk, not the whole backlog
+    n, sleep = pacer.plan(wall=10 * MAX_LAG_WALL, sim_t=0.0, T=1e-4, cost=1e-3)
+    assert n == 0 and sleep > 0.0  # on time again from the new anchor
+
+
+def test_rate_meter() -> None:
+    meter = RateMeter(window=1.0)
+    assert meter.rate() is None
+    for i in range(30):
+        meter.add(wall=i * 0.1, sim_t=i * 0.05)
+    assert meter.rate() == pytest.approx(0.5)
+
+
+# --- the worker -------------------------------------------------------------------------------
+def _wait(cond, timeout: float = 20.0) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.01)
+    raise AssertionError("condition not reached")
+
+
+def test_the_worker_is_driven_only_through_its_inbox() -> None:
+    inbox, slot = m.Inbox(), SnapshotSlot()
+    worker = Worker(LiveRun("exp2"), inbox, slot, speed=None)
+    worker.start()
+    try:
+        _wait(lambda: slot.latest() is not None)
+        inbox.post(m.Step(3))
+        _wait(lambda: slot.latest().k == 3)  # type: ignore[union-attr]
+        inbox.set_gain("xi1", 5.0)
+        inbox.set_gain("kd", -1.0)  # refused by sim: nothing changes, the message says why
+        _wait(lambda: "k_d > 0" in slot.latest().message)  # type: ignore[union-attr]
+        inbox.post(m.Step(1))
+        _wait(lambda: slot.latest().k == 4)  # type: ignore[union-attr]
+        snap = slot.latest()
+        assert snap is not None and snap.status == "paused"
+        lab = PRESETS["exp2"].lab_gains
+        assert lab is not None and snap.gains.xi1 == lab.xi1  # the refused batch is not applied
+        inbox.set_gain("xi1", 5.0)
+        inbox.post(m.SetFriction(NoFriction()))
+        inbox.post(m.Play())
+        _wait(lambda: slot.latest().k > 10)  # type: ignore[union-attr]
+        inbox.post(m.Pause())
+        _wait(lambda: slot.latest().status == "paused")  # type: ignore[union-attr]
+        snap = slot.latest()
+        assert snap is not None and snap.gains.xi1 == 5.0
+        kinds = [e.kind for e in worker.live.events]
+        assert kinds.count("gains") == 1 and "plant" in kinds
+    finally:
+        worker.stop()
+    assert not worker.is_alive()
+
+
+def test_real_time_pacing_holds_the_asked_speed() -> None:
+    inbox, slot = m.Inbox(), SnapshotSlot()
+    worker = Worker(LiveRun("exp2"), inbox, slot, speed=0.5)
+    worker.start()
+    try:
+        inbox.post(m.Play())
+        time.sleep(1.5)
+        snap = slot.latest()
+        assert snap is not None and snap.status in ("playing", "failed")
+        if snap.status == "playing":
+            assert snap.t == pytest.approx(0.75, abs=0.2)  # 1.5 s of wall time at 0.5x
+    finally:
+        worker.stop()
+
+
+def test_save_run_stores_the_live_trace_like_an_api_run(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    inbox, slot = m.Inbox(), SnapshotSlot()
+    worker = Worker(LiveRun("exp2"), inbox, slot, speed=None, on_save=RunExecutor(store).save_live)
+    worker.start()
+    try:
+        _wait(lambda: slot.latest() is not None)
+        inbox.post(m.Step(4))
+        inbox.set_gain("xi1", 3.0)
+        inbox.post(m.Step(2))
+        inbox.post(m.SaveRun())
+        _wait(lambda: bool(slot.latest().saved_run))  # type: ignore[union-attr]
+        run_id = slot.latest().saved_run  # type: ignore[union-attr]
+        _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+    finally:
+        worker.stop()
+    rec = store.get(run_id)
+    assert rec is not None and rec.source == "live" and rec.preset == "exp2"
+    assert rec.metrics is not None and rec.metrics["samples"] == 6
+    assert rec.events is not None
+    assert any(e["kind"] == "gains" and e["t"] == pytest.approx(4 * T4) for e in rec.events)
+    assert store.trace_csv(run_id).exists() and store.trace_npz(run_id).exists()
+
+
+# --- snapshots --------------------------------------------------------------------------------
+def test_decimation_is_a_fixed_grid_over_the_window() -> None:
+    a = decimation(100_000, 1e-4)
+    b = decimation(100_007, 1e-4)
+    assert len(a) <= MAX_POINTS and len(b) <= MAX_POINTS
+    assert a.step == b.step and a.start % a.step == 0 and b.start % b.step == 0
+    assert set(b) & set(a)  # the same samples stay on screen as the window moves
+    assert list(decimation(10, 0.01)) == list(range(10))
+
+
+def test_snapshots_are_read_only_copies(live: LiveRun) -> None:
+    live.advance(3)
+    snap = make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None)
+    assert snap.k == 3 and len(snap.window.t) == 3
+    with pytest.raises(ValueError):
+        snap.window.series["lambda"][0] = 0.0
+    live.advance(2)
+    assert len(snap.window.t) == 3  # the loop went on; the snapshot did not
+    assert set(snap.link_poses) >= {"base_link", "link6"}
+
+
+# --- store ------------------------------------------------------------------------------------
+def test_atomic_writes_leave_no_partial_file(tmp_path: Path) -> None:
+    target = tmp_path / "x" / "trace.csv"
+
+    def fail(tmp: Path) -> None:
+        tmp.write_text("half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        write_atomic(target, fail)
+    assert not target.exists() and list(target.parent.iterdir()) == []
+    write_atomic(target, lambda tmp: tmp.write_text("whole") and None)
+    assert target.read_text() == "whole"
+
+
+def test_runs_left_running_are_interrupted_on_restart(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    run_id = store.create("exp1", "paper", {"duration": 1.0})
+    store.update(run_id, status="running")
+    again = RunStore(tmp_path)
+    rec = again.get(run_id)
+    assert rec is not None and rec.status == "interrupted"
+    assert rec.settings == {"duration": 1.0}
+
+
+def test_section4_presets_open_with_the_lab_gains_and_the_printed_ones_are_a_choice() -> None:
+    """The live lab loads exp1..exp5 with Gains.section4_lab; 'paper' gives Section 4.1's."""
+    from app.live import LiveRun
+    from sim.controller import Gains
+
+    live = LiveRun("exp1")
+    assert live.loop.controller.gains == Gains.section4_lab()
+    live.select_gain_set("paper")
+    assert live.loop.controller.gains == Gains.section4()
+    assert live.loop.events[-1].kind == "gain_set"
+    live.load("sec5")  # Section 5's printed gains work: no lab set
+    assert live.loop.controller.gains == Gains.section5()
