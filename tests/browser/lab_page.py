@@ -69,6 +69,24 @@ def enter(box: Locator, text: str) -> None:
     box.press("Enter")
 
 
+def press_until(page: Page, button: str, done: Callable[[], Any], tries: int = 3) -> None:
+    """Click a button until the server shows its effect, as a person clicks again.
+
+    The viser client sends GUI messages through one 50 ms throttle that keeps only the latest
+    (CLIENT_THROTTLE): a click that follows another message within it (the blur of a text box,
+    say) is dropped. A student sees nothing happen and clicks again; so does this.
+    """
+    for _ in range(tries):
+        time.sleep(4 * CLIENT_THROTTLE)
+        page.get_by_role("button", name=button).click()
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            if done():
+                return
+            time.sleep(0.25)
+    pytest.fail(f"pressing {button!r} {tries} times had no effect on the server")
+
+
 def grey(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
 

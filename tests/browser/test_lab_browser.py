@@ -37,6 +37,7 @@ from lab_page import (  # noqa: E402
     enter,
     grey,
     live,
+    press_until,
     scene_shot,
     sim_time_shown,
     wait_until,
@@ -135,8 +136,9 @@ def test_a_student_session_in_chromium(server: str) -> None:
                 lambda: any(e["detail"].get("mu") == 0.2 for e in live(api)["events"]),
                 explain=lambda: live(api),
             )
-            page.get_by_role("button", name="Pause").click()
-            wait_until("the pause", lambda: live(api)["status"] in ("paused", "failed"))
+            # exp1 with the lab's gains may have finished its 10 s already at 1x: that stops too
+            stopped = ("paused", "failed", "finished")
+            press_until(page, "Pause", lambda: live(api)["status"] in stopped)
             scene_shot(page, "lab-played.png")
 
             # Switch the surface: the server runs on the sphere and the scene shows it.
