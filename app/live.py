@@ -136,6 +136,7 @@ class LiveRun:
     def _start(self, first: Event) -> None:
         """A new run at t = 0 with the current settings."""
         self.loop = ClosedLoop(self.preset, self.controller, robot=self.robot)
+        self.fast = _fast_loop(self.preset, self.controller, self.robot)
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self.loop.events.append(first)
         self.world_version += 1
@@ -192,6 +193,13 @@ class LiveRun:
         """
         n = min(n, self.remaining)
         loop, rec = self.loop, self.recorder
+        if self.fast is not None:
+            try:
+                return self.fast.advance(n, rec)
+            except DivergenceError as exc:
+                raise LoopFailed(exc.t, exc.reason) from exc
+            finally:
+                self._sync()
         with np.errstate(all="ignore"):  # divergence is reported by sim, not as warnings
             for _ in range(n):
                 try:
@@ -201,6 +209,32 @@ class LiveRun:
                 except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
                     raise LoopFailed(loop.t, f"{type(exc).__name__}: {exc}") from exc
         return n
+
+    def _sync(self) -> None:
+        """Bring the ClosedLoop (what the snapshot and the trace read) to the fast loop's state.
+
+        Only the plant's state and the sample count: while the fast loop runs, the ClosedLoop's
+        controller is not stepped (its settings and events are kept up to date).
+        """
+        fast, loop = self.fast, self.loop
+        assert fast is not None
+        plant = loop.plant
+        loop.k = fast.k
+        plant.q, plant.dq, w, plant.V = fast.plant_state()
+        plant.w = w[: plant.config.friction.state_size]
+        plant.t = fast.t
+        plant.state = plant._evaluate(plant.t, plant.q, plant.dq, plant.w, plant.V)
+
+    def _fast_change(self, change: Any) -> None:
+        """Apply a change to the fast loop; without it (not compiled) from t = 0 only."""
+        if self.fast is None:
+            return
+        try:
+            change(self.fast)
+        except NotImplementedError as exc:
+            if self.loop.k > 0:
+                raise PresetError(f"this change cannot be made during a live run: {exc}") from None
+            self.fast = None  # at t = 0 the Python loop takes over
 
     def _detail(self, **numbers: float) -> None:
         """Add the numbers of a change to the event sim's ClosedLoop has just logged for it."""
@@ -243,6 +277,8 @@ class LiveRun:
     # --- changes at the next sample -------------------------------------------------------
     def set_gains(self, changes: dict[str, object]) -> Gains:
         """New gains from the next sample on (GainError if one is not allowed; nothing changes)."""
+        gains = self.loop.controller.gains.with_values(**changes)  # GainError: no change
+        self._fast_change(lambda f: f.set_gains(gains))
         gains = self.loop.set_gains(**changes)  # logs the event
         self.preset = replace(self.preset, gains=gains)
         self.settings_version += 1
@@ -262,6 +298,7 @@ class LiveRun:
             )
             self._start(Event(0.0, "surface", {**detail, "restart": True}))
             return True
+        self._fast_change(lambda f: (f.set_plant(surface=surface), f.set_surface_model(model)))
         self.loop.set_plant(surface=surface)
         self.loop.set_surface_model(model)
         self.preset = replace(self.preset, surface=surface, surface_model=model)
@@ -279,18 +316,21 @@ class LiveRun:
         return donor.task, donor.q_guess
 
     def set_friction(self, friction: ContactFriction) -> None:
+        self._fast_change(lambda f: f.set_plant(friction=friction))
         self.loop.set_plant(friction=friction)
         self._detail(**_numbers(friction))
         self.preset = replace(self.preset, friction=friction)
         self.settings_version += 1
 
     def set_joint_friction(self, joint_friction: JointFriction) -> None:
+        self._fast_change(lambda f: f.set_plant(joint_friction=joint_friction))
         self.loop.set_plant(joint_friction=joint_friction)
         self._detail(viscous=joint_friction.viscous[0], coulomb=joint_friction.coulomb[0])
         self.preset = replace(self.preset, joint_friction=joint_friction)
         self.settings_version += 1
 
     def set_perturbation(self, perturbation: Perturbation) -> None:
+        self._fast_change(lambda f: f.set_plant(perturbation=perturbation))
         self.loop.set_plant(perturbation=perturbation)
         self._detail(amplitude=perturbation.amplitude[0], frequency=perturbation.frequency)
         self.preset = replace(self.preset, perturbation=perturbation)
@@ -318,6 +358,22 @@ class LiveRun:
             },
             wall_time=wall_time,
         )
+
+
+def _fast_loop(preset: Preset, controller: str, robot: A465) -> Any:
+    """sim.fastloop's compiled loop at t = 0 when it supports the run, else None."""
+    try:
+        from sim import fastloop
+    except ImportError:  # numba missing: the Python loop
+        return None
+    if not fastloop.supports(preset, controller):
+        return None
+    try:
+        loop = fastloop.FastLoop(preset, controller, robot=robot)
+        loop.start()
+    except NotImplementedError:
+        return None
+    return loop
 
 
 def _check_controller(name: str) -> str:

@@ -1554,7 +1554,164 @@ def supports(preset: Preset | str, controller: str = "paper") -> bool:
     return _unsupported(p, controller) is None
 
 
-class FastLoop:
+# --- FastLoop stepping (the live lab): sim.runner.ClosedLoop's start/advance/set_* ------------
+def _joint_params(jf: JointFriction, n: int) -> Vector:
+    out = np.zeros(2 + 2 * n)
+    if not jf.is_zero:
+        out[0] = 1.0
+        out[1] = jf.v_smooth
+        out[2 : 2 + n] = np.asarray(jf.viscous, dtype=float)
+        out[2 + n :] = np.asarray(jf.coulomb, dtype=float)
+    return out
+
+
+def _perturbation_params(pe: Perturbation, n: int) -> Vector:
+    out = np.zeros(2 + 2 * n)
+    if not pe.is_zero:
+        out[0] = 1.0
+        out[1] = pe.frequency
+        out[2 : 2 + n] = np.asarray(pe.amplitude, dtype=float)
+        out[2 + n :] = np.asarray(pe.phase, dtype=float)
+    return out
+
+
+def _gains_params(g: Any) -> Vector:
+    return np.concatenate(
+        [g.vec(k) for k in ("Kp", "lambda_x", "lambda_z", "k_gamma", "k_beta", "K_D0", "K_P0")]
+        + [np.array([g.xi1, g.xi2, g.kd, g.k1, g.k_eps])]
+    )
+
+
+class _Stepping:
+    """Mixin of FastLoop: ClosedLoop's stepping semantics on the compiled state vector S."""
+
+    preset: Preset
+    chain: Chain
+    plant_chain: Chain
+    q0: Vector
+    _G: Vector
+    _P: tuple
+    _smodel: Vector
+    _nsub: int
+    _h: float
+    _paper_observer: bool
+    _second_order: bool
+    chunk: int
+
+    def start(self) -> None:
+        """t = 0: the plant's initial state, the controller not started (ClosedLoop(...))."""
+        from sim.plant import ContactError
+
+        self.k = 0
+        self._S = np.zeros(111)
+        self._S[0:6] = self.q0
+        self._S[75:111] = np.eye(6).ravel()
+        self._info = np.zeros(3)
+        self._crob = self.chain.as_tuple("frame")
+        self._friction = self.preset.friction
+        _, code = self._chunk(0, 0, np.empty((0, _N_OUT)))
+        if code == _CONTACT_INIT:
+            raise ContactError(self._info[0], self._info[1], self._info[2])
+
+    @property
+    def t(self) -> float:
+        return self.k * self.preset.T
+
+    def _chunk(self, k0: int, k1: int, O: Vector) -> tuple[int, int]:
+        from sim.runner import COND_LIMIT, PHI_LIMIT
+
+        D = self.desired(k0, k1) if k1 > k0 else np.zeros((0, 22))  # type: ignore[attr-defined]
+        pc = self.plant_chain
+        k_end, code = _run_chunk(
+            k0, k1, self.preset.T, self._nsub, self._h, self._P, self._crob, self._smodel,
+            self._G, self.chain.volt_per_torque, self._paper_observer, self._second_order,
+            pc.lower, pc.upper, PHI_LIMIT, COND_LIMIT, D, self._S, O, self._info,
+        )  # fmt: skip
+        return int(k_end), int(code)
+
+    def advance(self, n: int, recorder: Any) -> int:
+        """n more samples from the saved state into recorder (grown when full); samples done.
+
+        Raises sim.runner.DivergenceError as sim.runner.ClosedLoop.step would (the rows up to
+        the failing sample are recorded, as there).
+        """
+        from sim.plant import ContactError
+        from sim.runner import DivergenceError
+
+        done = 0
+        while done < n:
+            k0 = self.k
+            k1 = k0 + min(n - done, self.chunk)
+            O = np.empty((k1 - k0, _N_OUT))
+            k_end, code = self._chunk(k0, k1, O)
+            rows = k_end - k0
+            r0 = recorder.k
+            if r0 + rows > recorder.n:
+                grow = getattr(recorder, "_grow", None)
+                if grow is None:
+                    raise ValueError("the recorder is full")
+                grow(max(2 * recorder.n, r0 + rows, 1024))
+            d = recorder.data
+            for name, c, width in _OUT_COLUMNS:
+                d[name][r0 : r0 + rows] = O[:rows, c : c + width].reshape(
+                    d[name][r0 : r0 + rows].shape
+                )
+            recorder.k = r0 + rows
+            if code != _OK:
+                self.k = k_end - 1 if code == _CONTACT else k_end
+                done += self.k - k0
+                raise DivergenceError(self.t, self._reason(code, self._info, ContactError))  # type: ignore[attr-defined]
+            self.k = k_end
+            done += rows
+        return done
+
+    # --- state view ----------------------------------------------------------------------
+    def plant_state(self) -> tuple[Vector, Vector, Vector, Vector]:
+        """Copies of (q, dq, w, V) now; V is the input held over the last sample."""
+        S = self._S
+        return S[0:6].copy(), S[6:12].copy(), S[12:15].copy(), S[28:34].copy()
+
+    # --- changes between two samples -------------------------------------------------------
+    def set_gains(self, gains: Any) -> None:
+        """New gains from the next sample on; the integral states in S are kept."""
+        self._G = _gains_params(gains)
+
+    def set_surface_model(self, surface: Surface) -> None:
+        self._smodel = _surface_params(surface)
+
+    def set_plant(self, **changes: Any) -> None:
+        """surface, friction, joint_friction, perturbation from the next sample on (as
+        sim.plant.Plant.reconfigure); NotImplementedError (nothing changed) if not compiled."""
+        P = list(self._P)
+        n = self.plant_chain.n
+        friction = self._friction
+        for key, value in changes.items():
+            if key == "surface":
+                P[3] = _surface_params(value)
+            elif key == "friction":
+                P[4], P[5] = _friction_params(value)
+                friction = value
+            elif key == "joint_friction":
+                if type(value) is not JointFriction:
+                    raise NotImplementedError("joint friction of an unknown type")
+                P[6] = _joint_params(value, n)
+            elif key == "perturbation":
+                if type(value) is not Perturbation:
+                    raise NotImplementedError("perturbation of an unknown type")
+                P[7] = _perturbation_params(value, n)
+            else:
+                raise NotImplementedError(f"changing {key} is not compiled")
+        if type(friction) is not type(self._friction):
+            w0 = np.asarray(friction.initial_state(), dtype=float)
+            if w0.size > 3:
+                raise NotImplementedError("a friction state of more than 3 values")
+            self._S[12:15] = 0.0
+            self._S[12 : 12 + w0.size] = w0
+        self._friction = friction
+        self._P = tuple(P)
+
+
+class FastLoop(_Stepping):
     """sim.runner's closed loop for one preset and controller, compiled; `run()` -> Trace.
 
     robot: the A465 the controller knows (kinematics, volts per torque); plant_robot: the one

@@ -351,3 +351,41 @@ def test_section4_presets_open_with_the_lab_gains_and_the_printed_ones_are_a_cho
     assert live.loop.events[-1].kind == "gain_set"
     live.load("sec5")  # Section 5's printed gains work: no lab set
     assert live.loop.controller.gains == Gains.section5()
+
+
+# --- the compiled fast path -------------------------------------------------------------------
+@pytest.mark.parametrize("preset", ["exp2", "exp5"])
+def test_live_fast_path_records_what_the_python_loop_records(preset: str) -> None:
+    """LiveRun steps sim.fastloop when it can: same rows, state and events as ClosedLoop."""
+    fast, slow = LiveRun(preset), LiveRun(preset)
+    assert fast.fast is not None
+    slow.fast = None  # the Python ClosedLoop
+    for run in (fast, slow):
+        run.advance(7)
+        run.set_gains({"xi2": 0.002})
+        run.advance(30)
+        run.set_friction(CoulombFriction(mu=0.1, v_smooth=1e-3))
+        run.set_surface("convex plate")
+        run.advance(40)
+    assert fast.loop.k == slow.loop.k == 77 and fast.t == slow.t
+    assert [(e.t, e.kind) for e in fast.events] == [(e.t, e.kind) for e in slow.events]
+    a, b = fast.recorder.trimmed(), slow.recorder.trimmed()
+    for key in b:
+        scale = max(float(np.max(np.abs(b[key]))), 1.0)
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-9 * scale, err_msg=key)
+    sf, ss = fast.loop.plant.state, slow.loop.plant.state
+    np.testing.assert_allclose(sf.q, ss.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(sf.p, ss.p, rtol=0, atol=1e-9)
+    assert sf.lam == pytest.approx(ss.lam, rel=1e-9, abs=1e-9)
+    make_snapshot(fast, seq=1, status="playing", speed=1.0, rate=None)  # reads the synced state
+
+
+def test_live_fast_path_reports_divergence_as_loop_failed() -> None:
+    from app.live import LoopFailed
+
+    live = LiveRun("sec5")
+    assert live.fast is not None
+    live.set_gains({"kd": 50000.0})
+    with pytest.raises(LoopFailed) as exc:
+        live.advance(live.remaining)
+    assert exc.value.t == live.t and live.recorder.k in (live.loop.k, live.loop.k + 1)

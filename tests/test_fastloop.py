@@ -256,3 +256,68 @@ def test_supports() -> None:
     odd = replace(p, surface=OtherSurface(p.surface.point, p.surface.normal_vector))
     assert not supports(odd, "paper")
     assert fastloop.CONTROLLERS.keys() == {"paper", "ref10", "quat2"}
+
+
+# --- the stepping API of the live lab -----------------------------------------------------------
+STEPPING_CASES = [
+    ("exp2", {"gains": "lab", "duration": 0.5}, {"xi2": 0.002, "kd": 40.0}),
+    ("sec5", {"duration": 0.05}, {"xi1": 5.0, "xi2": 0.002}),
+]
+
+
+@pytest.mark.parametrize(("name", "overrides", "changes"), STEPPING_CASES)
+def test_stepping_with_a_gain_change_is_the_reference_loop(
+    name: str, overrides: dict[str, object], changes: dict[str, float]
+) -> None:
+    """FastLoop.start/advance/set_gains against ClosedLoop.step/set_gains at the same sample."""
+    from sim.runner import ClosedLoop, Event, Recorder
+
+    preset = with_overrides(get_preset(name), overrides)
+    n = preset.n_samples  # type: ignore[attr-defined]
+    k_change = n // 3
+    ref_loop = ClosedLoop(preset)
+    ref_rec = Recorder(n)
+    for _ in range(k_change):
+        ref_loop.step(ref_rec)
+    gains = ref_loop.set_gains(**changes)
+    for _ in range(n - k_change):
+        ref_loop.step(ref_rec)
+
+    fast_loop = FastLoop(preset, chunk=97)  # chunks that do not line up with the change
+    fast_loop.start()
+    fast_rec = Recorder(n)
+    done = 0
+    for step in (1, 50, k_change):  # uneven advance() calls up to the change
+        done += fast_loop.advance(min(step, k_change - done), fast_rec)
+    assert done == k_change == fast_loop.k
+    fast_loop.set_gains(gains)
+    assert fast_loop.advance(n - k_change, fast_rec) == n - k_change
+    assert fast_loop.k == ref_loop.k == n
+    np.testing.assert_allclose(fast_loop.plant_state()[0], ref_loop.plant.q, rtol=0, atol=1e-9)
+
+    def trace(rec: Recorder) -> Trace:
+        return Trace(name, "paper", preset.T, rec.trimmed(), [Event(0.0, "x")], {})  # type: ignore[attr-defined]
+
+    ref, fast = trace(ref_rec), trace(fast_rec)
+    floors = None
+    if preset.T < 1e-3:  # type: ignore[attr-defined]
+        floors = {"zdot": 3.0 * _roundoff_floor(preset, "paper", _reference(preset), "zdot",
+                                                task_speed(preset))}  # fmt: skip
+    assert_same_trace(fast, ref, speed=task_speed(preset), floors=floors)
+
+
+def test_stepping_stops_at_divergence_as_the_reference() -> None:
+    from sim.runner import ClosedLoop, DivergenceError, Recorder
+
+    preset = with_overrides(get_preset("sec5"), {"duration": 0.05, "kd": 50000.0})
+    ref_loop, ref_rec = ClosedLoop(preset), Recorder(preset.n_samples)
+    with pytest.raises(DivergenceError) as ref_exc:
+        for _ in range(preset.n_samples):
+            ref_loop.step(ref_rec)
+    fast_loop, fast_rec = FastLoop(preset), Recorder(preset.n_samples)
+    fast_loop.start()
+    with pytest.raises(DivergenceError) as fast_exc:
+        fast_loop.advance(preset.n_samples, fast_rec)
+    assert fast_exc.value.t == ref_exc.value.t
+    assert fast_exc.value.reason == ref_exc.value.reason
+    assert fast_rec.k == ref_rec.k and fast_loop.k == ref_loop.k
