@@ -30,6 +30,7 @@ if not Path("/usr/bin/chromium").exists():
 from lab_page import (  # noqa: E402
     ARTIFACTS,
     CHROMIUM,
+    CLIENT_THROTTLE,
     FLAGS,
     MIN_SCENE_STD,
     SCENE_TIMEOUT,
@@ -149,6 +150,16 @@ def test_a_student_session_in_chromium(server: str) -> None:
             time.sleep(3.0)
             sphere_scene = scene_shot(page, "lab-sphere.png")
             assert np.abs(sphere_scene - plane_scene).mean() > 2.0, "the scene did not change"
+
+            # Run Section 5: load sec5 (T = 0.1 ms) and play; its simulated time advances.
+            time.sleep(4 * CLIENT_THROTTLE)
+            page.get_by_label("Preset", exact=True).click()
+            page.get_by_role("option", name="sec5", exact=True).click()
+            wait_until("sec5 loaded", lambda: live(api)["preset"] == "sec5")
+            assert live(api)["T"] == pytest.approx(1e-4)
+            press_until(page, "Play", lambda: live(api)["t"] > 0.2, tries=3)
+            assert live(api)["status"] in ("playing", "finished")
+            scene_shot(page, "lab-sec5-played.png")
         except BaseException:
             for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
                 ARTIFACTS.mkdir(parents=True, exist_ok=True)
