@@ -7,15 +7,9 @@ public port as a browser or `curl` would.
 
 from __future__ import annotations
 
-import queue
-import re
 import struct
-import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any, get_args
 
 import httpx
@@ -28,9 +22,8 @@ from app.figures import FIGURES
 from sim.controller import CONTROLLER_NAMES
 from sim.experiments import PRESETS
 from sim.runner import SCALAR_COLUMNS, VECTOR_COLUMNS
+from tests.serving import running_server
 
-ROOT = Path(__file__).resolve().parents[1]
-START_TIMEOUT = 90.0  # [s] importing pinocchio and starting viser on a busy machine
 RUN_TIMEOUT = 120.0  # [s] for a 0.2 s run
 SHORT = {"duration": 0.2}
 
@@ -38,39 +31,8 @@ SHORT = {"duration": 0.2}
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """Base URL of a real server on a free port."""
-    data = tmp_path_factory.mktemp("forcelab-data")
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data-dir", str(data)]
-    proc = subprocess.Popen(
-        [*cmd, "--max-runs", "1"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    lines: queue.Queue[str] = queue.Queue()
-    assert proc.stdout is not None
-    out = proc.stdout
-    threading.Thread(target=lambda: [lines.put(ln) for ln in out], daemon=True).start()
-    url, seen, deadline = None, [], time.monotonic() + START_TIMEOUT
-    while url is None and time.monotonic() < deadline and proc.poll() is None:
-        try:
-            line = lines.get(timeout=0.5)
-        except queue.Empty:
-            continue
-        seen.append(line)
-        match = re.search(r"open (http://\S+?)/?\s*$", line)
-        url = match.group(1) if match else None
-    if url is None:
-        proc.kill()
-        pytest.fail("the server did not start:\n" + "".join(seen))
-    try:
+    with running_server(tmp_path_factory.mktemp("forcelab-data"), ("--max-runs", "1")) as url:
         yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 @pytest.fixture(scope="module")
