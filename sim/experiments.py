@@ -110,8 +110,13 @@ def _sec5_task() -> SpherePathTask:
 
 
 def _build() -> dict[str, Preset]:
-    s4 = Gains.section4()  # Section 4.1 gains, T = 10 ms, as printed
-    s4_lab = Gains.section4_lab()  # what works on this plant at T = 10 ms
+    # Section 4: T = 10 ms, the gains of Section 4.1 as printed, and the lab's set that works on
+    # this plant at T = 10 ms (Gains.section4_lab, selected by gains=lab).
+    section4: dict[str, Any] = {
+        "T": 0.01,
+        "gains": Gains.section4(),
+        "lab_gains": Gains.section4_lab(),
+    }
     plane = slope_45()
     sphere = paper_sphere()
     concave = concave_slope()
@@ -120,9 +125,7 @@ def _build() -> dict[str, Preset]:
             name="exp1",
             title="Experiment 1: 45-degree plane, unpolished surface and finger (more friction)",
             section="Section 4.1, Figs. 2-6",
-            T=0.01,
-            gains=s4,
-            lab_gains=s4_lab,
+            **section4,
             task=_plane_task(),
             surface=plane,
             surface_model=plane,
@@ -133,9 +136,7 @@ def _build() -> dict[str, Preset]:
             name="exp2",
             title="Experiment 2: 45-degree plane, polished surface, rolling ball (less friction)",
             section="Section 4.1, Figs. 2-6",
-            T=0.01,
-            gains=s4,
-            lab_gains=s4_lab,
+            **section4,
             task=_plane_task(),
             surface=plane,
             surface_model=plane,
@@ -146,9 +147,7 @@ def _build() -> dict[str, Preset]:
             name="exp3",
             title="Experiment 3: Experiment 1 three times slower (30 s)",
             section="Section 4.2, Figs. 7-9",
-            T=0.01,
-            gains=s4,
-            lab_gains=s4_lab,
+            **section4,
             task=_plane_task(time_scale=3.0),
             surface=plane,
             surface_model=plane,
@@ -159,9 +158,7 @@ def _build() -> dict[str, Preset]:
             name="exp4",
             title="Experiment 4: a path on the sphere of eq. (47)",
             section="Section 4.3, Figs. 10-13",
-            T=0.01,
-            gains=s4,
-            lab_gains=s4_lab,
+            **section4,
             task=_exp4_task(),
             surface=sphere,
             surface_model=sphere,
@@ -173,9 +170,7 @@ def _build() -> dict[str, Preset]:
             name="exp5",
             title="Experiment 5: Experiment 2 on a slightly concave plate modelled as flat",
             section="Section 4.4, Figs. 14-17",
-            T=0.01,
-            gains=s4,
-            lab_gains=s4_lab,
+            **section4,
             task=_plane_task(),
             surface=concave,  # the plant: 3 mm deep dish (lab's choice)
             surface_model=concave.flat_model,  # the controller believes it is flat
