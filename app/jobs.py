@@ -93,10 +93,16 @@ class RunExecutor:
             events=events_json(trace),
         )
 
-    def save_live(self, trace: Trace) -> str:
-        """Store a run of the live lab; returns its id at once, writes the files in a thread."""
+    def save_live(self, trace: Trace, name: str = "") -> str:
+        """Store a run of the live lab; returns its id at once, writes the files in a thread.
+
+        Its events are the trace's, whatever they are (gain changes, friction and surface
+        switches, the lab's pauses and plays): the bundle keeps them all.
+        """
         settings = dict(trace.settings)
-        run_id = self.store.create(trace.preset, trace.controller, settings, source="live")
+        run_id = self.store.create(
+            trace.preset, trace.controller, settings, source="live", name=name
+        )
 
         def write() -> None:
             try:
