@@ -1,104 +1,246 @@
-"""Figures of a stored run, in the spirit of the paper's Figs. 4-6 and 19-25 (matplotlib, PNG).
+"""Figures of a stored run, in the spirit of the paper's Figs. 4-6 and 19-25 (matplotlib, PNG, SVG).
 
 Built with matplotlib's object API (`Figure` + the Agg canvas, no pyplot), which is safe to use
-from the server's threads. Events of the run (gain changes, friction injected, ...) are drawn as
-thin vertical lines so a figure shows when a student changed what.
+from the server's threads. Events of the run (gain changes, friction injected, pauses, ...) are
+drawn as thin vertical lines so a figure shows when a student changed what.
+
+A figure is a list of panels, each a list of series computed from the trace's arrays, so the
+same description draws one run, two runs overlaid (the paper draws exp1 and exp2 so: friction
+against no friction) or their difference a - b. The second run is aligned in time: its series
+are interpolated linearly onto the first run's sample times; where the first run's time lies
+outside the second's, the difference is undefined and not drawn. In SVG output every line of a
+series carries an id (`a-<series>`, `b-<series>` or `diff-<series>`).
 """
 
 from __future__ import annotations
 
 import io
 from collections.abc import Callable, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 
 Arrays = dict[str, np.ndarray]
+Format = Literal["png", "svg"]
 
 
-def _events(ax: Axes, events: Sequence[dict[str, Any]]) -> None:
-    for e in events:
-        if e.get("kind") in ("load",) or e.get("t", 0.0) <= 0.0:
-            continue
-        ax.axvline(float(e["t"]), color="0.6", lw=0.8, ls=":")
+@dataclass(frozen=True)
+class Series:
+    """One curve: its id, legend label, values from the arrays, colour and line style."""
+
+    key: str
+    label: str
+    values: Callable[[Arrays], np.ndarray]
+    color: str
+    style: str = "-"
 
 
-def _force(fig: Figure, d: Arrays, events: Sequence[dict[str, Any]]) -> None:
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    ax1.plot(d["t"], d["lambda"], label=r"$\lambda$ (measured)")
-    ax1.plot(d["t"], d["lambda_d"], "--", label=r"$\lambda_d$ (desired)")
-    ax1.set_ylabel("contact force [N]")
-    ax1.legend(loc="best")
-    ax2.plot(d["t"], d["lambda"] - d["lambda_d"], color="C3")
-    ax2.set_ylabel(r"$\Delta\lambda$ [N]")
-    ax2.set_xlabel("t [s]")
-    for ax in (ax1, ax2):
-        _events(ax, events)
-        ax.grid(alpha=0.3)
-    ax1.set_title("Contact force (eq. 15)")
+@dataclass(frozen=True)
+class Panel:
+    ylabel: str
+    series: tuple[Series, ...]
+    legend: bool = True
 
 
-def _tracking(fig: Figure, d: Arrays, events: Sequence[dict[str, Any]]) -> None:
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    for i, axis in enumerate("xyz"):
-        ax1.plot(d["t"], d["dx"][:, i] * 1e3, label=rf"$\Delta x_{i + 1}$ ({axis})")
-    ax1.set_ylabel("position error [mm]")
-    ax1.legend(loc="best")
-    ax2.plot(d["t"], d["orient_err"], color="C4")
-    ax2.set_ylabel(r"angle of $R_d^T R_n$ [rad]")
-    ax2.set_xlabel("t [s]")
-    for ax in (ax1, ax2):
-        _events(ax, events)
-        ax.grid(alpha=0.3)
-    ax1.set_title(r"Tracking errors $\Delta x = x - x_a$ (eq. 12)")
+@dataclass(frozen=True)
+class FigureSpec:
+    description: str
+    title: str
+    panels: tuple[Panel, ...]
 
 
-def _orientation(fig: Figure, d: Arrays, events: Sequence[dict[str, Any]]) -> None:
-    ax = fig.subplots()
-    for i in range(3, 6):
-        ax.plot(d["t"], d["dx"][:, i] * 1e3, label=rf"$\Delta x_{i + 1}$")
-    ax.set_ylabel("orientation part of $\\Delta x$ [mrad]")
-    ax.set_xlabel("t [s]")
-    ax.legend(loc="best")
-    _events(ax, events)
-    ax.grid(alpha=0.3)
-    ax.set_title(r"Orientation error, $\phi_o$ part of $\Delta x$ (eqs. 4, 44)")
+def _col(key: str, i: int, scale: float = 1.0) -> Callable[[Arrays], np.ndarray]:
+    return lambda d: np.asarray(d[key])[:, i] * scale
 
 
-def _observer(fig: Figure, d: Arrays, events: Sequence[dict[str, Any]]) -> None:
-    ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    for i in range(3):
-        ax1.plot(d["t"], d["z"][:, i] * 1e3, label=rf"$z_{i + 1}$")
-        ax2.plot(d["t"], d["z"][:, i + 3] * 1e3, label=rf"$z_{i + 4}$")
-    ax1.set_ylabel("position part [mm]")
-    ax2.set_ylabel("orientation part [mrad]")
-    ax2.set_xlabel("t [s]")
-    for ax in (ax1, ax2):
-        ax.legend(loc="best")
-        _events(ax, events)
-        ax.grid(alpha=0.3)
-    ax1.set_title(r"Observation error $z = x - \hat{x}$ (eq. 13)")
+def _scalar(key: str) -> Callable[[Arrays], np.ndarray]:
+    return lambda d: np.asarray(d[key])
 
 
-#: The figures a run offers: name -> (what it shows, how to draw it).
-FIGURES: dict[str, tuple[str, Callable[[Figure, Arrays, Sequence[dict[str, Any]]], None]]] = {
-    "force": ("measured and desired contact force, and their difference", _force),
-    "tracking": ("position error (mm) and orientation error angle (rad)", _tracking),
-    "orientation": ("orientation part of Delta x (mrad)", _orientation),
-    "observer": ("observation error z (mm, mrad)", _observer),
+#: The figures a run offers, by name.
+FIGURES: dict[str, FigureSpec] = {
+    "force": FigureSpec(
+        "measured and desired contact force, and their difference",
+        "Contact force (eq. 15)",
+        (
+            Panel(
+                "contact force [N]",
+                (
+                    Series("lambda", r"$\lambda$ (measured)", _scalar("lambda"), "C0"),
+                    Series("lambda_d", r"$\lambda_d$ (desired)", _scalar("lambda_d"), "C1", "--"),
+                ),
+            ),
+            Panel(
+                r"$\Delta\lambda$ [N]",
+                (
+                    Series(
+                        "dlambda",
+                        r"$\Delta\lambda$",
+                        lambda d: np.asarray(d["lambda"]) - np.asarray(d["lambda_d"]),
+                        "C3",
+                    ),
+                ),
+                legend=False,
+            ),
+        ),
+    ),
+    "tracking": FigureSpec(
+        "position error (mm) and orientation error angle (rad)",
+        r"Tracking errors $\Delta x = x - x_a$ (eq. 12)",
+        (
+            Panel(
+                "position error [mm]",
+                tuple(
+                    Series(f"dx{i + 1}", rf"$\Delta x_{i + 1}$ ({a})", _col("dx", i, 1e3), f"C{i}")
+                    for i, a in enumerate("xyz")
+                ),
+            ),
+            Panel(
+                r"angle of $R_d^T R_n$ [rad]",
+                (Series("orient_err", "orientation error", _scalar("orient_err"), "C4"),),
+                legend=False,
+            ),
+        ),
+    ),
+    "orientation": FigureSpec(
+        "orientation part of Delta x (mrad)",
+        r"Orientation error, $\phi_o$ part of $\Delta x$ (eqs. 4, 44)",
+        (
+            Panel(
+                "orientation part of $\\Delta x$ [mrad]",
+                tuple(
+                    Series(f"dx{i + 1}", rf"$\Delta x_{i + 1}$", _col("dx", i, 1e3), f"C{i - 3}")
+                    for i in range(3, 6)
+                ),
+            ),
+        ),
+    ),
+    "observer": FigureSpec(
+        "observation error z (mm, mrad)",
+        r"Observation error $z = x - \hat{x}$ (eq. 13)",
+        (
+            Panel(
+                "position part [mm]",
+                tuple(
+                    Series(f"z{i + 1}", rf"$z_{i + 1}$", _col("z", i, 1e3), f"C{i}")
+                    for i in range(3)
+                ),
+            ),
+            Panel(
+                "orientation part [mrad]",
+                tuple(
+                    Series(f"z{i + 4}", rf"$z_{i + 4}$", _col("z", i + 3, 1e3), f"C{i}")
+                    for i in range(3)
+                ),
+            ),
+        ),
+    ),
 }
 
 
-def render(name: str, arrays: Arrays, events: Sequence[dict[str, Any]], title: str) -> bytes:
-    """The PNG bytes of figure `name` (a key of FIGURES)."""
-    _, draw = FIGURES[name]
+@dataclass(frozen=True)
+class Other:
+    """The second run of a comparison: its arrays, events and a short label."""
+
+    arrays: Arrays
+    events: Sequence[dict[str, Any]]
+    label: str
+
+
+def aligned(t_a: np.ndarray, t_b: np.ndarray, y_b: np.ndarray) -> np.ndarray:
+    """y_b interpolated onto the times t_a (NaN outside t_b's range)."""
+    return np.interp(t_a, t_b, y_b, left=np.nan, right=np.nan)
+
+
+def _events(ax: Axes, events: Sequence[dict[str, Any]], color: str = "0.6") -> None:
+    for e in events:
+        if e.get("kind") in ("load",) or e.get("t", 0.0) <= 0.0:
+            continue
+        ax.axvline(float(e["t"]), color=color, lw=0.8, ls=":")
+
+
+def draw(
+    fig: Figure,
+    spec: FigureSpec,
+    arrays: Arrays,
+    events: Sequence[dict[str, Any]],
+    other: Other | None = None,
+    diff: bool = False,
+    label: str = "a",
+) -> None:
+    """The panels of `spec` on `fig`: run a, a and b overlaid, or a - b (`diff`)."""
+    if diff and other is None:
+        raise ValueError("the difference needs a second run")
+    axes = fig.subplots(len(spec.panels), 1, sharex=True, squeeze=False)[:, 0]
+    t = np.asarray(arrays["t"])
+    for ax, panel in zip(axes, spec.panels, strict=True):
+        for s in panel.series:
+            y = s.values(arrays)
+            if diff and other is not None:
+                yb = aligned(t, np.asarray(other.arrays["t"]), s.values(other.arrays))
+                (line,) = ax.plot(t, y - yb, color=s.color, label=f"{s.label}: a - b")
+                line.set_gid(f"diff-{s.key}")
+                continue
+            two = other is not None
+            (line,) = ax.plot(
+                t,
+                y,
+                s.style if not two else "-",
+                color=s.color,
+                lw=1.4,
+                label=f"{s.label}, {label}" if two else s.label,
+            )
+            line.set_gid(f"a-{s.key}")
+            if other is not None:
+                (line_b,) = ax.plot(
+                    other.arrays["t"],
+                    s.values(other.arrays),
+                    color=s.color,
+                    ls=(0, (4, 2)),
+                    lw=1.2,
+                    alpha=0.75,
+                    label=f"{s.label}, {other.label}",
+                )
+                line_b.set_gid(f"b-{s.key}")
+        ax.set_ylabel(panel.ylabel + (" (a - b)" if diff else ""))
+        if panel.legend or other is not None:
+            ax.legend(loc="best", fontsize=8)
+        _events(ax, events)
+        if other is not None:
+            _events(ax, other.events, color="0.8")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    if diff and other is not None:
+        axes[0].set_title(f"{spec.title}: difference {label} - {other.label}")
+    else:
+        axes[0].set_title(spec.title)
+
+
+def render(
+    name: str,
+    arrays: Arrays,
+    events: Sequence[dict[str, Any]],
+    title: str,
+    fmt: Format = "png",
+    other: Other | None = None,
+    diff: bool = False,
+    label: str = "a",
+) -> bytes:
+    """The PNG or SVG bytes of figure `name` (a key of FIGURES), of one run or two."""
     fig = Figure(figsize=(8.0, 5.5), dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
-    draw(fig, arrays, events)
+    if fmt == "svg":
+        FigureCanvasSVG(fig)
+    elif fmt == "png":
+        FigureCanvasAgg(fig)
+    else:
+        raise ValueError(f"figures are png or svg, not {fmt!r}")
+    draw(fig, FIGURES[name], arrays, events, other, diff, label)
     fig.suptitle(title, fontsize=10)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
     return buf.getvalue()
