@@ -4,10 +4,17 @@
     GET  /api/presets
     POST /api/runs                      {"preset": "exp1", "controller": "paper",
                                          "set": {"xi2": 0.001, "duration": 2.0}}
-    GET  /api/runs                      the latest runs
-    GET  /api/runs/{id}                 status, progress, metrics, events
+    GET  /api/runs?name=friction        the latest runs (whose name holds the text)
+    GET  /api/runs/{id}                 status, progress, metrics, events, name, seed, version
+    PATCH /api/runs/{id}                {"name": "exp1 with friction"}
+    DELETE /api/runs/{id}
     GET  /api/runs/{id}/trace.csv
-    GET  /api/runs/{id}/figures/{name}.png
+    GET  /api/runs/{id}/figures/{name}.png   (and .svg)
+    GET  /api/runs/{id}/bundle.zip      the whole run: run.json, trace, figures, replay.html
+    GET  /api/runs/{id}/replay.html     the run played offline, one self-contained page
+    POST /api/runs/import               a bundle.zip as the body: stored as a new run
+    GET  /api/compare/{a}/{b}/figures/{name}.png   (and .svg; ?diff=true for a - b)
+    GET  /api/compare/{a}/{b}/replay.html
 
 Settings are validated by sim.experiments.with_overrides, the same rules as `forcelab run
 --set`: a refused setting is a 422 whose detail names the field and the reason.
@@ -16,18 +23,30 @@ Settings are validated by sim.experiments.with_overrides, the same rules as `for
 from __future__ import annotations
 
 import math
-from pathlib import Path as PathLib
+import tempfile
 from typing import Annotated, Any, Literal, Protocol
 
-from fastapi import APIRouter, HTTPException, Path
+from fastapi import APIRouter, HTTPException, Path, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.figures import FIGURES, render
+from app.bundle import (
+    MAX_ARCHIVE_BYTES,
+    BundleError,
+    bundle_file,
+    figure_file,
+    figure_title,
+    import_bundle,
+    record_key,
+    run_label,
+)
+from app.export import replay_html
+from app.figures import FIGURES, Format, Other, render
 from app.jobs import Busy, RunExecutor
 from app.live import surface_choice
 from app.snapshot import Snapshot
-from app.store import RunRecord, RunStore, json_safe, write_atomic
+from app.store import RunBusy, RunRecord, RunStore, StoreError, check_name, json_safe
 from sim.controller import CONTROLLER_NAMES, GainError
 from sim.experiments import OVERRIDE_NAMES, PRESETS, Preset, PresetError, with_overrides
 
@@ -65,6 +84,14 @@ class RunRequest(BaseModel):
     )
 
 
+class RunName(BaseModel):
+    """A new name for a run."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"name": "exp1 with friction"}]})
+
+    name: str = Field(description="1..80 printable characters")
+
+
 class RunCreated(BaseModel):
     id: str
     status: str
@@ -85,6 +112,9 @@ class RunInfo(BaseModel):
     metrics: dict[str, float | None] | None
     events: list[dict[str, Any]] | None
     error: str | None
+    name: str = Field(description="given by the student ('' until renamed)")
+    seed: int | None = Field(description="seed of the run (runs are deterministic; see store)")
+    code_version: str | None = Field(description="ForceLab version and git commit of the run")
     links: dict[str, str]
 
 
@@ -202,7 +232,10 @@ def _info(rec: RunRecord) -> RunInfo:
     links = {"self": base}
     if rec.status == "done":
         links["trace.csv"] = f"{base}/trace.csv"
+        links["bundle.zip"] = f"{base}/bundle.zip"
+        links["replay.html"] = f"{base}/replay.html"
         links.update({f"figure {n}": f"{base}/figures/{n}.png" for n in FIGURES})
+        links.update({f"figure {n} svg": f"{base}/figures/{n}.svg" for n in FIGURES})
     metrics = (
         {
             k: (v if isinstance(v, float | int) and math.isfinite(v) else None)
@@ -225,8 +258,34 @@ def _info(rec: RunRecord) -> RunInfo:
         metrics=metrics,
         events=rec.events,
         error=rec.error,
+        name=rec.name,
+        seed=rec.seed,
+        code_version=rec.code_version,
         links=links,
     )
+
+
+MEDIA = {"png": "image/png", "svg": "image/svg+xml"}
+FIGURE_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"image/png": {}, "image/svg+xml": {}}},
+    404: {"description": "no such run or figure"},
+    409: {"description": "not done yet"},
+}
+
+
+def _check_figure(name: str) -> None:
+    if name not in FIGURES:
+        raise HTTPException(
+            status_code=404,
+            detail=f"no figure {name!r}; figures are: {', '.join(FIGURES)}",
+        )
+
+
+def _writer(store: RunStore, rec: RunRecord, other: RunRecord | None) -> Any:
+    def write(tmp: Any) -> None:
+        tmp.write_text(replay_html(store, rec, other), encoding="utf-8")
+
+    return write
 
 
 def make_router(
@@ -329,8 +388,37 @@ def make_router(
         return RunCreated(id=run_id, status="queued", url=f"/api/runs/{run_id}")
 
     @router.get("/runs", response_model=list[RunInfo], summary="The latest runs")
-    def list_runs(limit: int = 20) -> list[RunInfo]:
-        return [_info(r) for r in store.list(max(1, min(limit, 200)))]
+    def list_runs(limit: int = 20, name: str | None = None) -> list[RunInfo]:
+        """Newest first; `name` keeps the runs whose name holds that text (any case)."""
+        return [_info(r) for r in store.list(max(1, min(limit, 200)), name=name or None)]
+
+    @router.post(
+        "/runs/import",
+        response_model=RunInfo,
+        status_code=201,
+        summary="Store a bundle (the body: a bundle.zip of GET /api/runs/{id}/bundle.zip)",
+        responses={
+            413: {"description": f"the archive is larger than {MAX_ARCHIVE_BYTES} bytes"},
+            422: {"description": "not a ForceLab bundle: detail says why"},
+        },
+    )
+    async def import_run(request: Request) -> RunInfo:
+        with tempfile.SpooledTemporaryFile(max_size=8 * 1024 * 1024) as spool:
+            size = 0
+            async for chunk in request.stream():
+                size += len(chunk)
+                if size > MAX_ARCHIVE_BYTES:
+                    raise HTTPException(
+                        status_code=413,
+                        detail=f"a bundle has at most {MAX_ARCHIVE_BYTES} bytes",
+                    )
+                spool.write(chunk)
+            spool.seek(0)
+            try:
+                rec = await run_in_threadpool(import_bundle, store, spool)
+            except BundleError as exc:
+                raise HTTPException(status_code=422, detail=str(exc)) from exc
+        return _info(rec)
 
     @router.get(
         "/runs/{run_id}",
@@ -344,6 +432,111 @@ def make_router(
             raise HTTPException(status_code=404, detail=f"no run with id {run_id!r}")
         return _info(rec)
 
+    @router.patch(
+        "/runs/{run_id}",
+        response_model=RunInfo,
+        summary="Name a run",
+        responses={404: {"description": "no such run"}, 422: {"description": "a bad name"}},
+    )
+    def rename_run(run_id: RunId, body: RunName) -> RunInfo:
+        try:
+            check_name(body.name)
+            rec = store.rename(run_id, body.name)
+        except StoreError as exc:
+            raise HTTPException(
+                status_code=422,
+                detail=[
+                    {
+                        "loc": ["body", "name"],
+                        "msg": str(exc),
+                        "type": "value_error",
+                        "input": body.name,
+                    }
+                ],
+            ) from exc
+        except KeyError:
+            raise HTTPException(status_code=404, detail=f"no run with id {run_id!r}") from None
+        return _info(rec)
+
+    @router.delete(
+        "/runs/{run_id}",
+        status_code=204,
+        summary="Delete a run and its files",
+        responses={404: {"description": "no such run"}, 409: {"description": "still running"}},
+    )
+    def delete_run(run_id: RunId) -> Response:
+        try:
+            store.delete(run_id)
+        except KeyError:
+            raise HTTPException(status_code=404, detail=f"no run with id {run_id!r}") from None
+        except RunBusy as exc:
+            raise HTTPException(status_code=409, detail=str(exc)) from exc
+        return Response(status_code=204)
+
+    @router.get(
+        "/runs/{run_id}/bundle.zip",
+        summary="The run as one archive: run.json, trace.csv, trace.npz, figures, replay.html",
+        response_class=FileResponse,
+        responses={404: {"description": "no such run"}, 409: {"description": "not done yet"}},
+    )
+    def bundle(run_id: RunId) -> FileResponse:
+        rec = get_done(run_id)
+        return FileResponse(
+            bundle_file(store, rec),
+            media_type="application/zip",
+            filename=f"forcelab-{run_id}.zip",
+        )
+
+    @router.get(
+        "/runs/{run_id}/replay.html",
+        summary="The run as a self-contained page that plays offline (for slides)",
+        response_class=FileResponse,
+        responses={404: {"description": "no such run"}, 409: {"description": "not done yet"}},
+    )
+    def replay(run_id: RunId) -> FileResponse:
+        rec = get_done(run_id)
+        path = store.cached(rec.id, record_key(rec), "replay.html", _writer(store, rec, None))
+        return FileResponse(path, media_type="text/html; charset=utf-8")
+
+    @router.get(
+        "/compare/{run_a}/{run_b}/replay.html",
+        summary="Two runs in one offline page: b as a ghost arm and dashed series",
+        response_class=FileResponse,
+        responses={404: {"description": "no such run"}, 409: {"description": "not done yet"}},
+    )
+    def compare_replay(run_a: RunId, run_b: RunId) -> Response:
+        a, b = get_done(run_a), get_done(run_b)
+        html = replay_html(store, a, b)
+        return Response(content=html.encode(), media_type="text/html; charset=utf-8")
+
+    def compare_figure(run_a: str, run_b: str, name: str, fmt: Format, diff: bool) -> Response:
+        _check_figure(name)
+        a, b = get_done(run_a), get_done(run_b)
+        other = Other(store.load_arrays(b.id), b.events or [], run_label(b))
+        title = f"a: {figure_title(a)}\nb: {figure_title(b)}"
+        data = render(
+            name, store.load_arrays(a.id), a.events or [], title, fmt, other, diff, run_label(a)
+        )
+        return Response(content=data, media_type=MEDIA[fmt])
+
+    @router.get(
+        "/compare/{run_a}/{run_b}/figures/{name}.png",
+        summary="Two runs in one figure (b interpolated onto a's times); diff=true: a - b",
+        response_class=Response,
+        responses=FIGURE_RESPONSES,
+    )
+    def compare_png(run_a: RunId, run_b: RunId, name: str, diff: bool = False) -> Response:
+        return compare_figure(run_a, run_b, name, "png", diff)
+
+    @router.get(
+        "/compare/{run_a}/{run_b}/figures/{name}.svg",
+        summary="Two runs in one figure, SVG (each series has an id a-*, b-* or diff-*)",
+        response_class=Response,
+        responses=FIGURE_RESPONSES,
+    )
+    def compare_svg(run_a: RunId, run_b: RunId, name: str, diff: bool = False) -> Response:
+        return compare_figure(run_a, run_b, name, "svg", diff)
+
     @router.get(
         "/runs/{run_id}/trace.csv",
         summary="The trace, one row per sample",
@@ -356,36 +549,29 @@ def make_router(
             store.trace_csv(run_id), media_type="text/csv", filename=f"forcelab-{run_id}.csv"
         )
 
+    def run_figure(run_id: str, name: str, fmt: Format) -> Response:
+        _check_figure(name)
+        rec = get_done(run_id)
+        return Response(
+            content=figure_file(store, rec, name, fmt).read_bytes(), media_type=MEDIA[fmt]
+        )
+
     @router.get(
         "/runs/{run_id}/figures/{name}.png",
         summary="A figure of the run: " + ", ".join(FIGURES),
         response_class=Response,
-        responses={
-            200: {"content": {"image/png": {}}},
-            404: {"description": "no such run or figure"},
-            409: {"description": "not done yet"},
-        },
+        responses=FIGURE_RESPONSES,
     )
     def figure(run_id: RunId, name: str) -> Response:
-        if name not in FIGURES:
-            raise HTTPException(
-                status_code=404,
-                detail=f"no figure {name!r}; figures are: {', '.join(FIGURES)}",
-            )
-        rec = get_done(run_id)
-        path = store.figure_path(run_id, name)
-        if not path.exists():
-            title = f"{rec.preset}, {rec.controller}" + (
-                f", {', '.join(f'{k}={v}' for k, v in rec.settings.items() if k not in ('live',))}"
-                if rec.settings and rec.source == "api"
-                else ""
-            )
-            png = render(name, store.load_arrays(run_id), rec.events or [], title)
+        return run_figure(run_id, name, "png")
 
-            def write(tmp: PathLib) -> None:
-                tmp.write_bytes(png)
-
-            write_atomic(path, write)
-        return Response(content=path.read_bytes(), media_type="image/png")
+    @router.get(
+        "/runs/{run_id}/figures/{name}.svg",
+        summary="A figure of the run, SVG: " + ", ".join(FIGURES),
+        response_class=Response,
+        responses=FIGURE_RESPONSES,
+    )
+    def figure_svg(run_id: RunId, name: str) -> Response:
+        return run_figure(run_id, name, "svg")
 
     return router

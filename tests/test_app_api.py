@@ -7,8 +7,12 @@ public port as a browser or `curl` would.
 
 from __future__ import annotations
 
+import io
+import json
+import re
 import struct
 import time
+import zipfile
 from collections.abc import Iterator
 from typing import Any, get_args
 
@@ -18,6 +22,7 @@ import pytest
 from websockets.sync.client import connect
 
 from app.api import ControllerName, PresetName
+from app.bundle import MEMBERS
 from app.figures import FIGURES
 from sim.controller import CONTROLLER_NAMES
 from sim.experiments import PRESETS
@@ -122,6 +127,155 @@ def test_figures_are_png(http: httpx.Client, short_run: dict[str, Any], name: st
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     width, height = struct.unpack(">II", png[16:24])  # the IHDR chunk
     assert (width, height) == (800, 550)
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_figures_are_svg_too(http: httpx.Client, short_run: dict[str, Any], name: str) -> None:
+    r = http.get(f"/api/runs/{short_run['id']}/figures/{name}.svg")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("image/svg+xml")
+    assert "<svg" in r.text[:500]
+    keys = [s.key for panel in FIGURES[name].panels for s in panel.series]
+    assert all(f'id="a-{key}"' in r.text for key in keys)
+
+
+# --- bundles: names, archive, replay, import, delete ----------------------------------------------
+@pytest.fixture(scope="module")
+def second_run(http: httpx.Client, short_run: dict[str, Any]) -> dict[str, Any]:
+    """exp2 for 0.25 s: the other run of a comparison (friction against none, as Figs. 2, 5)."""
+    body = {"preset": "exp2", "set": {"duration": 0.25}}
+    deadline = time.monotonic() + RUN_TIMEOUT
+    while (r := http.post("/api/runs", json=body)).status_code == 429:  # one run at a time
+        assert time.monotonic() < deadline
+        time.sleep(0.5)
+    assert r.status_code == 202, r.text
+    return wait_for_run(http, r.json()["id"])
+
+
+def test_a_run_says_its_seed_code_version_and_files(short_run: dict[str, Any]) -> None:
+    assert short_run["seed"] == 0
+    assert short_run["code_version"].startswith("forcelab ")
+    links = short_run["links"]
+    for key in ("bundle.zip", "replay.html", "figure force svg"):
+        assert key in links, links
+    assert links["bundle.zip"] == f"/api/runs/{short_run['id']}/bundle.zip"
+
+
+def test_naming_a_run_and_finding_it_by_name(http: httpx.Client, short_run: dict[str, Any]) -> None:
+    rid = short_run["id"]
+    r = http.patch(f"/api/runs/{rid}", json={"name": "  exp1, xi2 small  "})
+    assert r.status_code == 200, r.text
+    assert r.json()["name"] == "exp1, xi2 small"
+    assert http.get(f"/api/runs/{rid}").json()["name"] == "exp1, xi2 small"
+    found = [run["id"] for run in http.get("/api/runs", params={"name": "XI2 SM"}).json()]
+    assert found == [rid]
+    assert http.get("/api/runs", params={"name": "no run has this name"}).json() == []
+
+
+@pytest.mark.parametrize("bad", ["", "   ", "x" * 81, "line\nbreak", "tab\there"])
+def test_a_bad_name_is_422(http: httpx.Client, short_run: dict[str, Any], bad: str) -> None:
+    r = http.patch(f"/api/runs/{short_run['id']}", json={"name": bad})
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"] == ["body", "name"]
+
+
+def test_renaming_or_deleting_an_unknown_run_is_404(http: httpx.Client) -> None:
+    assert http.patch("/api/runs/0123456789ab", json={"name": "x"}).status_code == 404
+    assert http.delete("/api/runs/0123456789ab").status_code == 404
+    assert http.delete("/api/runs/..%2F..%2Fdata").status_code in (404, 422)
+    assert http.get("/api/runs/NOT-HEX/bundle.zip").status_code == 422
+
+
+def get_bundle(http: httpx.Client, run_id: str) -> bytes:
+    r = http.get(f"/api/runs/{run_id}/bundle.zip", timeout=300.0)
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "application/zip"
+    assert f"forcelab-{run_id}.zip" in r.headers["content-disposition"]
+    return r.content
+
+
+def test_the_bundle_is_the_whole_run(http: httpx.Client, short_run: dict[str, Any]) -> None:
+    rid = short_run["id"]
+    http.patch(f"/api/runs/{rid}", json={"name": "bundled"})
+    with zipfile.ZipFile(io.BytesIO(get_bundle(http, rid))) as zf:
+        assert set(zf.namelist()) == set(MEMBERS)
+        doc = json.loads(zf.read("run.json"))
+        csv = zf.read("trace.csv").decode()
+    info = http.get(f"/api/runs/{rid}").json()
+    assert doc["name"] == "bundled"
+    assert doc["settings"] == info["set"]
+    assert doc["events"] == info["events"]
+    assert doc["code_version"] == info["code_version"]
+    assert csv == http.get(f"/api/runs/{rid}/trace.csv").text
+
+
+def test_the_replay_page_is_self_contained(http: httpx.Client, short_run: dict[str, Any]) -> None:
+    r = http.get(f"/api/runs/{short_run['id']}/replay.html")
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("text/html")
+    page = r.text
+    assert "const DATA = {" in page
+    assert not re.search(r"\b(src|href)\s*=|https?:", page)
+
+
+def test_an_imported_bundle_is_a_new_run_and_can_be_deleted(
+    http: httpx.Client, short_run: dict[str, Any]
+) -> None:
+    archive = get_bundle(http, short_run["id"])
+    r = http.post("/api/runs/import", content=archive, headers={"content-type": "application/zip"})
+    assert r.status_code == 201, r.text
+    new = r.json()
+    assert new["id"] != short_run["id"]
+    assert new["source"] == "import"
+    assert new["status"] == "done"
+    assert new["set"] == short_run["set"]
+    original = http.get(f"/api/runs/{short_run['id']}/trace.csv").text
+    assert http.get(f"/api/runs/{new['id']}/trace.csv").text == original
+    assert http.delete(f"/api/runs/{new['id']}").status_code == 204
+    for path in ("", "/trace.csv", "/bundle.zip"):
+        assert http.get(f"/api/runs/{new['id']}{path}").status_code == 404
+    assert http.delete(f"/api/runs/{new['id']}").status_code == 404
+
+
+def test_import_refuses_what_is_not_a_bundle(http: httpx.Client) -> None:
+    r = http.post("/api/runs/import", content=b"not a zip at all")
+    assert r.status_code == 422
+    assert "zip" in r.json()["detail"]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("../../escape.txt", "x")
+        zf.writestr("run.json", "{}")
+    r = http.post("/api/runs/import", content=buf.getvalue())
+    assert r.status_code == 422
+    assert "unexpected members" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("fmt", ["png", "svg"])
+def test_two_runs_compared_in_one_figure(
+    http: httpx.Client, short_run: dict[str, Any], second_run: dict[str, Any], fmt: str
+) -> None:
+    a, b = short_run["id"], second_run["id"]
+    r = http.get(f"/api/compare/{a}/{b}/figures/force.{fmt}")
+    assert r.status_code == 200, r.text
+    if fmt == "png":
+        assert r.content[:8] == b"\x89PNG\r\n\x1a\n"
+        return
+    for key in ("lambda", "lambda_d", "dlambda"):
+        assert f'id="a-{key}"' in r.text and f'id="b-{key}"' in r.text
+    d = http.get(f"/api/compare/{a}/{b}/figures/force.svg", params={"diff": "true"})
+    assert d.status_code == 200
+    assert 'id="diff-lambda"' in d.text and 'id="b-lambda"' not in d.text
+    assert http.get(f"/api/compare/{a}/0123456789ab/figures/force.svg").status_code == 404
+    assert http.get(f"/api/compare/{a}/{b}/figures/nonsense.svg").status_code == 404
+
+
+def test_two_runs_compared_in_one_replay_page(
+    http: httpx.Client, short_run: dict[str, Any], second_run: dict[str, Any]
+) -> None:
+    r = http.get(f"/api/compare/{short_run['id']}/{second_run['id']}/replay.html")
+    assert r.status_code == 200
+    data = json.loads(re.search(r"const DATA = (\{.*?\});\n", r.text, re.S).group(1))  # type: ignore[union-attr]
+    assert [run["id"] for run in data["runs"]] == [short_run["id"], second_run["id"]]
 
 
 # --- refusals ------------------------------------------------------------------------------------
