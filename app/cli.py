@@ -5,6 +5,7 @@ forcelab run PRESET [...]      run a preset headless and write trace.csv and met
 forcelab reproduce --out DIR   reproduce Sections 4 and 5: every preset, figures, report.md
 forcelab sweep --out DIR       the sampling-time study (T = 10 ms .. 0.1 ms) alone
 forcelab serve                 the live lab in the browser
+forcelab export RUN_ID --out F a stored run as one offline HTML page (--compare RUN_ID2)
 """
 
 from __future__ import annotations
@@ -183,6 +184,42 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.export import replay_html
+    from app.server import default_data_dir
+    from app.store import RunStore, StoreError, check_id, write_atomic
+
+    data_dir = Path(args.data_dir) if args.data_dir else default_data_dir()
+    if not (data_dir / "forcelab.sqlite").exists():
+        print(f"forcelab export: no run store in {data_dir} (see --data-dir)", file=sys.stderr)
+        return 2
+    store = RunStore(data_dir)
+    recs = []
+    for run_id in (args.run_id, *([args.compare] if args.compare else [])):
+        try:
+            rec = store.get(check_id(run_id))
+        except StoreError as exc:
+            print(f"forcelab export: {exc}", file=sys.stderr)
+            return 2
+        if rec is None or rec.status != "done":
+            state = "no such run" if rec is None else f"the run is {rec.status}"
+            print(f"forcelab export: {run_id}: {state} in {store.data_dir}", file=sys.stderr)
+            return 2
+        recs.append(rec)
+    html = replay_html(store, recs[0], recs[1] if len(recs) > 1 else None)
+    out = Path(args.out)
+
+    def write(tmp: Path) -> None:
+        tmp.write_text(html, encoding="utf-8")
+        tmp.chmod(0o644)  # a page to share (mkstemp makes files private)
+
+    write_atomic(out, write)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): open it in a browser; no server")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="forcelab", description="ForceLab: model-free robot force control, live."
@@ -250,6 +287,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-runs", type=int, default=2, help="headless API runs computed at once (default 2)"
     )
     p_serve.set_defaults(func=_cmd_serve)
+    p_export = sub.add_parser(
+        "export", help="a stored run as one self-contained HTML page that plays offline"
+    )
+    p_export.add_argument("run_id", metavar="RUN_ID", help="the id of a done run (GET /api/runs)")
+    p_export.add_argument("--out", required=True, help="the HTML file to write")
+    p_export.add_argument(
+        "--compare", metavar="RUN_ID2", default=None, help="a second run: ghost arm, dashed series"
+    )
+    p_export.add_argument(
+        "--data-dir", default=None, help="the run store (default $FORCELAB_DATA_DIR or ./data)"
+    )
+    p_export.set_defaults(func=_cmd_export)
     return parser
 
 

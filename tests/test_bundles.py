@@ -358,3 +358,25 @@ def test_vertex_clustering_keeps_a_valid_coarser_mesh() -> None:
     assert coarse.faces.max() == len(coarse.vertices) - 1
     r = np.linalg.norm(coarse.vertices, axis=1)
     assert np.all((r > 0.06) & (r <= 0.1 + 1e-12))  # means of points on the sphere
+
+
+def test_forcelab_export_writes_the_page_and_refuses_unknown_runs(
+    stored: tuple[RunStore, RunRecord, RunRecord],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from app.cli import main
+
+    store, a, b = stored
+    out = tmp_path / "slides" / "exp1.html"
+    args = ["export", a.id, "--out", str(out), "--data-dir", str(store.data_dir)]
+    assert main(args) == 0
+    assert replay_data(out.read_text())["runs"][0]["id"] == a.id
+    assert main([*args, "--compare", b.id]) == 0
+    assert [r["id"] for r in replay_data(out.read_text())["runs"]] == [a.id, b.id]
+    assert (
+        main(["export", "0123456789ab", "--out", str(out), "--data-dir", str(store.data_dir)]) == 2
+    )
+    assert "no such run" in capsys.readouterr().err
+    assert main(["export", "../../etc", "--out", str(out), "--data-dir", str(store.data_dir)]) == 2
+    assert main(["export", a.id, "--out", str(out), "--data-dir", str(tmp_path / "none")]) == 2
