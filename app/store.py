@@ -38,6 +38,7 @@ import shutil
 import sqlite3
 import subprocess
 import tempfile
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -234,6 +235,8 @@ class RunStore:
         self.data_dir = Path(data_dir).resolve()
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.db_path = self.data_dir / DB_NAME
+        self._cache_lock = threading.Lock()
+        self._making: dict[Path, threading.Lock] = {}  # one maker per cached file at a time
         with self._connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
             db.executescript(_SCHEMA)
@@ -430,8 +433,11 @@ class RunStore:
             raise StoreError(f"no cached file {filename!r} with key {key!r}")
         folder = self.run_dir(run_id) / "cache"
         path = folder / f"{key}-{filename}"
-        if not path.exists():
-            write_atomic(path, write)
+        with self._cache_lock:
+            making = self._making.setdefault(path, threading.Lock())
+        with making:  # a second request for the same file waits for the first (sec5: 40 s)
+            if not path.exists():
+                write_atomic(path, write)
             for old in folder.glob(f"*-{filename}"):
                 if old != path:
                     old.unlink(missing_ok=True)
