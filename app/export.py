@@ -126,7 +126,7 @@ def _surface_json(surface: Surface) -> dict[str, Any]:
     v = np.asarray(tm.vertices)
     size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     mesh = Mesh(v, np.asarray(tm.faces))
-    if len(tm.faces) > 800:
+    if len(tm.faces) > 6000:  # the sphere (5120) stays smooth; finer meshes are clustered
         mesh = cluster(v, tm.faces, size / 28.0)
     return _mesh_json(mesh, (205, 170, 120), None)
 
