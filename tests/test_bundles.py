@@ -380,3 +380,30 @@ def test_forcelab_export_writes_the_page_and_refuses_unknown_runs(
     assert "no such run" in capsys.readouterr().err
     assert main(["export", "../../etc", "--out", str(out), "--data-dir", str(store.data_dir)]) == 2
     assert main(["export", a.id, "--out", str(out), "--data-dir", str(tmp_path / "none")]) == 2
+
+
+@pytest.mark.filterwarnings("ignore:Using `httpx` with `starlette.testclient`")
+def test_the_import_route_stops_reading_at_the_size_limit(
+    stored: tuple[RunStore, RunRecord, RunRecord],
+    archive: bytes,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The API's own router (in-process, the real store): a body over the limit is 413."""
+    from fastapi import FastAPI
+    from fastapi.testclient import TestClient
+
+    from app import api
+
+    store, _, _ = stored
+    app = FastAPI()
+    app.include_router(api.make_router(store, RunExecutor(store)))
+    before = len(store.list(200))
+    with TestClient(app) as client:
+        monkeypatch.setattr(api, "MAX_ARCHIVE_BYTES", len(archive) - 1)
+        r = client.post("/api/runs/import", content=archive)
+        assert r.status_code == 413, r.text
+        assert len(store.list(200)) == before
+        monkeypatch.setattr(api, "MAX_ARCHIVE_BYTES", len(archive))
+        r = client.post("/api/runs/import", content=archive)
+        assert r.status_code == 201, r.text
+        assert client.delete(f"/api/runs/{r.json()['id']}").status_code == 204
