@@ -43,6 +43,17 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 @pytest.fixture(scope="module")
 def http(server: str) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=server, timeout=30.0) as client:
+        # The server prints its URL once its socket is bound, a moment before uvicorn listens
+        # on it: on a busy machine the first request can come in between and be refused.
+        deadline = time.monotonic() + 30.0
+        while True:
+            try:
+                client.get("/api/health")
+                break
+            except httpx.ConnectError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
         yield client
 
 
