@@ -88,13 +88,107 @@ def fmt_gain(value: object) -> str:
     return f"{float(value):.4g}"  # type: ignore[arg-type]
 
 
+#: Longest text a gain box takes (six numbers in full precision fit many times over).
+MAX_GAIN_TEXT = 200
+
+
 def parse_gain(text: str) -> float | tuple[float, ...]:
     """'20', '1e-5' or six comma-separated numbers; ValueError otherwise."""
+    if not isinstance(text, str):
+        raise ValueError("needs a number")
+    if len(text) > MAX_GAIN_TEXT:
+        raise ValueError(f"too long ({len(text)} characters; at most {MAX_GAIN_TEXT})")
     parts = [p.strip() for p in text.strip("()[] ").split(",") if p.strip()]
     if not parts:
         raise ValueError("needs a number")
     numbers = tuple(float(p) for p in parts)
     return numbers[0] if len(numbers) == 1 else numbers
+
+
+# --- the checks behind the panel's callbacks: pure functions of the value sent ---------------
+def check_gain(name: str, value: object) -> float | tuple[float, ...]:
+    """value if sim's rule for gain `name` allows it (Gains), else GainError naming the equation.
+
+    Returns the value as posted (a number, or six), never a non-finite one.
+    """
+    Gains.section5().with_values(**{name: value})  # GainError: names the gain and the rule
+    if isinstance(value, tuple | list):
+        return tuple(float(v) for v in value)  # type: ignore[union-attr]
+    return float(value)  # type: ignore[arg-type]
+
+
+def gain_from_text(name: str, text: str) -> float | tuple[float, ...]:
+    """What Enter in the gain box of `name` posts: parse_gain then check_gain.
+
+    ValueError ('not a number') or GainError (the paper's rule), each with a message.
+    """
+    try:
+        value = parse_gain(text)
+    except ValueError as exc:
+        shown = text if isinstance(text, str) and len(text) <= 40 else f"{str(text)[:37]}..."
+        raise ValueError(f"{name}: {shown!r} is not a number (or six numbers): {exc}") from None
+    return check_gain(name, value)
+
+
+def gain_from_slider(name: str, log10_value: object) -> float:
+    """What the log10 slider of `name` posts (4 significant digits); ValueError outside its
+    range (a client may send any number), GainError if sim refuses it."""
+    lo, hi = GAIN_LOG10_RANGE[name]
+    if isinstance(log10_value, bool) or not isinstance(log10_value, int | float):
+        raise ValueError(f"log10 {name}: {str(log10_value)[:40]!r} is not a number")
+    try:
+        v = float(log10_value)
+    except OverflowError:
+        v = math.inf
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"log10 {name} = {v:g} is outside the slider's range [{lo:g}, {hi:g}]")
+    value = float(f"{10.0**v:.4g}")
+    check_gain(name, value)
+    return value
+
+
+def pick(options: dict[str, Any], choice: object, what: str) -> Any:
+    """options[choice] for a dropdown's value; ValueError naming the options otherwise."""
+    if not isinstance(choice, str) or choice not in options:
+        raise ValueError(f"{what}: {str(choice)[:40]!r} is not one of {', '.join(options)}")
+    return options[choice]
+
+
+def friction_overrides(
+    model: str,
+    mu: object,
+    b: object,
+    cb: object,
+    joint_viscous: object,
+    joint_coulomb: object,
+    amplitude: object,
+    frequency: object,
+) -> dict[str, Any]:
+    """The with_overrides settings of the Friction form (the parameters the model takes)."""
+    if not isinstance(model, str) or model not in CONTACT_FRICTION_PRESETS:
+        raise PresetError(
+            f"unknown friction model {str(model)[:40]!r}; "
+            f"choose one of {', '.join(FRICTION_MODELS)}"
+        )
+    defaults = friction_params(CONTACT_FRICTION_PRESETS[model]())  # type: ignore[operator]
+    out: dict[str, Any] = {"friction": model}
+    if defaults["mu"] is not None:
+        out["mu"] = mu
+    if defaults["b"] is not None:
+        out.update(b=b, cb=cb)
+    out.update(
+        joint_viscous=joint_viscous,
+        joint_coulomb=joint_coulomb,
+        perturbation_amplitude=amplitude,
+        perturbation_frequency=frequency,
+    )
+    return out
+
+
+def check_world(preset: Preset, overrides: dict[str, Any]) -> Preset:
+    """The preset with the Friction form's settings (sim's with_overrides rules), or
+    PresetError / ValueError with a message naming the setting."""
+    return with_overrides(preset, overrides)
 
 
 def _gain_value(value: object) -> float | tuple[float, ...]:
@@ -362,8 +456,8 @@ class LabPanel:
         self._on(self.preset, lambda: post(m.LoadPreset(self.preset.value)))
         self._on(self.controller, lambda: post(m.SelectController(self.controller.value)))
         self._on(self.gain_set, lambda: post(m.SelectGainSet(self.gain_set.value)))
-        self._on(self.speed, lambda: self.inbox.set_speed(SPEEDS[self.speed.value]))
-        self._on(self.T, lambda: post(m.SetSamplingTime(SAMPLING_TIMES[self.T.value])))
+        self._on(self.speed, self._speed_changed)
+        self._on(self.T, self._sampling_time_changed)
         self._on(self.cam_overview, self.scene.camera_overview)
         self._on(self.cam_close, self.scene.camera_close_up)
         self._on(self.surface, self._surface_changed)
@@ -384,6 +478,18 @@ class LabPanel:
 
         form.on_submit(callback)
 
+    def _speed_changed(self) -> None:
+        try:
+            self.inbox.set_speed(pick(SPEEDS, self.speed.value, "speed"))
+        except ValueError as exc:
+            self._set(self.note, f"⚠ {exc}; the speed is kept")
+
+    def _sampling_time_changed(self) -> None:
+        try:
+            self.inbox.post(m.SetSamplingTime(pick(SAMPLING_TIMES, self.T.value, "T")))
+        except ValueError as exc:
+            self._set(self.note, f"⚠ {exc}; T is kept")
+
     def _preset(self) -> Preset:
         return self.snap.preset if self.snap is not None else PRESETS[self.preset.value]
 
@@ -391,7 +497,11 @@ class LabPanel:
         self.inbox.post(m.SetSurface(self.surface.value, bool(self.knows.value)))
 
     def _gain_slider_moved(self, name: str) -> None:
-        value = float(f"{10.0 ** self.gain_slider[name].value:.4g}")
+        try:
+            value = gain_from_slider(name, self.gain_slider[name].value)
+        except ValueError as exc:  # GainError too
+            self._refuse_gain(name, str(exc))
+            return
         self._post_gain(name, value, from_slider=True)
 
     def _gains_submitted(self, group: str) -> None:
@@ -399,16 +509,16 @@ class LabPanel:
         for name in GAIN_GROUPS[group]:
             text = self.gain_text[name].value
             try:
-                value = parse_gain(text)
-            except ValueError:
-                self._refuse_gain(name, f"{name}: {text!r} is not a number (or six numbers)")
+                value = gain_from_text(name, text)
+            except ValueError as exc:  # GainError too: the message names the equation
+                self._refuse_gain(name, str(exc))
                 continue
             if value != self._shown_gain.get(name):
                 self._post_gain(name, value, from_slider=False)
 
     def _post_gain(self, name: str, value: float | tuple[float, ...], from_slider: bool) -> None:
         try:
-            Gains.section5().with_values(**{name: value})  # sim's rule for this gain
+            check_gain(name, value)  # sim's rule for this gain
         except GainError as exc:
             self._refuse_gain(name, str(exc))
             return
@@ -452,20 +562,12 @@ class LabPanel:
     def _friction_submitted(self) -> None:
         """Inject (or Enter): post what changed of contact friction, joint friction, tau_p."""
         preset = self._preset()
-        model = self.f_model.value
-        defaults = friction_params(CONTACT_FRICTION_PRESETS[model]())  # type: ignore[operator]
-        contact: dict[str, Any] = {"friction": model}
-        if defaults["mu"] is not None:
-            contact["mu"] = self.f_mu.value
-        if defaults["b"] is not None:
-            contact.update(b=self.f_b.value, cb=self.f_cb.value)
-        joints = {"joint_viscous": self.j_visc.value, "joint_coulomb": self.j_coul.value}
-        pert = {
-            "perturbation_amplitude": self.p_amp.value,
-            "perturbation_frequency": self.p_freq.value,
-        }
         try:
-            new = with_overrides(preset, {**contact, **joints, **pert})
+            settings = friction_overrides(
+                self.f_model.value, self.f_mu.value, self.f_b.value, self.f_cb.value,
+                self.j_visc.value, self.j_coul.value, self.p_amp.value, self.p_freq.value,
+            )  # fmt: skip
+            new = check_world(preset, settings)
         except (PresetError, ValueError) as exc:
             self.friction_msg.content = f"⚠ {exc}; the friction in force is kept"
             self._show_friction(preset.friction)

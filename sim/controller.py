@@ -58,7 +58,10 @@ class GainError(ValueError):
     """A gain that the paper's stability analysis does not allow (names the gain and the rule)."""
 
     def __init__(self, name: str, value: object, rule: str) -> None:
-        super().__init__(f"gain {name} = {value!r} is not allowed: {rule}")
+        shown = repr(value)
+        if len(shown) > 60:  # a refusal never echoes a huge input back
+            shown = shown[:57] + "..."
+        super().__init__(f"gain {name} = {shown} is not allowed: {rule}")
         self.name = name
         self.value = value
         self.rule = rule
@@ -84,6 +87,10 @@ GAIN_EQUATIONS: dict[str, str] = {
     "K_D0": "K_D0 > 0, eq. (46)",
     "K_P0": "K_P0 > 0, eq. (46)",
 }
+#: Largest magnitude of any gain entry: far above every value of the paper (Lambda_x = 11 000
+#: in Section 5) and of the GUI's sliders (1e5), and small enough that a step of the loop cannot
+#: overflow before the divergence checks of sim.runner see it.
+GAIN_MAX = 1e7
 #: Gains the paper's Remark 5.1 lets a student set to zero (the integral terms, switched on last).
 MAY_BE_ZERO = frozenset({"k_gamma", "k_beta"})
 
@@ -121,10 +128,14 @@ class Gains:
             name = f.name
             raw = getattr(self, name)
             size = 3 if name in ("K_D0", "K_P0") else 6
+            if isinstance(raw, bool) or (
+                isinstance(raw, tuple | list) and any(isinstance(v, bool) for v in raw)
+            ):
+                raise GainError(name, raw, "needs a number, not true/false")
             if name in self.VECTOR_GAINS:
                 try:
                     arr = np.broadcast_to(np.asarray(raw, dtype=float), (size,))
-                except (ValueError, TypeError) as exc:
+                except (ValueError, TypeError, OverflowError) as exc:
                     raise GainError(name, raw, f"needs a number or {size} numbers") from exc
                 value: Any = tuple(float(v) for v in arr)
                 object.__setattr__(self, name, value)
@@ -132,7 +143,7 @@ class Gains:
             else:
                 try:
                     value = float(raw)
-                except (ValueError, TypeError) as exc:
+                except (ValueError, TypeError, OverflowError) as exc:
                     raise GainError(name, raw, "needs a number") from exc
                 object.__setattr__(self, name, value)
                 values = np.array([value])
@@ -143,6 +154,8 @@ class Gains:
                     raise GainError(name, raw, GAIN_EQUATIONS[name].replace("> 0", ">= 0"))
             elif np.any(values <= 0.0):
                 raise GainError(name, raw, GAIN_EQUATIONS[name])
+            if np.any(values > GAIN_MAX):
+                raise GainError(name, raw, f"at most {GAIN_MAX:g} (an absurd magnitude)")
 
     @classmethod
     def section4(cls) -> Gains:

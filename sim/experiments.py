@@ -217,23 +217,61 @@ OVERRIDE_NAMES = (
 )
 
 
-def _positive(name: str, value: Any) -> float:
+#: Largest value each numeric setting takes [SI units]: beyond these a run is not an experiment
+#: but an overflow (duration / T must stay an integer; max_step sets the plant's sub-steps).
+#: The paper's values sit far inside: T = 0.1 ms and 10 ms, runs of 8-20 s, alpha = 300,
+#: beta = 22 500, mu about 0.1-0.3.
+SETTING_MAX: dict[str, float] = {
+    "T": 1.0,
+    "duration": 3600.0,
+    "max_step": 1.0,
+    "alpha": 1e8,
+    "beta": 1e12,
+    "joint_viscous": 1e4,
+    "joint_coulomb": 1e4,
+    "perturbation_amplitude": 1e4,
+    "perturbation_frequency": 1e4,
+    "sag": 1.0,
+    **{k: 1e6 for k in ("mu", "mu_s", "b", "cb", "v_smooth", "sigma0", "sigma1", "v_s")},
+}
+SETTING_MAX["sigma0"] = 1e12  # LuGre bristle stiffness [1/m]: large by nature
+
+
+def _number(name: str, value: Any) -> float:
+    """value as a finite float within SETTING_MAX, or PresetError naming the setting."""
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise PresetError(f"{name} needs a number, got {_short_repr(value)}")
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise PresetError(f"{name} needs a number, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise PresetError(f"{name} must be a positive finite number, got {value!r}")
+    except (TypeError, ValueError, OverflowError):
+        raise PresetError(f"{name} needs a number, got {_short_repr(value)}") from None
+    if not math.isfinite(v):
+        raise PresetError(f"{name} must be finite, got {_short_repr(value)}")
+    hi = SETTING_MAX.get(name, math.inf)
+    if abs(v) > hi:
+        raise PresetError(f"{name} = {v:g} is out of range: at most {hi:g} in magnitude")
+    return v
+
+
+def _short_repr(value: Any, limit: int = 60) -> str:
+    """repr(value), cut to `limit` characters (a refusal never echoes a huge input)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _positive(name: str, value: Any) -> float:
+    v = _number(name, value)
+    if v <= 0.0:
+        raise PresetError(f"{name} must be a positive finite number, got {_short_repr(value)}")
     return v
 
 
 def _non_negative(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise PresetError(f"{name} needs a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0.0:
-        raise PresetError(f"{name} must be a non-negative finite number, got {value!r}")
+    v = _number(name, value)
+    if v < 0.0:
+        raise PresetError(
+            f"{name} must be a non-negative finite number, got {_short_repr(value)}"
+        )
     return v
 
 
@@ -241,9 +279,9 @@ def _friction_with(
     base: ContactFriction, name: str | None, params: dict[str, float]
 ) -> ContactFriction:
     if name is not None:
-        if name not in CONTACT_FRICTION_PRESETS:
+        if not isinstance(name, str) or name not in CONTACT_FRICTION_PRESETS:
             raise PresetError(
-                f"unknown friction model {name!r}; "
+                f"unknown friction model {_short_repr(name)}; "
                 f"choose one of {', '.join(CONTACT_FRICTION_PRESETS)}"
             )
         base = CONTACT_FRICTION_PRESETS[name]()  # type: ignore[operator]
@@ -289,11 +327,13 @@ def with_overrides(preset: Preset, overrides: dict[str, Any]) -> Preset:
                 raise PresetError(f"{preset.name} has no lab gains: its printed gains work")
             base_gains = preset.lab_gains
         elif choice != "paper":
-            raise PresetError(f"gains must be 'paper' (as printed) or 'lab', got {choice!r}")
+            raise PresetError(
+                f"gains must be 'paper' (as printed) or 'lab', got {_short_repr(choice)}"
+            )
         changes["gains"] = base_gains
         changes["gain_set"] = choice
     if gains:
-        changes["gains"] = base_gains.with_values(**gains)
+        changes["gains"] = base_gains.with_values(**gains)  # GainError names the equation
     if "T" in overrides:
         changes["T"] = _positive("T", overrides["T"])
     if "duration" in overrides:
@@ -309,7 +349,7 @@ def with_overrides(preset: Preset, overrides: dict[str, Any]) -> Preset:
     if "sag" in overrides:
         if not isinstance(preset.surface, CurvedPlate | Plane):
             raise PresetError(f"sag applies to the plate presets, not to {preset.surface.name}")
-        sag = float(overrides["sag"])
+        sag = _number("sag", overrides["sag"])
         base = preset.surface
         if sag == 0.0:
             changes["surface"] = Plane(base.point, base.normal_vector, base.half_size)
