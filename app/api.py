@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal, Protocol
 
 from fastapi import APIRouter, HTTPException, Path
 from fastapi.responses import FileResponse, Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictStr
 
 from app.figures import FIGURES, render
 from app.jobs import Busy, RunExecutor
@@ -33,10 +33,19 @@ from sim.experiments import OVERRIDE_NAMES, PRESETS, Preset, PresetError, with_o
 
 #: Most samples one API run may compute (duration / T); sec5 as printed is 80 000.
 MAX_SAMPLES = 1_000_000
+#: Most plant integration steps of one API run (samples x ceil(T / max_step)): a tiny max_step
+#: must not make one run take hours. sec5 is 80 000, exp1 as set up 10 000.
+MAX_PLANT_STEPS = 20_000_000
 
 PresetName = Literal["exp1", "exp2", "exp3", "exp4", "exp5", "sec5"]
 ControllerName = Literal["paper", "ref10", "quat2", "model_based"]
-SettingValue = float | str | list[float]
+#: A setting's value: a number, a name (friction model, gain set), or six numbers of a gain.
+#: Strict: true/false is not a number (lax pydantic would read it as 1.0).
+SettingValue = (
+    StrictFloat
+    | Annotated[StrictStr, Field(max_length=64)]
+    | Annotated[list[StrictFloat], Field(max_length=6)]
+)
 
 RunId = Annotated[str, Path(pattern=r"^[0-9a-f]{1,32}$", description="the id POST /api/runs gave")]
 
@@ -58,6 +67,7 @@ class RunRequest(BaseModel):
     )
     set: dict[str, SettingValue] = Field(
         default_factory=dict,
+        max_length=len(OVERRIDE_NAMES),
         description=(
             "settings by name, as `forcelab run --set`: gains by the paper's names (a number sets "
             "all entries of a diagonal gain, or a list of 6), T, duration, friction, mu, ..."
@@ -177,6 +187,19 @@ def validate_settings(preset: Preset, settings: dict[str, Any]) -> Preset:
                     "duration",
                     f"duration / T = {n} samples; this server computes at most {MAX_SAMPLES}",
                     changed.duration,
+                )
+            ],
+        )
+    steps = n * math.ceil(changed.T / changed.max_step - 1e-9)
+    if steps > MAX_PLANT_STEPS:
+        raise HTTPException(
+            status_code=422,
+            detail=[
+                _field_error(
+                    "max_step",
+                    f"{n} samples of ceil(T / max_step) plant steps each = {steps} steps; this "
+                    f"server computes at most {MAX_PLANT_STEPS} (raise max_step or shorten)",
+                    changed.max_step,
                 )
             ],
         )
@@ -312,6 +335,7 @@ def make_router(
         status_code=202,
         summary="Start a headless run",
         responses={
+            400: {"description": "the body cannot be parsed (not JSON, or not UTF-8)"},
             422: {"description": "a setting is refused: detail names the field and the reason"},
             429: {"description": "the limit of concurrent runs is reached; try again later"},
         },

@@ -22,6 +22,7 @@ from fastapi.responses import HTMLResponse
 from app import api, relay
 from app.jobs import MAX_CONCURRENT_RUNS, RunExecutor
 from app.landing import landing_page
+from app.limits import LIMIT_RESPONSES, RATE_PER_S, LimitsMiddleware
 from app.store import DEFAULT_DATA_DIR, RunStore
 
 DEFAULT_HOST = "127.0.0.1"
@@ -39,8 +40,13 @@ def create_app(
     *,
     lab: bool = True,
     max_concurrent_runs: int = MAX_CONCURRENT_RUNS,
+    rate_per_s: float = RATE_PER_S,
 ) -> FastAPI:
-    """The whole server as an ASGI app. lab=False leaves out the live lab (API only)."""
+    """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
+
+    Every request passes app.limits first: bodies over 64 kB get 413, more than `rate_per_s`
+    requests per second from one address (beyond a burst) get 429.
+    """
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     executor = RunExecutor(store, max_concurrent=max_concurrent_runs)
     the_lab = None
@@ -60,7 +66,9 @@ def create_app(
         version="0.1.0",
         summary="Robot force control without dynamic model: the CRS A465, live and headless.",
         lifespan=lifespan,
+        responses=LIMIT_RESPONSES,
     )
+    app.add_middleware(LimitsMiddleware, rate=rate_per_s)
     app.state.store = store
     app.state.executor = executor
     app.state.lab = the_lab
