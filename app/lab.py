@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import os
 import threading
 
 import viser
@@ -20,13 +21,32 @@ from app.snapshot import Snapshot
 log = logging.getLogger(__name__)
 
 LAB_TITLE = "ForceLab · CRS A465"
+#: Most live sessions at once (sandbox mode: one loop, i.e. one worker thread, per client).
+#: Beyond it a new client gets full_message and no loop (docs/reliability.md: the load held).
+#: $FORCELAB_MAX_SESSIONS overrides it when the server starts.
+MAX_SESSIONS = int(os.environ.get("FORCELAB_MAX_SESSIONS", "40"))
+
+
+def full_message(limit: int) -> str:
+    return (
+        f"**The lab is full ({limit} sessions): try again later.** "
+        "Closing this tab and reopening it in a few minutes is enough."
+    )
 
 
 class Lab:
     """Viser server plus the sessions of its clients (sandbox mode: one loop per client)."""
 
-    def __init__(self, executor: RunExecutor | None = None, host: str = "127.0.0.1") -> None:
+    def __init__(
+        self,
+        executor: RunExecutor | None = None,
+        host: str = "127.0.0.1",
+        max_sessions: int = MAX_SESSIONS,
+    ) -> None:
         self.executor = executor
+        self.max_sessions = max_sessions
+        self.refused = 0  # clients turned away because the lab was full
+        self._starting = 0  # sessions being set up (counted against max_sessions)
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
             self.server = viser.ViserServer(host=host, port=0, label=LAB_TITLE, verbose=False)
         self.server.gui.configure_theme(
@@ -50,12 +70,26 @@ class Lab:
             return len(self.sessions)
 
     def _connect(self, client: viser.ClientHandle) -> None:
+        with self._lock:  # a place is reserved before the session starts (no race past the limit)
+            full = len(self.sessions) + self._starting >= self.max_sessions
+            if full:
+                self.refused += 1
+            else:
+                self._starting += 1
+        if full:  # no loop for this client: a message in its panel, nothing else
+            log.warning("lab full (%d sessions): client %s refused", self.max_sessions,
+                        client.client_id)  # fmt: skip
+            client.gui.add_markdown(full_message(self.max_sessions))
+            return
         try:
             session = Session(client, self.executor)
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)
+            with self._lock:
+                self._starting -= 1
             raise
         with self._lock:
+            self._starting -= 1
             self.sessions[client.client_id] = session
         session.start()
 

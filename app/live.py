@@ -20,7 +20,7 @@ from sim.controller import CONTROLLER_NAMES, Gains
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
 from sim.friction import ContactFriction, JointFriction, Perturbation
 from sim.robot import A465
-from sim.runner import ClosedLoop, DivergenceError, Event, Recorder, Trace
+from sim.runner import ClosedLoop, DivergenceError, Event, Recorder, Trace, check_saturation
 from sim.surfaces import (
     CurvedPlate,
     Sphere,
@@ -33,6 +33,9 @@ from sim.surfaces import (
 
 Vector = NDArray[np.float64]
 
+#: Longest live run [samples]: its recording is about 0.7 kB per sample, so at most ~70 MB a
+#: session. sec5 as printed (8 s at T = 0.1 ms) is 80 000; longer runs stop here as finished.
+MAX_LIVE_SAMPLES = 100_000
 #: Samples of the desired path drawn in the scene.
 PATH_POINTS = 400
 #: Length [m] of the force arrow at the largest desired force of the run.
@@ -42,12 +45,35 @@ PATH_DONOR = {"plate": "exp1", "sphere": "exp4"}
 
 
 class LoopFailed(RuntimeError):
-    """The closed loop produced a non-finite value or raised: the run cannot go on."""
+    """The closed loop produced a non-finite value or raised: the run cannot go on.
 
-    def __init__(self, t: float, reason: str) -> None:
-        super().__init__(f"the loop failed at t = {t:.4f} s: {reason}")
+    `preceded` says what the student changed last before the failure (see last_change).
+    """
+
+    def __init__(self, t: float, reason: str, preceded: str = "") -> None:
+        text = f"the loop failed at t = {t:.4f} s: {reason}"
+        super().__init__(f"{text}; the last change before it: {preceded}" if preceded else text)
         self.t = t
         self.reason = reason
+        self.preceded = preceded
+
+
+def last_change(events: list[Event], t: float) -> str:
+    """The last event at or before t, as a student reads it: 't = 1.230 s: gains kd=5e+04'."""
+    before = [e for e in events if e.t <= t + 1e-12]
+    if not before:
+        return ""
+    e = before[-1]
+    detail = ", ".join(f"{k}={_brief(v)}" for k, v in e.detail.items())
+    return f"t = {e.t:.3f} s: {e.kind}" + (f" {detail}" if detail else "")
+
+
+def _brief(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, tuple) and v and all(x == v[0] for x in v):
+        return _brief(v[0])
+    return str(v)
 
 
 class GrowingRecorder(Recorder):
@@ -170,8 +196,17 @@ class LiveRun:
         return self.preset.duration
 
     @property
+    def n_samples(self) -> int:
+        """Samples of this live run: the preset's, at most MAX_LIVE_SAMPLES."""
+        return min(self.preset.n_samples, MAX_LIVE_SAMPLES)
+
+    @property
+    def capped(self) -> bool:
+        return self.preset.n_samples > MAX_LIVE_SAMPLES
+
+    @property
     def remaining(self) -> int:
-        return max(0, self.preset.n_samples - self.loop.k)
+        return max(0, self.n_samples - self.loop.k)
 
     @property
     def finished(self) -> bool:
@@ -189,8 +224,30 @@ class LiveRun:
         """Run up to n samples (never past the end of the run); return how many ran.
 
         Raises LoopFailed when the loop leaves the region where it makes sense (sim's
-        DivergenceError: non-finite values, the tool off the surface, a singular J, ...).
+        DivergenceError: non-finite values, the tool off the surface, a singular J, the input
+        beyond saturation, ...), with the recording kept up to the failing sample and the last
+        change before it named.
         """
+        start = self.recorder.k
+        try:
+            done = self._advance(n)
+            check_saturation(self.recorder, start)  # both loops: sim.runner's voltage check
+        except DivergenceError as exc:  # V beyond saturation
+            raise self._failed(exc.t, exc.reason) from exc
+        except LoopFailed as exc:
+            try:  # a sample before the loop's own stop may have been beyond saturation
+                check_saturation(self.recorder, start)
+            except DivergenceError as sat:
+                raise self._failed(sat.t, sat.reason) from exc
+            raise self._failed(exc.t, exc.reason) from exc
+        return done
+
+    def _failed(self, t: float, reason: str) -> LoopFailed:
+        """LoopFailed at sample time t; the loop's clock is set to that sample."""
+        self.loop.k = min(self.loop.k, int(round(t / self.preset.T)))
+        return LoopFailed(t, reason, last_change(self.loop.events, t))
+
+    def _advance(self, n: int) -> int:
         n = min(n, self.remaining)
         loop, rec = self.loop, self.recorder
         if self.fast is not None:
@@ -397,4 +454,4 @@ def _numbers(obj: object) -> dict[str, float]:
     return out
 
 
-__all__ = ["LiveRun", "LoopFailed", "World", "make_surface", "surface_choice"]
+__all__ = ["LiveRun", "LoopFailed", "World", "last_change", "make_surface", "surface_choice"]

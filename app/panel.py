@@ -113,7 +113,7 @@ def check_gain(name: str, value: object) -> float | tuple[float, ...]:
     """
     Gains.section5().with_values(**{name: value})  # GainError: names the gain and the rule
     if isinstance(value, tuple | list):
-        return tuple(float(v) for v in value)  # type: ignore[union-attr]
+        return tuple(float(v) for v in value)
     return float(value)  # type: ignore[arg-type]
 
 

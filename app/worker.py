@@ -104,6 +104,8 @@ class Worker(threading.Thread):
             return IDLE_WAIT  # any message wakes the worker at once
         if live.finished:
             self.status, self.message = "finished", "the run has finished: Play starts it again"
+            if live.capped:  # app.live.MAX_LIVE_SAMPLES
+                self.message += f" (a live run stops after {live.n_samples} samples)"
             self.meter.clear()
             self.publish()
             return 0.25
@@ -214,7 +216,10 @@ class Worker(threading.Thread):
 
     def _fail(self, exc: LoopFailed) -> None:
         self.status = "failed"
-        self.failure = f"{exc}. Play or Reset starts the run again."
+        self.failure = (
+            f"{exc}. The trace up to it is kept: Save run stores it; Reset (or Play) starts "
+            "the run again."
+        )
         self.meter.clear()
 
     def _play(self) -> None:

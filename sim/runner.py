@@ -58,15 +58,65 @@ VECTOR_COLUMNS: dict[str, tuple[str, ...]] = {
 #: A run is stopped as diverged beyond these bounds (Assumption 2.1 and the constraint).
 PHI_LIMIT = 1e-3  # [m] |phi|: the tool has left (or entered) the surface
 COND_LIMIT = 1e4  # condition number of J: the arm is at a singularity
+#: [V] |V_i| of any motor: the input is beyond what an amplifier gives (saturation). The paper
+#: gives no amplifier or voltage limit for the A465; this is the lab's choice: about three times
+#: the peak of the lab's stable runs (30-32 V on joint 4 in exp2, docs/section4_gains.md) and
+#: well below the hundreds of volts of a diverging run. The simulated motors are pure voltage
+#: sources, so past this bound the simulation no longer describes the real arm.
+V_LIMIT = 100.0
 
 
 class DivergenceError(RuntimeError):
-    """The closed loop left the region where the paper's analysis holds; names what and when."""
+    """The closed loop left the region where the paper's analysis holds; names what and when.
+
+    `reason` names the quantity, its value and the bound (for the Jacobian: the condition
+    number and COND_LIMIT, Assumption 2.1); `t` is the time of the sample that failed.
+    """
 
     def __init__(self, t: float, reason: str) -> None:
+        if "cond(J) = " in reason and "limit" not in reason:  # both loops give the bound
+            reason = f"{reason}; the limit is cond(J) <= {COND_LIMIT:g}"
         super().__init__(f"the run diverged at t = {t:.4f} s: {reason}")
         self.t = t
         self.reason = reason
+
+
+def saturation_reason(V: Vector) -> str | None:
+    """Why the input V (one sample, 6 motors) is beyond saturation, or None if it is not."""
+    over = np.abs(V) > V_LIMIT
+    if not np.any(over):
+        return None
+    j = int(np.argmax(over))
+    return (
+        f"the input voltage V{j + 1} = {V[j]:.4g} V is beyond saturation "
+        f"(|V| <= {V_LIMIT:g} V, the lab's bound)"
+    )
+
+
+def first_saturated(V: Vector) -> int | None:
+    """Index of the first row of V (samples x 6) beyond V_LIMIT, or None (NaN rows are not:
+    the loops stop on those themselves)."""
+    rows = np.flatnonzero(np.any(np.abs(V) > V_LIMIT, axis=1))
+    return int(rows[0]) if rows.size else None
+
+
+def check_saturation(recorder: Recorder, start: int = 0) -> None:
+    """The voltage check of both loops, over the samples recorded from `start` on.
+
+    ClosedLoop and the compiled loop (sim.fastloop) stop by themselves on NaN or Inf, |phi|,
+    cond(J), the joint limits and contact errors; the input's saturation is checked here, on
+    what they recorded, so that both stop at the same sample: the first one whose V is beyond
+    V_LIMIT. The recorder is cut to the samples before it and DivergenceError raised with that
+    sample's time.
+    """
+    k = first_saturated(recorder.data["V"][start : recorder.k])
+    if k is None:
+        return
+    i = start + k
+    t = float(recorder.data["t"][i])
+    reason = saturation_reason(recorder.data["V"][i]) or ""
+    recorder.k = i
+    raise DivergenceError(t, reason)
 
 
 @dataclass(frozen=True)
@@ -329,6 +379,7 @@ def run(
     try:
         for k in range(n):
             loop.step(rec)
+            check_saturation(rec, rec.k - 1)
             if progress is not None and (k % every == 0 or k == n - 1):
                 progress(k + 1, n)
     except DivergenceError as exc:
@@ -372,8 +423,28 @@ def _run_fast(
         loop = fastloop.FastLoop(p, controller, robot=robot, plant_robot=plant_robot)
     except NotImplementedError:
         return None
-    trace = loop.run(progress=progress)
+    trace = stop_at_saturation(loop.run(progress=progress))
     trace.settings["overrides"] = overrides
+    return trace
+
+
+def stop_at_saturation(trace: Trace) -> Trace:
+    """The compiled loop's trace cut where ClosedLoop._check would stop it for the voltage.
+
+    The loops stop by themselves on NaN, phi, cond(J), the joint limits and contact errors, not
+    on V (see check_saturation): the first recorded sample whose V is beyond V_LIMIT is where
+    the reference run stops, so that sample and all after it are dropped and the run ends as
+    diverged there.
+    """
+    k = first_saturated(trace.data["V"])
+    if k is None:
+        return trace
+    t = float(trace.data["t"][k])
+    exc = DivergenceError(t, saturation_reason(trace.data["V"][k]) or "")
+    trace.data = {key: arr[:k] for key, arr in trace.data.items()}  # as check_saturation
+    trace.events = [e for e in trace.events if e.t <= t and e.kind != "diverged"]
+    trace.events.append(Event(exc.t, "diverged", {"reason": exc.reason}))
+    trace.status = "diverged"
     return trace
 
 

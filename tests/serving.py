@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -30,6 +31,21 @@ def running_server(
     """Start the server on a free port; yield its base URL (from the line it prints); stop it.
 
     The server's output goes to `log` when given (an artifact of the browser tests).
+    """
+    with server_process(data_dir, extra_args, log, env) as (url, _):
+        yield url
+
+
+@contextmanager
+def server_process(
+    data_dir: Path,
+    extra_args: tuple[str, ...] = (),
+    log: TextIO | None = None,
+    env: dict[str, str] | None = None,
+) -> Iterator[tuple[str, subprocess.Popen[str]]]:
+    """running_server, yielding (URL, the server's process): a test may kill it (SIGKILL).
+
+    The URL is yielded once GET /api/health answers (the port is bound before it listens).
     """
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data-dir", str(data_dir)]
     proc = subprocess.Popen(
@@ -61,14 +77,29 @@ def running_server(
         seen.append(line)
         match = re.search(r"open (http://\S+?)/?\s*$", line)
         url = match.group(1) if match else None
-    if url is None:
+    if url is None or not _healthy(url, proc, deadline):
         proc.kill()
         pytest.fail("the server did not start:\n" + "".join(seen))
     try:
-        yield url
+        yield url, proc
     finally:
-        proc.terminate()
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
+
+
+def _healthy(url: str, proc: subprocess.Popen[str], deadline: float) -> bool:
+    """Wait until GET /api/health answers 200 (False if the process ends or time runs out)."""
+    while time.monotonic() < deadline and proc.poll() is None:
         try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+            with urllib.request.urlopen(f"{url}/api/health", timeout=5) as response:
+                if response.status == 200:
+                    return True
+        except OSError:
+            pass
+        time.sleep(0.2)
+    return False

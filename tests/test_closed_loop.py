@@ -142,13 +142,17 @@ def test_printed_section4_gains_diverge_on_this_plant() -> None:
 
     A finding, not a tolerance: the wrist motors (Table III) make joints 4-5 twenty times slower
     than the others and the printed integral gains then drive a 0.45 Hz oscillation. Measured:
-    |Delta p| passes 50 mm at about 1.4 s and the run stops as diverged.
+    the wrist's input V4 passes the lab's saturation bound (V_LIMIT = 100 V) at 1.27 s, where
+    the run stops as diverged; without that bound |Delta p| passes 50 mm at about 1.4 s.
     """
     tr = run("exp2", duration=4.0)
     assert tr.status == "diverged"
+    assert "V4" in tr.events[-1].detail["reason"] and "saturation" in tr.events[-1].detail["reason"]
     pos = np.linalg.norm(tr.data["dx"][:, :3], axis=1)
     # bounded at first (the arm sags by about 10 mm under gravity), then the oscillation grows
-    assert pos.max() > 10.0 * pos[tr.t < 1.0].max(), (pos.max(), pos[tr.t < 1.0].max())
+    assert pos.max() > 2.0 * pos[tr.t < 1.0].max(), (pos.max(), pos[tr.t < 1.0].max())
+    late = np.abs(tr.data["V"][tr.t >= 1.0, 3]).max()
+    assert late > 3.0 * np.abs(tr.data["V"][tr.t < 1.0, 3]).max()  # the input runs away
 
 
 def test_lab_section4_gains_track_on_the_plane() -> None:

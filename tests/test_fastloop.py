@@ -223,9 +223,11 @@ def test_plant_robot_differs_from_the_controllers() -> None:
 
 
 def test_divergence_is_stopped_at_the_same_sample_for_the_same_reason() -> None:
+    from sim.runner import stop_at_saturation
+
     preset = with_overrides(get_preset("sec5"), {"duration": 0.05, "kd": 50000.0})
     ref = _reference(preset)
-    fast = FastLoop(preset).run()
+    fast = stop_at_saturation(FastLoop(preset).run())  # run()'s voltage check, as the reference
     assert ref.status == fast.status == "diverged"
     assert len(fast) == len(ref)
     assert fast.events[0].t == ref.events[0].t
