@@ -15,5 +15,5 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             continue
         skip = pytest.mark.skip(reason=f"{mark} run: run with -m {mark}")
         for item in items:
-            if mark in item.keywords:
+            if item.get_closest_marker(mark) is not None:  # (keywords hold dir names too)
                 item.add_marker(skip)

@@ -62,6 +62,7 @@ class LabClient:
     buttons: dict[str, str] = field(default_factory=dict)  # label -> uuid
     markdown: list[str] = field(default_factory=list)
     decode: bool = True
+    decode_every: int = 1  # once playing, decode one frame in this many (the rest: counted)
     closed_reason: str = ""
     status: str = ""  # the panel's latest status line (markdown)
     first_frame_at: float | None = None
@@ -106,7 +107,7 @@ class LabClient:
                 self.bytes_in += len(raw)
                 if self.first_frame_at is None:
                     self.first_frame_at = time.monotonic()
-                if self.decode:
+                if self.decode and self.frames % self.decode_every == 0:
                     self._look(decode_frame(raw))
         except websockets.ConnectionClosed as exc:
             self.closed_reason = f"{exc.code} {exc.reason}"
@@ -131,6 +132,10 @@ class LabClient:
     @property
     def playing(self) -> bool:
         return "**playing**" in self.status
+
+    @property
+    def finished(self) -> bool:
+        return "**finished**" in self.status
 
     async def play(self, attempts: int = 4, wait: float = 15.0) -> None:
         """Click Play until the panel says playing (the panel wires its buttons last, and a

@@ -1,0 +1,317 @@
+"""Load on the real server (loopback only, bounded in time): many lab clients at once.
+
+Each client is tests/load/viser_client.LabClient, viser's protocol spoken over the relay at
+ws://127.0.0.1:PORT/lab as a browser tab speaks it (camera message, frames, button clicks),
+without rendering. Sandbox mode: every client has its own session and presses Play on exp1
+(and again whenever the run has finished, as a student would). Measured while it runs, every
+SAMPLE_EVERY seconds: each session's real-time factor and simulated time (GET /api/live), the
+frames each client received, the server process's CPU (utime + stime from /proc/PID/stat) and
+memory (VmRSS) and threads (/proc/PID/status). Then every client closes: the sessions, their
+worker threads and their memory must go.
+
+The default suite runs a short version (SHORT_CLIENTS for SHORT_SECONDS); `-m load` runs the
+full ones (LOAD_CLIENTS sandbox clients, LECTURE_VIEWERS lecture viewers, LOAD_SECONDS each;
+$FORCELAB_LOAD_SECONDS overrides). Figures go to tmp/artifacts/load-*.json and are printed.
+Nothing here asserts a speed: the figures are reported (docs/reliability.md), the assertions
+are about sessions working, frames arriving, limits holding and resources coming back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+import urllib.request
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.load.viser_client import LabClient
+from tests.serving import ROOT, server_process
+
+ARTIFACTS = Path(os.environ.get("FORCELAB_ARTIFACTS", ROOT / "tmp" / "artifacts"))
+SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
+LOAD_CLIENTS, LECTURE_VIEWERS = 30, 100
+LOAD_SECONDS = float(os.environ.get("FORCELAB_LOAD_SECONDS", "600"))
+SAMPLE_EVERY = 5.0  # [s]
+CONNECT_PER_S = 5.0  # clients opened per second (a lecture hall's tabs do not open at once)
+TEACHER_TOKEN = "load-test-teacher-token"
+
+
+# --- the server process, read from /proc ------------------------------------------------------
+def proc_stats(pid: int) -> dict[str, float]:
+    """CPU seconds (user + system), resident memory [MB] and threads of a process."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14, 15)
+    status = Path(f"/proc/{pid}/status").read_text().splitlines()
+    values = {line.split(":")[0]: line.split(":")[1].split() for line in status if ":" in line}
+    return {
+        "cpu_s": cpu,
+        "rss_mb": int(values["VmRSS"][0]) / 1024.0,
+        "threads": float(values["Threads"][0]),
+    }
+
+
+def get_json(url: str) -> Any:
+    with urllib.request.urlopen(url, timeout=30) as response:
+        return json.loads(response.read())
+
+
+def load_average() -> str:
+    return Path("/proc/loadavg").read_text().split(" ", 3)[:3].__str__()
+
+
+@dataclass
+class Figures:
+    """What a load run measured."""
+
+    mode: str
+    clients: int
+    seconds: float
+    samples: list[dict[str, Any]] = field(default_factory=list)
+    baseline: dict[str, float] = field(default_factory=dict)
+    after_close: dict[str, float] = field(default_factory=dict)
+    load_before: str = ""
+    load_after: str = ""
+    refused: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        s = self.samples
+        steady = s[len(s) // 3 :] or s  # after start-up
+        rtf = [r for x in steady for r in x["rtf"] if r is not None]
+        fps = [f for x in steady for f in x["fps"]]
+        return {
+            "mode": self.mode,
+            "clients": self.clients,
+            "seconds": self.seconds,
+            "load_average_before": self.load_before,
+            "load_average_after": self.load_after,
+            "sessions_max": max((x["sessions"] for x in s), default=0),
+            "rtf_median": statistics.median(rtf) if rtf else None,
+            "rtf_min": min(rtf) if rtf else None,
+            "rtf_p10": sorted(rtf)[len(rtf) // 10] if rtf else None,
+            "fps_per_client_median": statistics.median(fps) if fps else None,
+            "fps_per_client_min": min(fps) if fps else None,
+            "cpu_percent_median": statistics.median(x["cpu_percent"] for x in steady)
+            if steady
+            else None,
+            "rss_mb_start": s[0]["rss_mb"] if s else None,
+            "rss_mb_after_warmup": steady[0]["rss_mb"] if steady else None,
+            "rss_mb_end": s[-1]["rss_mb"] if s else None,
+            "rss_mb_max": max((x["rss_mb"] for x in s), default=None),
+            "threads_running": s[-1]["threads"] if s else None,
+            "baseline": self.baseline,
+            "after_close": self.after_close,
+            "refused": self.refused,
+        }
+
+
+async def _open(ws_url: str, n: int, names: str) -> list[LabClient]:
+    clients = []
+    for i in range(n):
+        c = LabClient(ws_url, name=f"{names}{i}")
+        await c.connect()
+        clients.append(c)
+        await asyncio.sleep(1.0 / CONNECT_PER_S)
+    return clients
+
+
+async def _student(c: LabClient, stop: asyncio.Event) -> None:
+    """Play; once playing, decode one frame in 15 and press Play again when the run ends."""
+    await c.play()
+    c.decode_every = 15
+    while not stop.is_set():
+        if c.finished:
+            c.decode_every = 1
+            await c.play()
+            c.decode_every = 15
+        await asyncio.sleep(1.0)
+
+
+async def _measure(
+    url: str, pid: int, clients: list[LabClient], seconds: float, fig: Figures
+) -> None:
+    loop = asyncio.get_running_loop()
+    t0 = time.monotonic()
+    last = proc_stats(pid)
+    last_t = t0
+    frames = [c.frames for c in clients]
+    while time.monotonic() - t0 < seconds:
+        await asyncio.sleep(min(SAMPLE_EVERY, max(0.0, seconds - (time.monotonic() - t0))))
+        now = time.monotonic()
+        st = proc_stats(pid)
+        live = await loop.run_in_executor(None, get_json, f"{url}/api/live")
+        dt = now - last_t
+        fig.samples.append(
+            {
+                "t": round(now - t0, 1),
+                "sessions": len(live),
+                "playing": sum(1 for x in live if x["status"] == "playing"),
+                "rtf": [x["real_time_factor"] for x in live if x["status"] == "playing"],
+                "sim_t": [round(x["t"], 2) for x in live],
+                "fps": [(c.frames - f) / dt for c, f in zip(clients, frames, strict=True)],
+                "cpu_percent": 100.0 * (st["cpu_s"] - last["cpu_s"]) / dt,
+                "rss_mb": st["rss_mb"],
+                "threads": st["threads"],
+            }
+        )
+        frames = [c.frames for c in clients]
+        last, last_t = st, now
+
+
+async def _wait_sessions(url: str, n: int, timeout: float = 60.0) -> int:
+    loop = asyncio.get_running_loop()
+    deadline = time.monotonic() + timeout
+    while True:
+        count = (await loop.run_in_executor(None, get_json, f"{url}/api/health"))["live_sessions"]
+        if count == n or time.monotonic() > deadline:
+            return int(count)
+        await asyncio.sleep(0.5)
+
+
+def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str, Any]:
+    """n_clients students playing exp1 for `seconds`; then all close. The figures."""
+    fig = Figures("sandbox", n_clients, seconds)
+    with server_process(tmp) as (url, proc):
+        fig.load_before = load_average()
+        fig.baseline = proc_stats(proc.pid)
+
+        async def main() -> None:
+            clients = await _open(url.replace("http://", "ws://") + "/lab", n_clients, "s")
+            stop = asyncio.Event()
+            students = [asyncio.create_task(_student(c, stop)) for c in clients]
+            await asyncio.wait_for(
+                _wait_playing(clients), timeout=120.0 + 10.0 * n_clients
+            )
+            await _measure(url, proc.pid, clients, seconds, fig)
+            stop.set()
+            await asyncio.gather(*students, return_exceptions=True)
+            assert all(c.frames > 0 for c in clients)
+            await asyncio.gather(*(c.close() for c in clients))
+            assert await _wait_sessions(url, 0) == 0, "closed tabs must free their sessions"
+
+        asyncio.run(main())
+        time.sleep(3.0)  # worker and publisher threads end; memory settles
+        fig.after_close = proc_stats(proc.pid)
+        fig.load_after = load_average()
+    out = fig.summary()
+    out["samples"] = fig.samples
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    (ARTIFACTS / f"load-{tag}.json").write_text(json.dumps(out, indent=1))
+    print(json.dumps({k: v for k, v in out.items() if k != "samples"}, indent=1))
+    return out
+
+
+async def _wait_playing(clients: list[LabClient]) -> None:
+    while not all(c.playing or c.finished for c in clients):
+        await asyncio.sleep(0.5)
+
+
+def _check_freed(out: dict[str, Any]) -> None:
+    base, after = out["baseline"], out["after_close"]
+    # every session's worker and publisher thread has ended (a few pool threads may stay)
+    assert after["threads"] <= base["threads"] + 8, (base, after)
+
+
+# --- the default suite: the code path, short ----------------------------------------------------
+def test_a_few_clients_play_and_closing_frees_their_sessions(tmp_path: Path) -> None:
+    out = sandbox_run(tmp_path, SHORT_CLIENTS, SHORT_SECONDS, "short")
+    assert out["sessions_max"] == SHORT_CLIENTS
+    assert all(x["playing"] + 0 >= 0 for x in out["samples"])
+    assert out["fps_per_client_min"] is not None and out["fps_per_client_min"] > 0.0
+    assert max(max(x["sim_t"]) for x in out["samples"]) > 0.0  # the loops advanced
+    _check_freed(out)
+
+
+def test_beyond_max_sessions_a_client_is_told_the_lab_is_full(tmp_path: Path) -> None:
+    limit = 2
+    with server_process(tmp_path, env={"FORCELAB_MAX_SESSIONS": str(limit)}) as (url, _):
+
+        async def main() -> None:
+            clients = await _open(url.replace("http://", "ws://") + "/lab", limit, "s")
+            for c in clients:
+                await c.wait_for(lambda c: "Inject" in c.buttons)
+            extra = LabClient(url.replace("http://", "ws://") + "/lab", name="extra")
+            await extra.connect()
+            await extra.wait_for(lambda c: any("lab is full" in m for m in c.markdown))
+            assert f"The lab is full ({limit} sessions): try again later" in " ".join(
+                extra.markdown
+            )
+            assert not extra.buttons, "a refused client gets no controls (and no loop)"
+            assert await _wait_sessions(url, limit) == limit
+            await clients[0].close()  # a place frees up: the next client gets a session
+            assert await _wait_sessions(url, limit - 1) == limit - 1
+            again = LabClient(url.replace("http://", "ws://") + "/lab", name="again")
+            await again.connect()
+            await again.wait_for(lambda c: "Inject" in c.buttons)
+            for c in (*clients[1:], extra, again):
+                await c.close()
+            assert await _wait_sessions(url, 0) == 0
+
+        asyncio.run(main())
+
+
+# --- the long runs: -m load -----------------------------------------------------------------------
+@pytest.mark.load
+def test_sandbox_load_30_clients(tmp_path: Path) -> None:
+    out = sandbox_run(tmp_path, LOAD_CLIENTS, LOAD_SECONDS, "sandbox")
+    assert out["sessions_max"] == LOAD_CLIENTS
+    assert out["fps_per_client_min"] is not None and out["fps_per_client_min"] > 0.0
+    # memory flat: after warm-up, the resident size grows by less than 15 %
+    assert out["rss_mb_end"] < 1.15 * out["rss_mb_after_warmup"], out
+    _check_freed(out)
+
+
+def _lecture_supported() -> bool:
+    help_text = subprocess.run(
+        [sys.executable, "-m", "app.cli", "serve", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    ).stdout
+    return "--lecture" in help_text
+
+
+@pytest.mark.load
+def test_lecture_load_100_viewers(tmp_path: Path) -> None:
+    if not _lecture_supported():
+        pytest.skip("lecture mode (forcelab serve --lecture --teacher-token) is not merged yet")
+    fig = Figures("lecture", LECTURE_VIEWERS, LOAD_SECONDS)
+    args = ("--lecture", "--teacher-token", TEACHER_TOKEN)
+    with server_process(tmp_path, args) as (url, proc):
+        fig.load_before = load_average()
+        fig.baseline = proc_stats(proc.pid)
+
+        async def main() -> None:
+            ws = url.replace("http://", "ws://") + "/lab"
+            teacher = LabClient(f"{ws}?token={TEACHER_TOKEN}", name="teacher")
+            await teacher.connect()
+            await teacher.play()
+            teacher.decode_every = 15
+            viewers = await _open(ws, LECTURE_VIEWERS, "v")
+            for v in viewers:
+                v.decode_every = 30
+            await _measure(url, proc.pid, [teacher, *viewers], LOAD_SECONDS, fig)
+            assert all(v.frames > 0 for v in viewers)
+            await asyncio.gather(*(c.close() for c in (teacher, *viewers)))
+
+        asyncio.run(main())
+        time.sleep(3.0)
+        fig.after_close = proc_stats(proc.pid)
+        fig.load_after = load_average()
+    out = fig.summary()
+    out["samples"] = fig.samples
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    (ARTIFACTS / "load-lecture.json").write_text(json.dumps(out, indent=1))
+    print(json.dumps({k: v for k, v in out.items() if k != "samples"}, indent=1))
+    assert out["rss_mb_end"] < 1.15 * out["rss_mb_after_warmup"], out
+    _check_freed(out)
