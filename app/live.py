@@ -65,7 +65,7 @@ def last_change(events: list[Event], t: float) -> str:
         return ""
     e = before[-1]
     detail = ", ".join(f"{k}={_brief(v)}" for k, v in e.detail.items())
-    return f"t = {e.t:.3f} s: {e.kind}" + (f" {detail}" if detail else "")
+    return f"t = {e.t:.4f} s: {e.kind}" + (f" {detail}" if detail else "")
 
 
 def _brief(v: object) -> str:

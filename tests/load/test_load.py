@@ -40,6 +40,8 @@ SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
 LOAD_CLIENTS, LECTURE_VIEWERS = 30, 100
 LOAD_SECONDS = float(os.environ.get("FORCELAB_LOAD_SECONDS", "600"))
 SAMPLE_EVERY = 5.0  # [s]
+#: viser runs sync callbacks on a ThreadPoolExecutor(max_workers=32): idle pool threads stay.
+VISER_POOL_THREADS = 32
 CONNECT_PER_S = 5.0  # clients opened per second (a lecture hall's tabs do not open at once)
 TEACHER_TOKEN = "load-test-teacher-token"
 
@@ -82,6 +84,8 @@ class Figures:
     load_before: str = ""
     load_after: str = ""
     refused: int = 0
+    restarts: int = 0  # Play pressed again after a run finished
+    frames_during: list[int] = field(default_factory=list)  # per client, while measured
 
     def summary(self) -> dict[str, Any]:
         s = self.samples
@@ -111,6 +115,11 @@ class Figures:
             "baseline": self.baseline,
             "after_close": self.after_close,
             "refused": self.refused,
+            "restarts": self.restarts,
+            "frames_per_client_min": min(self.frames_during, default=0),
+            "fps_per_client_mean": statistics.mean(self.frames_during) / self.seconds
+            if self.frames_during
+            else None,
         }
 
 
@@ -125,15 +134,14 @@ async def _open(ws_url: str, n: int, names: str) -> list[LabClient]:
 
 
 async def _student(c: LabClient, stop: asyncio.Event) -> None:
-    """Play; once playing, decode one frame in 15 and press Play again when the run ends."""
+    """Play, and press Play again whenever the run has finished (or failed), as a student
+    would. Every frame is decoded to read the panel's status (a browser decodes them too)."""
     await c.play()
-    c.decode_every = 15
     while not stop.is_set():
-        if c.finished:
-            c.decode_every = 1
+        await asyncio.sleep(0.5)
+        if c.finished or "**failed**" in c.status:
+            c.restarts += 1
             await c.play()
-            c.decode_every = 15
-        await asyncio.sleep(1.0)
 
 
 async def _measure(
@@ -144,6 +152,7 @@ async def _measure(
     last = proc_stats(pid)
     last_t = t0
     frames = [c.frames for c in clients]
+    start_frames = list(frames)
     while time.monotonic() - t0 < seconds:
         await asyncio.sleep(min(SAMPLE_EVERY, max(0.0, seconds - (time.monotonic() - t0))))
         now = time.monotonic()
@@ -165,6 +174,7 @@ async def _measure(
         )
         frames = [c.frames for c in clients]
         last, last_t = st, now
+    fig.frames_during = [c.frames - f for c, f in zip(clients, start_frames, strict=True)]
 
 
 async def _wait_sessions(url: str, n: int, timeout: float = 60.0) -> int:
@@ -195,6 +205,7 @@ def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str
             stop.set()
             await asyncio.gather(*students, return_exceptions=True)
             assert all(c.frames > 0 for c in clients)
+            fig.restarts = sum(c.restarts for c in clients)
             await asyncio.gather(*(c.close() for c in clients))
             assert await _wait_sessions(url, 0) == 0, "closed tabs must free their sessions"
 
@@ -217,16 +228,16 @@ async def _wait_playing(clients: list[LabClient]) -> None:
 
 def _check_freed(out: dict[str, Any]) -> None:
     base, after = out["baseline"], out["after_close"]
-    # every session's worker and publisher thread has ended (a few pool threads may stay)
-    assert after["threads"] <= base["threads"] + 8, (base, after)
+    # every session's worker and publisher thread has ended; viser's pool may stay (bounded)
+    assert after["threads"] <= base["threads"] + VISER_POOL_THREADS + 2, (base, after)
+    assert after["threads"] <= out["threads_running"] - min(out["clients"], 16), out
 
 
 # --- the default suite: the code path, short ----------------------------------------------------
 def test_a_few_clients_play_and_closing_frees_their_sessions(tmp_path: Path) -> None:
     out = sandbox_run(tmp_path, SHORT_CLIENTS, SHORT_SECONDS, "short")
     assert out["sessions_max"] == SHORT_CLIENTS
-    assert all(x["playing"] + 0 >= 0 for x in out["samples"])
-    assert out["fps_per_client_min"] is not None and out["fps_per_client_min"] > 0.0
+    assert out["frames_per_client_min"] > 0, "every client receives frames"
     assert max(max(x["sim_t"]) for x in out["samples"]) > 0.0  # the loops advanced
     _check_freed(out)
 
@@ -264,7 +275,7 @@ def test_beyond_max_sessions_a_client_is_told_the_lab_is_full(tmp_path: Path) ->
 def test_sandbox_load_30_clients(tmp_path: Path) -> None:
     out = sandbox_run(tmp_path, LOAD_CLIENTS, LOAD_SECONDS, "sandbox")
     assert out["sessions_max"] == LOAD_CLIENTS
-    assert out["fps_per_client_min"] is not None and out["fps_per_client_min"] > 0.0
+    assert out["frames_per_client_min"] > 0, "every client receives frames"
     # memory flat: after warm-up, the resident size grows by less than 15 %
     assert out["rss_mb_end"] < 1.15 * out["rss_mb_after_warmup"], out
     _check_freed(out)

@@ -65,6 +65,7 @@ class LabClient:
     decode_every: int = 1  # once playing, decode one frame in this many (the rest: counted)
     closed_reason: str = ""
     status: str = ""  # the panel's latest status line (markdown)
+    restarts: int = 0
     first_frame_at: float | None = None
     _ws: Any = None
     _reader: asyncio.Task[None] | None = None

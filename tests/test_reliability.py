@@ -1,0 +1,308 @@
+"""The lab under faults: a server killed mid-run, diverging loops, oversized and too many
+requests, paths from the client. Each test injects the fault for real (SIGKILL of the server
+process, gains or bounds that make the loop leave its region, HTTP requests over the socket).
+
+* nothing lost: a server killed with SIGKILL restarts with every finished run intact (same
+  bytes, same metrics) and the interrupted run marked `interrupted`, with its reason;
+* store writes: files are written atomically and a run is 'done' only after its files are in
+  place (a failure while writing leaves no file and no 'done');
+* divergence: every check (V beyond saturation, |phi|, cond(J), ...) stops the reference and
+  the compiled loop at the same sample with the same message; the live lab keeps the trace up
+  to it, names the last change before it, offers Reset, and other sessions carry on;
+* bounds: 413 for a body over 64 kB (by Content-Length or streamed), 429 with Retry-After
+  beyond the request rate, 127.0.0.1 unless told otherwise, downloads by run id only.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from app import messages as m
+from app.jobs import RunExecutor
+from app.limits import BURST, MAX_BODY_BYTES, TokenBucket
+from app.live import LiveRun, LoopFailed
+from app.snapshot import SnapshotSlot
+from app.store import RunStore
+from app.worker import Worker
+from sim import runner
+from sim.experiments import get_preset, with_overrides
+from sim.runner import V_LIMIT, DivergenceError, run
+from tests.serving import server_process
+
+WAIT = 240.0  # [s] longest wait for a run on a busy machine
+
+
+def _wait(predicate: Any, timeout: float = WAIT, every: float = 0.2) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError("condition not met in time")
+        time.sleep(every)
+
+
+# --- nothing lost: SIGKILL mid-run ------------------------------------------------------------
+def test_a_server_killed_mid_run_loses_no_finished_run(tmp_path: Path) -> None:
+    with server_process(tmp_path) as (url, proc):
+        c = httpx.Client(base_url=url, timeout=60)
+        done_id = c.post("/api/runs", json={"preset": "exp1", "set": {"duration": 0.5}}).json()[
+            "id"
+        ]
+        _wait(lambda: c.get(f"/api/runs/{done_id}").json()["status"] == "done")
+        before = c.get(f"/api/runs/{done_id}").json()
+        csv_before = c.get(f"/api/runs/{done_id}/trace.csv").content
+        # the reference loop (model_based is not compiled): 80 000 samples take a while
+        long_id = c.post("/api/runs", json={"preset": "sec5", "controller": "model_based"}).json()[
+            "id"
+        ]
+        _wait(lambda: c.get(f"/api/runs/{long_id}").json()["progress"] > 0.0)
+        assert c.get(f"/api/runs/{long_id}").json()["status"] == "running"
+        os.kill(proc.pid, signal.SIGKILL)  # no shutdown, no cleanup: as a power cut
+        proc.wait(30)
+        assert proc.returncode == -signal.SIGKILL
+    leftovers = [p.name for p in tmp_path.rglob("*.tmp")]
+    with server_process(tmp_path) as (url, _):
+        c = httpx.Client(base_url=url, timeout=60)
+        after = c.get(f"/api/runs/{done_id}").json()
+        assert after["status"] == "done"
+        assert after["metrics"] == before["metrics"] and after["events"] == before["events"]
+        assert c.get(f"/api/runs/{done_id}/trace.csv").content == csv_before  # same bytes
+        assert c.get(f"/api/runs/{done_id}/figures/force.png").status_code == 200
+        lost = c.get(f"/api/runs/{long_id}").json()
+        assert lost["status"] == "interrupted" and lost["error"] == "the server stopped"
+        assert c.get(f"/api/runs/{long_id}/trace.csv").status_code == 409
+        assert "interrupted" in c.get(f"/api/runs/{long_id}/trace.csv").json()["detail"]
+    assert not (tmp_path / "runs" / long_id / "trace.csv").exists()
+    assert leftovers == [], "a killed computation leaves no half-written file"
+
+
+def test_a_run_is_done_only_after_its_files_are_in_place(tmp_path: Path) -> None:
+    """RunExecutor._finish: trace.csv and trace.npz (each via write_atomic), then the row."""
+    store = RunStore(tmp_path)
+    trace = run(with_overrides(get_preset("exp1"), {"duration": 0.05}))
+    run_id = store.create("exp1", "paper", {})
+
+    def broken_csv(path: Path | str) -> None:
+        Path(path).write_text("t,lambda\n0.0,")  # half a file, then the disk fails
+        raise OSError("disk full")
+
+    trace.to_csv = broken_csv  # type: ignore[method-assign]
+    with pytest.raises(OSError, match="disk full"):
+        RunExecutor(store)._finish(run_id, trace)
+    rec = store.get(run_id)
+    assert rec is not None and rec.status == "queued"  # never 'done'
+    assert not store.trace_csv(run_id).exists(), "no half-written trace.csv"
+    assert list(store.run_dir(run_id).glob("*")) == [], "the temporary file is removed"
+
+
+# --- divergence: both loops stop at the same sample, the lab says why -------------------------
+@pytest.fixture
+def lowered(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+    """Set one of sim.runner's bounds (both loops read them at run time)."""
+
+    def set_bound(name: str, value: float) -> None:
+        monkeypatch.setattr(runner, name, value)
+
+    yield set_bound
+
+
+@pytest.mark.parametrize(
+    ("bound", "value", "words"),
+    [
+        ("V_LIMIT", 25.0, ("input voltage", "beyond saturation", "|V| <= 25 V")),
+        ("PHI_LIMIT", 2e-4, ("|phi| =", "> 0.0002 m")),
+        ("COND_LIMIT", 80.0, ("near-singular", "cond(J) =", "Assumption 2.1", "<= 80")),
+    ],
+    ids=["voltage", "phi", "jacobian"],
+)
+def test_each_divergence_stops_both_loops_at_the_same_sample(
+    lowered: Any, bound: str, value: float, words: tuple[str, ...]
+) -> None:
+    lowered(bound, value)
+    preset = with_overrides(get_preset("exp2"), {"gains": "lab", "duration": 2.0})
+    ref, fast = run(preset, fast=False), run(preset, fast=True)
+    assert ref.status == fast.status == "diverged", (bound, ref.events[-1:], fast.events[-1:])
+    assert len(ref) == len(fast) and 0 < len(ref) < preset.n_samples
+    reason = ref.events[-1].detail["reason"]
+    assert fast.events[-1].detail["reason"] == reason and fast.events[-1].t == ref.events[-1].t
+    for w in words:
+        assert w in reason, reason
+    np.testing.assert_allclose(fast.data["V"], ref.data["V"], rtol=1e-6, atol=1e-9)
+
+
+def test_the_voltage_bound_stops_the_printed_gains_before_the_other_checks() -> None:
+    tr = run("exp2", duration=4.0)  # Section 4.1's printed gains diverge on this plant
+    assert tr.status == "diverged"
+    assert np.abs(tr.data["V"]).max() <= V_LIMIT  # the trace ends before the failing sample
+    e = tr.events[-1]
+    assert "V4" in e.detail["reason"] and f"{V_LIMIT:g} V" in e.detail["reason"]
+
+
+def _gain_then_fail(live: LiveRun) -> LoopFailed:
+    live.advance(5)
+    live.set_gains({"kd": 50000.0})  # an extreme slider: the observer's loop blows up
+    with pytest.raises(LoopFailed) as exc:
+        live.advance(live.remaining)
+    return exc.value
+
+
+def test_live_failure_names_what_and_the_last_change_on_both_loops() -> None:
+    fast, slow = LiveRun("sec5"), LiveRun("sec5")
+    slow.fast = None  # the Python ClosedLoop
+    assert fast.fast is not None
+    a, b = _gain_then_fail(fast), _gain_then_fail(slow)
+    assert a.t == b.t and a.reason == b.reason and str(a) == str(b)
+    assert "beyond saturation" in a.reason
+    assert a.preceded == "t = 0.0005 s: gains kd=5e+04", a.preceded
+    assert "the last change before it: t = 0.0005 s: gains kd=5e+04" in str(a)
+    assert fast.recorder.k == slow.recorder.k == round(a.t / fast.T)  # kept up to the failure
+    assert np.abs(fast.recorder.trimmed()["V"]).max() <= V_LIMIT
+
+
+def test_a_failing_session_pauses_with_reset_offered_and_another_carries_on(
+    tmp_path: Path,
+) -> None:
+    store = RunStore(tmp_path)
+    save = RunExecutor(store).save_live
+    workers = []
+    for speed in (None, 1.0):  # the failing one as fast as possible, the other in real time
+        inbox, slot = m.Inbox(), SnapshotSlot()
+        w = Worker(LiveRun("sec5"), inbox, slot, speed=speed, on_save=save)
+        w.start()
+        workers.append((w, inbox, slot))
+    (bad, bad_in, bad_slot), (good, good_in, good_slot) = workers
+    try:
+        _wait(lambda: bad_slot.latest() is not None and good_slot.latest() is not None)
+        good_in.post(m.Play())
+        bad_in.post(m.Step(3))
+        bad_in.set_gain("kd", 50000.0)
+        bad_in.post(m.Play())
+        _wait(lambda: bad_slot.latest().status == "failed")  # type: ignore[union-attr]
+        snap = bad_slot.latest()
+        assert snap is not None
+        assert "beyond saturation" in snap.failure and "kd=5e+04" in snap.failure
+        assert "Reset" in snap.failure and "Save run" in snap.failure
+        t_fail = snap.t
+        bad_in.post(m.SaveRun())  # the trace up to the failure can be saved
+        _wait(lambda: bool(bad_slot.latest().saved_run))  # type: ignore[union-attr]
+        run_id = bad_slot.latest().saved_run  # type: ignore[union-attr]
+        _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+        saved = store.load_arrays(run_id)
+        assert len(saved["t"]) == round(t_fail / snap.preset.T)
+        assert np.abs(saved["V"]).max() <= V_LIMIT
+        # the other session carries on
+        t0 = good_slot.latest().t  # type: ignore[union-attr]
+        _wait(lambda: good_slot.latest().t > t0 + 0.01)  # type: ignore[union-attr]
+        assert good_slot.latest().status == "playing"  # type: ignore[union-attr]
+        bad_in.post(m.Reset())  # offered: back to t = 0, no failure
+        _wait(lambda: bad_slot.latest().status == "paused")  # type: ignore[union-attr]
+        assert bad_slot.latest().failure == "" and bad_slot.latest().t == 0.0  # type: ignore[union-attr]
+    finally:
+        for w, _, _ in workers:
+            w.stop()
+
+
+def test_a_divergence_error_names_the_jacobian_bound() -> None:
+    exc = DivergenceError(0.25, "the Jacobian is near-singular, cond(J) = 2.1e+04 (Assumption 2.1)")
+    assert str(exc) == (
+        "the run diverged at t = 0.2500 s: the Jacobian is near-singular, cond(J) = 2.1e+04 "
+        "(Assumption 2.1); the limit is cond(J) <= 1e+04"
+    )
+
+
+# --- bounds on requests, over HTTP --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]]:
+    with server_process(tmp_path_factory.mktemp("forcelab-limits")) as (url, proc):
+        yield url, proc.pid
+
+
+def test_a_body_over_the_bound_is_413(server: tuple[str, int]) -> None:
+    url, _ = server
+    with httpx.Client(base_url=url, timeout=30) as c:
+        big = b'{"preset": "exp1", "set": {"x": "' + b"a" * MAX_BODY_BYTES + b'"}}'
+        r = c.post("/api/runs", content=big, headers={"content-type": "application/json"})
+        assert r.status_code == 413 and str(MAX_BODY_BYTES) in r.json()["detail"]
+
+        def chunks() -> Iterator[bytes]:  # no Content-Length: the bound is counted as it comes
+            yield b'{"preset": "exp1", "set": {"x": "'
+            for _ in range(20):
+                yield b"a" * 8192
+            yield b'"}}'
+
+        r = c.post("/api/runs", content=chunks(), headers={"content-type": "application/json"})
+        assert r.status_code == 413
+        ok = c.post("/api/runs", json={"preset": "exp1", "set": {"Kp": -1}})
+        assert ok.status_code == 422  # a small body still reaches validation
+        assert "eq. (40)" in ok.text
+
+
+def test_too_many_requests_are_429_with_retry_after(server: tuple[str, int]) -> None:
+    url, _ = server
+    with httpx.Client(base_url=url, timeout=30) as c:
+        codes = [c.get("/api/health") for _ in range(int(BURST) + 40)]
+    limited = [r for r in codes if r.status_code == 429]
+    assert limited, "the burst was not bounded"
+    assert all(int(r.headers["retry-after"]) >= 1 for r in limited)
+    assert "too many requests" in limited[0].json()["detail"]
+    time.sleep(3.0)  # the bucket refills
+    assert httpx.get(f"{url}/api/health", timeout=30).status_code == 200
+
+
+def test_token_bucket_refills_at_its_rate() -> None:
+    now = [0.0]
+    bucket = TokenBucket(rate=2.0, burst=3.0, clock=lambda: now[0])
+    assert [bucket.take("a") for _ in range(3)] == [0.0, 0.0, 0.0]
+    assert bucket.take("a") == pytest.approx(0.5)  # one token takes 1/rate
+    assert bucket.take("b") == 0.0  # per address
+    now[0] += 0.5
+    assert bucket.take("a") == 0.0
+
+
+def test_the_server_listens_on_loopback_only(server: tuple[str, int]) -> None:
+    """Every listening socket of the server process (uvicorn's and viser's internal one)."""
+    _, pid = server
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    listening = []
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] == "0A" and cols[9] in inodes:  # LISTEN
+                listening.append(cols[1].split(":")[0])
+    assert len(listening) >= 2, listening  # uvicorn and viser
+    assert set(listening) == {"0100007F"}, listening  # 127.0.0.1 (little-endian hex)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/api/runs/..%2F..%2Fforcelab.sqlite/trace.csv",
+        "/api/runs/../../etc/passwd",
+        "/api/runs/abc/figures/..%2F..%2Fforcelab.sqlite.png",
+        "/api/runs/0123456789ab/figures/%2Fetc%2Fpasswd.png",
+        "/lab/..%2F..%2F..%2Fetc%2Fpasswd",
+        "/lab/%2e%2e/%2e%2e/pyproject.toml",
+    ],
+)
+def test_no_path_from_the_client_reaches_the_file_system(
+    server: tuple[str, int], path: str
+) -> None:
+    url, _ = server
+    r = httpx.get(url + path, timeout=30)
+    assert r.status_code in (404, 422), (path, r.status_code, r.text[:200])
+    assert b"sqlite" not in r.content[:16] and b"root:" not in r.content
