@@ -80,10 +80,6 @@ async def _answer(send: Send, status: int, detail: str, headers: dict[str, str])
     await send({"type": "http.response.body", "body": body})
 
 
-class _BodyTooLarge(Exception):
-    pass
-
-
 class LimitsMiddleware:
     """The bounds above around an ASGI app."""
 
@@ -119,28 +115,29 @@ class LimitsMiddleware:
             await self._too_large(send, length)
             return
         seen = 0
-        started = False
+        answered = False  # the 413 is sent: what the app sends after it is dropped
 
         async def limited_receive() -> Message:
-            nonlocal seen
+            nonlocal seen, answered
             message = await receive()
-            if message["type"] == "http.request":
+            if message["type"] == "http.request" and not answered:
                 seen += len(message.get("body", b""))
                 if seen > self.max_body:
-                    raise _BodyTooLarge
+                    answered = True
+                    await self._too_large(send, seen)
+                    return {"type": "http.disconnect"}  # the app stops reading here
             return message
 
-        async def tracking_send(message: Message) -> None:
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
+        async def guarded_send(message: Message) -> None:
+            if not answered:
+                await send(message)
 
         try:
-            await self.app(scope, limited_receive, tracking_send)
-        except _BodyTooLarge:
-            if not started:
-                await self._too_large(send, seen)
+            await self.app(scope, limited_receive, guarded_send)
+        except Exception:
+            if not answered:
+                raise
+            # the app's own error at the cut-off body (ClientDisconnect, ...): already answered
 
     async def _too_large(self, send: Send, length: int) -> None:
         await _answer(

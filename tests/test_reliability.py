@@ -15,6 +15,7 @@ process, gains or bounds that make the loop leave its region, HTTP requests over
 
 from __future__ import annotations
 
+import asyncio
 import os
 import signal
 import time
@@ -118,8 +119,9 @@ def lowered(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
     ("bound", "value", "words"),
     [
         ("V_LIMIT", 25.0, ("input voltage", "beyond saturation", "|V| <= 25 V")),
-        ("PHI_LIMIT", 2e-4, ("|phi| =", "> 0.0002 m")),
-        ("COND_LIMIT", 80.0, ("near-singular", "cond(J) =", "Assumption 2.1", "<= 80")),
+        # exp2, the lab's gains: |phi| peaks at 1.3e-11 m, cond(J) goes from 16.22 to 16.32
+        ("PHI_LIMIT", 5e-12, ("|phi| =", "> 5e-12 m")),
+        ("COND_LIMIT", 16.25, ("near-singular", "cond(J) =", "Assumption 2.1", "<= 16.25")),
     ],
     ids=["voltage", "phi", "jacobian"],
 )
@@ -127,7 +129,7 @@ def test_each_divergence_stops_both_loops_at_the_same_sample(
     lowered: Any, bound: str, value: float, words: tuple[str, ...]
 ) -> None:
     lowered(bound, value)
-    preset = with_overrides(get_preset("exp2"), {"gains": "lab", "duration": 2.0})
+    preset = with_overrides(get_preset("exp2"), {"gains": "lab"})
     ref, fast = run(preset, fast=False), run(preset, fast=True)
     assert ref.status == fast.status == "diverged", (bound, ref.events[-1:], fast.events[-1:])
     assert len(ref) == len(fast) and 0 < len(ref) < preset.n_samples
@@ -214,7 +216,7 @@ def test_a_divergence_error_names_the_jacobian_bound() -> None:
     exc = DivergenceError(0.25, "the Jacobian is near-singular, cond(J) = 2.1e+04 (Assumption 2.1)")
     assert str(exc) == (
         "the run diverged at t = 0.2500 s: the Jacobian is near-singular, cond(J) = 2.1e+04 "
-        "(Assumption 2.1); the limit is cond(J) <= 1e+04"
+        "(Assumption 2.1); the limit is cond(J) <= 10000"
     )
 
 
@@ -247,9 +249,15 @@ def test_a_body_over_the_bound_is_413(server: tuple[str, int]) -> None:
 
 def test_too_many_requests_are_429_with_retry_after(server: tuple[str, int]) -> None:
     url, _ = server
-    with httpx.Client(base_url=url, timeout=30) as c:
-        codes = [c.get("/api/health") for _ in range(int(BURST) + 40)]
+
+    async def flood() -> list[httpx.Response]:  # at once, as a script (or a stuck tab) would
+        limits = httpx.Limits(max_connections=50)
+        async with httpx.AsyncClient(base_url=url, timeout=60, limits=limits) as c:
+            return await asyncio.gather(*(c.get("/api/health") for _ in range(3 * int(BURST))))
+
+    codes = asyncio.run(flood())
     limited = [r for r in codes if r.status_code == 429]
+    assert {r.status_code for r in codes} <= {200, 429}
     assert limited, "the burst was not bounded"
     assert all(int(r.headers["retry-after"]) >= 1 for r in limited)
     assert "too many requests" in limited[0].json()["detail"]
