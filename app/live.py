@@ -59,7 +59,7 @@ class LoopFailed(RuntimeError):
 
 
 def last_change(events: list[Event], t: float) -> str:
-    """The last event at or before t, as a student reads it: 't = 1.230 s: gains kd=5e+04'."""
+    """The last event at or before t, as a student reads it: 't = 1.2300 s: gains kd=5e+04'."""
     before = [e for e in events if e.t <= t + 1e-12]
     if not before:
         return ""
