@@ -235,6 +235,9 @@ SETTING_MAX: dict[str, float] = {
     **{k: 1e6 for k in ("mu", "mu_s", "b", "cb", "v_smooth", "sigma0", "sigma1", "v_s")},
 }
 SETTING_MAX["sigma0"] = 1e12  # LuGre bristle stiffness [1/m]: large by nature
+#: Smallest T and max_step [s]: duration / T and T / max_step must stay finite integers (a
+#: subnormal T such as 5e-324 would make them infinite).
+SETTING_MIN: dict[str, float] = {"T": 1e-9, "max_step": 1e-9}
 
 
 def _number(name: str, value: Any) -> float:
@@ -263,6 +266,9 @@ def _positive(name: str, value: Any) -> float:
     v = _number(name, value)
     if v <= 0.0:
         raise PresetError(f"{name} must be a positive finite number, got {_short_repr(value)}")
+    lo = SETTING_MIN.get(name, 0.0)
+    if v < lo:
+        raise PresetError(f"{name} = {v:g} is out of range: at least {lo:g}")
     return v
 
 

@@ -232,6 +232,18 @@ def test_with_overrides_refuses_non_positive_gains_naming_the_equation(
     assert GAIN_EQUATIONS[name].split(" >")[0] in str(info.value)
 
 
+@pytest.mark.parametrize("name", ["T", "max_step", "duration"])
+@pytest.mark.parametrize("value", [5e-324, 1e-320, 1e-12, 1e300, float("nan"), "1e400", True])
+def test_sampling_settings_that_would_overflow_are_refused(name: str, value: Any) -> None:
+    """duration / T and T / max_step must stay finite (found: T = 5e-324 overflowed)."""
+    if name == "duration" and isinstance(value, float) and 0.0 < value < 1.0:
+        assert with_overrides(get_preset("exp1"), {name: value}).n_samples == 0  # API: 422
+        return
+    with pytest.raises(PresetError) as info:
+        with_overrides(get_preset("exp1"), {name: value})
+    assert name in str(info.value)
+
+
 @pytest.mark.slow
 @settings(max_examples=10 * EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
