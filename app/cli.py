@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 
@@ -183,6 +184,46 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- forcelab lesson: list the lessons, check them headless (app/lessons.py) ---------------
+def _cmd_lesson(args: argparse.Namespace) -> int:
+    from app.lessons import LessonError, check_lesson, find_lesson, load_lessons
+
+    try:
+        lessons = load_lessons(Path(args.dir)) if args.dir else load_lessons()
+    except LessonError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.action == "list":
+        for lesson in lessons.values():
+            print(f"{lesson.number}  {lesson.id:12s} {lesson.title} ({lesson.section})")
+        return 0
+    if not args.lesson:
+        print("error: forcelab lesson check ID|NUMBER|all", file=sys.stderr)
+        return 2
+    try:
+        chosen = (
+            list(lessons.values())
+            if args.lesson == ["all"]
+            else [find_lesson(key, lessons) for key in args.lesson]
+        )
+    except LessonError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    failed = []
+    for lesson in chosen:
+        print(f"\nlesson {lesson.number} ({lesson.id}): {lesson.title}")
+        report = check_lesson(lesson)
+        print(report.table())
+        verdict = "passes" if report.passed else "BROKEN: a checkpoint the scripted run misses"
+        print(f"-> {verdict} ({report.wall_time:.1f} s)")
+        if not report.passed:
+            failed.append(lesson.id)
+    if failed:
+        print(f"\nbroken lessons: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="forcelab", description="ForceLab: model-free robot force control, live."
@@ -250,6 +291,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-runs", type=int, default=2, help="headless API runs computed at once (default 2)"
     )
     p_serve.set_defaults(func=_cmd_serve)
+    p_lesson = sub.add_parser(
+        "lesson", help="the guided lessons: list them, or check that their checkpoints are met"
+    )
+    p_lesson.add_argument("action", choices=("list", "check"))
+    p_lesson.add_argument("lesson", nargs="*", help="lesson ids or numbers, or all (check)")
+    p_lesson.add_argument("--dir", default=None, help="a folder of lessons (default: lessons/)")
+    p_lesson.set_defaults(func=_cmd_lesson)
     return parser
 
 

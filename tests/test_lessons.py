@@ -1,0 +1,290 @@
+"""The lessons: every lesson loads, its scripted steps meet every checkpoint (`forcelab lesson
+check`), bad lessons are refused with the file, step and key, and an unreachable checkpoint is
+reported as broken.
+
+Lesson 7 (model-free) runs the model-based baseline in the Python loop (about 20 s of wall
+time for its two 1 s runs at T = 0.1 ms): its full check is marked slow; by default its two
+model-free steps run and the model-based steps are checked in the slow run only.
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app import messages as m
+from app.cli import main
+from app.lessons import (
+    LESSONS_DIR,
+    TEMPLATE,
+    Checkpoint,
+    LessonError,
+    check_lesson,
+    evaluate,
+    find_lesson,
+    load_lesson,
+    load_lessons,
+)
+from sim.metrics import METRICS, check_metric, window_metrics
+from sim.runner import run
+
+LESSONS = load_lessons()
+SLOW = {"model-free"}
+
+
+def test_the_issue_lessons_exist_in_order() -> None:
+    assert [lesson.number for lesson in LESSONS.values()] == list(range(8))
+    for lesson in LESSONS.values():
+        assert lesson.section and lesson.objectives and lesson.body.strip()
+        assert lesson.figures or lesson.number == 7  # lesson 7 reproduces a claim, not a figure
+
+
+@pytest.mark.parametrize(
+    "lesson_id", [pytest.param(i, marks=pytest.mark.slow) if i in SLOW else i for i in LESSONS]
+)
+def test_lesson_check_passes(lesson_id: str) -> None:
+    report = check_lesson(LESSONS[lesson_id])
+    assert report.passed, report.table()
+    ran = [s for s in report.steps if s.status != "no run"]
+    assert ran, "a lesson that runs nothing checks nothing"
+    assert sum(len(s.results) for s in report.steps) >= 2
+
+
+def test_lesson_7_without_its_model_based_steps() -> None:
+    """The default suite's share of lesson 7: its model-free steps and their checkpoints."""
+    lesson = LESSONS["model-free"]
+    steps = tuple(s for s in lesson.steps if s.setup is None or s.setup.controller != "model_based")
+    assert len(steps) == 2
+    report = check_lesson(replace(lesson, steps=steps))
+    assert report.passed, report.table()
+    assert len(report.steps[1].results) == 2
+
+
+def test_template_loads_and_passes() -> None:
+    lesson = load_lesson(TEMPLATE)
+    report = check_lesson(lesson)
+    assert report.passed, report.table()
+
+
+def test_readme_names_every_metric() -> None:
+    text = (LESSONS_DIR / "README.md").read_text()
+    for name in METRICS:
+        assert f"`{name}`" in text, name
+
+
+def test_find_by_number_or_id() -> None:
+    assert find_lesson("1", LESSONS).id == "friction"
+    assert find_lesson("friction", LESSONS).number == 1
+    with pytest.raises(LessonError, match="no lesson 'nine'"):
+        find_lesson("nine", LESSONS)
+
+
+# --- the headless check plays what the lab plays ---------------------------------------------
+def test_check_measures_what_sim_runner_measures() -> None:
+    """Lesson 0's first step through the lab's messages gives sim.runner.run's numbers."""
+    lesson = LESSONS["tour"]
+    report = check_lesson(lesson)
+    trace = run("exp1", gains="lab", duration=2.0)
+    expected = window_metrics(trace.data, 1.0, 2.0)
+    by_metric = {r.checkpoint.metric: r.value for r in report.steps[0].results}
+    assert by_metric["mean_force"] == pytest.approx(expected["mean_force"], rel=1e-6)
+    assert by_metric["p90_position_error"] == pytest.approx(
+        expected["p90_position_error"], rel=1e-6
+    )
+
+
+def test_setup_messages_are_the_labs() -> None:
+    step = LESSONS["model-free"].steps[1]
+    assert step.setup is not None
+    events, gains = step.setup.messages()
+    kinds = [type(e) for e in events]
+    assert kinds[:4] == [m.LoadPreset, m.SelectGainSet, m.SelectController, m.SetSamplingTime]
+    assert m.SetFriction in kinds and m.SetJointFriction in kinds
+    friction = next(e for e in events if isinstance(e, m.SetFriction)).friction
+    assert friction.name == "lugre"
+    assert gains["kd"] == 5000
+
+
+# --- metrics -----------------------------------------------------------------------------------
+def test_window_metrics_against_hand_computed_values() -> None:
+    t = np.arange(0.0, 1.0, 0.1)
+    n = len(t)
+    dx = np.zeros((n, 6))
+    dx[:, 0] = 0.003  # 3 mm
+    dx[:, 1] = 0.004  # 4 mm: |dp| = 5 mm
+    data = {
+        "t": t,
+        "lambda": 20.0 + np.arange(n, dtype=float),  # error 0 .. 9 N
+        "lambda_d": np.full(n, 20.0),
+        "dx": dx,
+        "z": np.zeros((n, 6)),
+        "orient_err": np.full(n, 0.002),
+        "phi": np.zeros(n),
+        "f_f": np.zeros((n, 3)),
+    }
+    w = window_metrics(data, 0.5, 0.9)  # samples 5 .. 9
+    assert w["samples"] == 5
+    assert w["max_force_error"] == pytest.approx(9.0)
+    assert w["rms_force_error"] == pytest.approx(math.sqrt(np.mean(np.arange(5, 10) ** 2)))
+    assert w["p90_force_error"] == pytest.approx(np.percentile(np.arange(5, 10), 90))
+    assert w["final_force_error"] == pytest.approx(9.0)
+    assert w["rms_position_error"] == pytest.approx(5.0)
+    assert w["max_orientation_error"] == pytest.approx(2.0)
+    empty = window_metrics(data, 2.0, 3.0)
+    assert empty["samples"] == 0 and math.isnan(empty["rms_force_error"])
+    with pytest.raises(ValueError, match="unknown metric 'rms_force'"):
+        check_metric("rms_force")
+
+
+def test_a_nan_value_never_passes() -> None:
+    cp = Checkpoint("x", "rms_force_error", 0.0, 1.0, below=5.0)
+    assert not cp.passes(math.nan)
+    assert cp.passes(4.9) and not cp.passes(5.0)
+
+
+def test_relative_checkpoint_waits_for_the_earlier_step() -> None:
+    step = LESSONS["friction"].steps[1]
+    window = (1.0, 10.0)
+    mine = {window: {k: 1.0 for k in METRICS}}
+    results = evaluate(step, mine, {})
+    relative = [i for i, c in enumerate(step.checkpoints) if c.relative_to]
+    assert relative and all(results[i] is None for i in relative)
+    theirs = {"exp1": {window: {k: 2.0 for k in METRICS}}}
+    results = evaluate(step, mine, theirs)
+    assert all(results[i] is not None and results[i].value == 0.5 for i in relative)  # type: ignore[union-attr]
+
+
+# --- bad lessons are refused ---------------------------------------------------------------
+GOOD = """\
++++
+id = "t"
+number = 50
+title = "T"
+section = "Section 4.1"
+figures = []
+objectives = ["o"]
+
+[[steps]]
+id = "a"
+title = "A"
+text = "x"
+run = 1.0
+[steps.setup]
+preset = "exp2"
+[[steps.checkpoints]]
+label = "c"
+metric = "rms_force_error"
+from = 0.5
+below = 100.0
++++
+Body.
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "50-t.md"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_the_good_one_loads(tmp_path: Path) -> None:
+    lesson = load_lesson(write(tmp_path, GOOD))
+    assert lesson.steps[0].checkpoints[0].window == (0.5, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            'preset = "exp2"',
+            'preset = "exp9"',
+            r"50-t.md, step 'a', key 'setup.preset': unknown preset 'exp9'",
+        ),
+        (
+            'metric = "rms_force_error"',
+            'metric = "rms_force"',
+            r"step 'a', key 'checkpoints\[0\].metric': unknown metric",
+        ),
+        ('title = "A"', 'title = "A"\ncolour = "red"', r"step 'a', key 'colour': unknown key"),
+        (
+            'preset = "exp2"',
+            'preset = "exp2"\nfriction = "sand"',
+            r"step 'a', key 'setup': unknown friction model 'sand'",
+        ),
+        ('preset = "exp2"', 'preset = "exp2"\nmu = -1', r"key 'setup': mu must be a non-negative"),
+        ('preset = "exp2"', 'preset = "exp2"\n[steps.setup.gains]\nkd = -5', r"key 'setup.gains'"),
+        (
+            'preset = "exp2"',
+            'preset = "exp2"\n[steps.setup.gains]\nkp = 1',
+            r"key 'setup.gains.kp': unknown gain",
+        ),
+        (
+            'preset = "exp2"',
+            'preset = "exp2"\ncontroller = "pid"',
+            r"key 'setup.controller': unknown controller 'pid'",
+        ),
+        (
+            'preset = "exp2"',
+            'preset = "exp2"\nsurface = "torus"',
+            r"key 'setup.surface': unknown surface 'torus'",
+        ),
+        (
+            "from = 0.5",
+            "from = 0.5\nto = 2.0",
+            r"key 'checkpoints\[0\].to': needs 0 <= from < to <= run",
+        ),
+        ("below = 100.0", "", r"key 'checkpoints\[0\]': needs below, above or both"),
+        (
+            "below = 100.0",
+            'below = 100.0\nrelative_to = "zz"',
+            r"key 'checkpoints\[0\].relative_to': 'zz' is not an earlier step",
+        ),
+        ("run = 1.0", "run = 20.0", r"key 'run': 20 s is longer than the run"),
+        ("number = 50", 'number = "fifty"', r"50-t.md, key 'number': needs an integer"),
+        ("+++\nBody.", "Body.", r"no closing \+\+\+ line"),
+    ],
+)
+def test_bad_lessons_are_refused_with_file_step_and_key(
+    tmp_path: Path, old: str, new: str, message: str
+) -> None:
+    assert old in GOOD
+    with pytest.raises(LessonError, match=message):
+        load_lesson(write(tmp_path, GOOD.replace(old, new, 1)))
+
+
+def test_duplicate_step_ids_are_refused(tmp_path: Path) -> None:
+    text = GOOD.replace("+++\nBody.", '[[steps]]\nid = "a"\ntitle = "B"\ntext = "y"\n+++\nBody.')
+    with pytest.raises(LessonError, match=r"step 'a', key 'id': two steps have this id"):
+        load_lesson(write(tmp_path, text))
+
+
+def test_an_unreachable_checkpoint_is_reported_broken(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A force error below 1e-6 N after 0.5 s: no run of exp2 meets it; the check says so."""
+    lesson = load_lesson(write(tmp_path, GOOD.replace("below = 100.0", "below = 1e-6")))
+    report = check_lesson(lesson)
+    assert not report.passed
+    (result,) = report.steps[0].results
+    assert not result.passed and result.value > 1e-6
+    assert "FAIL" in report.table()
+
+
+def test_cli_lesson_list_and_check(capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["lesson", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "friction" in out and "model-free" in out
+    assert main(["lesson", "check", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "PASS" in out and "-> passes" in out
+    assert main(["lesson", "check", "nine"]) == 2
+
+
+def test_cli_exits_non_zero_on_a_broken_lesson(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    write(tmp_path, GOOD.replace("below = 100.0", "below = 1e-6"))
+    assert main(["lesson", "check", "all", "--dir", str(tmp_path)]) == 1
+    captured = capsys.readouterr()
+    assert "FAIL" in captured.out and "broken lessons: t" in captured.err
