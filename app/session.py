@@ -17,6 +17,7 @@ import time
 import viser
 
 from app.jobs import RunExecutor
+from app.lesson_panel import LessonPanel
 from app.live import LiveRun
 from app.messages import Inbox
 from app.pacing import DEFAULT_SPEED, SPEEDS
@@ -96,6 +97,7 @@ class Session:
             name=f"forcelab-worker-{cid}",
         )
         self.publisher = Publisher(self.slot, self.scene, self.panel, f"forcelab-publish-{cid}")
+        self.lesson_panel = LessonPanel.for_session(self, executor)  # the Lesson folder
 
     def start(self) -> None:
         self.worker.start()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -45,6 +46,18 @@ class PlotWindow:
     trail: Vector  # (n, 3) tool positions [m]
 
 
+# --- lesson metrics (app/lessons.py): sim.metrics over the lesson's time windows ------------
+@dataclass(frozen=True)
+class LiveMetrics:
+    """sim.metrics.window_metrics of the live run, per time window, at sample time t."""
+
+    run: int  # which run of the session (a new number each time the run restarts at t = 0)
+    t: float  # [s] the run's time when they were measured
+    diverged: bool  # the run failed (sim's DivergenceError)
+    by_window: Mapping[tuple[float, float], Mapping[str, float]]
+
+
+# --- end of lesson metrics --------------------------------------------------------------------
 @dataclass(frozen=True)
 class Snapshot:
     """The state of a live run at one sample, for display."""
@@ -75,6 +88,7 @@ class Snapshot:
     message: str  # the last note or error for the student ('' if none)
     failure: str  # why the run failed ('' unless status is "failed")
     saved_run: str  # id of the last run saved from this session ('' if none)
+    metrics: LiveMetrics | None = None  # lesson metrics (None: no lesson asks for any)
 
 
 def _ro(a: object) -> Vector:
@@ -126,6 +140,7 @@ def make_snapshot(
     message: str = "",
     failure: str = "",
     saved_run: str = "",
+    metrics: LiveMetrics | None = None,
 ) -> Snapshot:
     """Copy what the display needs out of the live run (call from the worker thread only)."""
     plant = live.loop.plant
@@ -161,6 +176,7 @@ def make_snapshot(
         message=message,
         failure=failure,
         saved_run=saved_run,
+        metrics=metrics,
     )
 
 

@@ -13,6 +13,7 @@ sim refuses (GainError, PresetError) are reported the same way and change nothin
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -20,9 +21,10 @@ from collections.abc import Callable
 from app import messages as m
 from app.live import LiveRun, LoopFailed, surface_choice
 from app.pacing import Pacer, RateMeter
-from app.snapshot import Snapshot, SnapshotSlot, Status, make_snapshot
+from app.snapshot import LiveMetrics, Snapshot, SnapshotSlot, Status, make_snapshot
 from sim.controller import GainError
 from sim.experiments import PresetError
+from sim.metrics import window_metrics
 from sim.runner import Trace
 
 log = logging.getLogger(__name__)
@@ -33,6 +35,8 @@ PUBLISH_HZ = 30.0
 IDLE_WAIT = 0.25
 #: Smoothing of the measured cost of one sample (exponential moving average weight).
 COST_SMOOTHING = 0.2
+#: Lesson metrics are measured at most this often while playing [s of wall time].
+METRICS_PERIOD = 0.5
 
 SaveHook = Callable[[Trace], str]
 
@@ -69,6 +73,12 @@ class Worker(threading.Thread):
         self._seq = 0
         self._last_publish = -1.0
         self._wall_run = 0.0  # wall time spent computing this run
+        # lesson metrics: the lesson panel sets the windows (a tuple: one atomic assignment)
+        self.metric_windows: tuple[tuple[float, float], ...] = ()
+        self._metrics: LiveMetrics | None = None
+        self._metrics_at = -math.inf
+        self._metrics_recorder: object = None
+        self._metrics_run = 0
 
     # --- lifecycle ----------------------------------------------------------------------------
     def stop(self, timeout: float = 5.0) -> None:
@@ -262,7 +272,37 @@ class Worker(threading.Thread):
             message=self.message,
             failure=self.failure,
             saved_run=self.saved_run,
+            metrics=self._live_metrics(),
         )
         self.slot.put(snap)
         self._last_publish = self.clock()
         return snap
+
+    # --- lesson metrics (app/lessons.py) ------------------------------------------------------
+    def _live_metrics(self) -> LiveMetrics | None:
+        """sim.metrics over each window the lesson asks for: at most every METRICS_PERIOD while
+        playing, at once after a change; a window that has ended is measured once per run."""
+        windows = self.metric_windows
+        if not windows:
+            return None
+        live = self.live
+        if live.recorder is not self._metrics_recorder:  # a new run (t = 0 again)
+            self._metrics_recorder = live.recorder
+            self._metrics_run += 1
+            self._metrics = None
+        last = self._metrics
+        diverged = self.status == "failed"
+        now = self.clock()
+        if last is not None and set(last.by_window) == set(windows):
+            if last.t == live.t and last.diverged == diverged:
+                return last
+            if self.status == "playing" and now - self._metrics_at < METRICS_PERIOD:
+                return last
+        data = live.recorder.trimmed()
+        by_window = {}
+        for w in windows:
+            done = last is not None and w in last.by_window and last.t >= w[1] and not diverged
+            by_window[w] = last.by_window[w] if done else window_metrics(data, *w, diverged)  # type: ignore[union-attr]
+        self._metrics = LiveMetrics(self._metrics_run, live.t, diverged, by_window)
+        self._metrics_at = now
+        return self._metrics
