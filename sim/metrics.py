@@ -77,13 +77,17 @@ def window_metrics(
     t_to: float = math.inf,
     diverged: bool = False,
 ) -> dict[str, float]:
-    """Every metric of METRICS over the samples with t_from <= t <= t_to (NaN if none).
+    """Every metric of METRICS over the samples with t_from <= t < t_to (NaN if none).
+
+    The window is half-open so that a run of d seconds (samples 0, T, ..., d - T) covers
+    [0, d) whole, whether or not the run went on past d (the live lab) or stopped there.
 
     `data` holds the arrays of sim.runner.Trace.data (t, lambda, lambda_d, dx, z, orient_err,
     phi, f_f), one row per sample; rows whose t is NaN (not recorded yet) are left out.
     """
     t = np.asarray(data["t"], dtype=float)
-    sel = np.isfinite(t) & (t >= t_from - 1e-12) & (t <= t_to + 1e-12)
+    tol = 1e-9  # [s] sample times are k T in floating point
+    sel = np.isfinite(t) & (t >= t_from - tol) & (t < t_to - tol)
     dlam = np.abs(data["lambda"][sel] - data["lambda_d"][sel])
     pos = np.linalg.norm(data["dx"][sel, :3], axis=1) * 1e3
     orient = np.abs(data["orient_err"][sel]) * 1e3

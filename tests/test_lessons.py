@@ -127,8 +127,9 @@ def test_window_metrics_against_hand_computed_values() -> None:
         "phi": np.zeros(n),
         "f_f": np.zeros((n, 3)),
     }
-    w = window_metrics(data, 0.5, 0.9)  # samples 5 .. 9
+    w = window_metrics(data, 0.5, 1.0)  # samples 5 .. 9 (t = 0.5 .. 0.9)
     assert w["samples"] == 5
+    assert window_metrics(data, 0.5, 0.9)["samples"] == 4  # [from, to): t = 0.9 is left out
     assert w["max_force_error"] == pytest.approx(9.0)
     assert w["rms_force_error"] == pytest.approx(math.sqrt(np.mean(np.arange(5, 10) ** 2)))
     assert w["p90_force_error"] == pytest.approx(np.percentile(np.arange(5, 10), 90))
@@ -288,3 +289,63 @@ def test_cli_exits_non_zero_on_a_broken_lesson(tmp_path: Path, capsys) -> None: 
     assert main(["lesson", "check", "all", "--dir", str(tmp_path)]) == 1
     captured = capsys.readouterr()
     assert "FAIL" in captured.out and "broken lessons: t" in captured.err
+
+
+# --- the live lab measures the same ---------------------------------------------------------
+def test_the_live_worker_measures_what_the_check_measures() -> None:
+    """A real Worker thread plays lesson 0's step as fast as it can; its snapshots' metrics
+    over the step's windows are the headless check's values."""
+    import time as _time
+
+    from app.live import LiveRun
+    from app.snapshot import SnapshotSlot
+    from app.worker import Worker
+
+    lesson = LESSONS["tour"]
+    step = lesson.steps[0]
+    assert step.setup is not None
+    inbox, slot = m.Inbox(), SnapshotSlot()
+    worker = Worker(LiveRun("exp2"), inbox, slot, speed=None, name="test-lesson-worker")
+    worker.metric_windows = lesson.windows()
+    events, gains = step.setup.messages()
+    for event in events:
+        inbox.post(event)
+    for name, value in gains.items():
+        inbox.set_gain(name, value)
+    worker.start()
+    try:
+        inbox.post(m.Play())
+        deadline = _time.monotonic() + 120.0
+        snap = slot.latest()
+        while _time.monotonic() < deadline:
+            snap = slot.latest()
+            if snap is not None and snap.status == "finished" and snap.metrics is not None:
+                if snap.metrics.t >= snap.preset.duration - 1e-9:
+                    break
+            _time.sleep(0.1)
+        assert snap is not None and snap.status == "finished", snap and snap.status
+        assert snap.metrics is not None and not snap.metrics.diverged
+        assert step.setup.differences(snap.preset, snap.base_preset, snap.controller) == []
+        live = evaluate(step, {w: dict(v) for w, v in snap.metrics.by_window.items()}, {})
+    finally:
+        worker.stop()
+    headless = check_lesson(replace(lesson, steps=(step,))).steps[0].results
+    assert [r.value for r in live if r is not None] == pytest.approx(
+        [r.value for r in headless], rel=1e-9
+    )
+    assert all(r is not None and r.passed for r in live)
+
+
+def test_progress_is_kept_per_student_and_lesson(tmp_path: Path) -> None:
+    from app.progress import Progress, ProgressStore
+
+    store = ProgressStore(tmp_path)
+    assert store.load("ada", "friction").step == 0
+    store.save("  Ada   L ", Progress("friction", 2, {"exp1": ["a", "b"]}))
+    store.save("Bob", Progress("friction", 1, {}))
+    again = ProgressStore(tmp_path).load("Ada L", "friction")  # a new server, the same file
+    assert (again.step, again.met) == (2, {"exp1": ["a", "b"]}) and again.updated > 0
+    assert ProgressStore(tmp_path).load("Bob", "friction").step == 1
+    assert set(store.lessons_of("Ada L")) == {"friction"}
+    with pytest.raises(ValueError, match="student name"):
+        store.save("   ", Progress("friction"))
