@@ -101,6 +101,7 @@ class LessonPanel:
         self._compared: set[tuple[str, str]] = set()
 
         gui = client.gui
+        # First in the panel, closed: "open lesson 3" is one click at the top.
         with gui.add_folder("Lesson", order=-1.0, expand_by_default=False):
             self.name = gui.add_text(
                 "Your name",
@@ -178,7 +179,7 @@ class LessonPanel:
     def _named(self) -> None:
         self.student = clean_name(self.name.value)
         if self.lesson is not None:
-            self._restore()
+            self._restore()  # saved on the next change (not per keystroke of the name)
             self._render()
 
     def _predicted(self) -> None:
@@ -233,6 +234,8 @@ class LessonPanel:
         if self.store is None or self.lesson is None or not self.student:
             return
         saved = self.store.load(self.student, self.lesson.id)
+        if saved.updated == 0.0:  # nothing saved yet under this name: keep where the student is
+            return
         self.index = max(0, min(len(self.lesson.steps) - 1, saved.step))
         for step_id, labels in saved.met.items():
             self.met[step_id] = sorted(set(self.met.get(step_id, [])) | set(labels))
@@ -285,6 +288,7 @@ class LessonPanel:
         self.back.disabled = self.index == 0
         self.next.disabled = self.index == n - 1
         self.setup_button.visible = step.setup is not None
+        self.state_md.content = ""
         self.theory_md.content = lesson.body
         self._render_predict()
         self._render_checks(None)

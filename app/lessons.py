@@ -39,6 +39,7 @@ from sim.experiments import (
     with_overrides,
 )
 from sim.metrics import METRICS, window_metrics
+from sim.surfaces import CurvedPlate
 
 ROOT = Path(__file__).resolve().parents[1]
 LESSONS_DIR = ROOT / "lessons"
@@ -97,6 +98,43 @@ class Setup:
         p = with_overrides(base, overrides)
         gains = p.gains.with_values(**self.gains) if self.gains else p.gains
         return replace(p, gains=gains)
+
+    def differences(self, preset: Preset, base: str, controller: str) -> list[str]:
+        """What of a run's settings (preset in force, base preset name, controller) is not
+        this set-up ([] when the run is this step's)."""
+        want = self.preset_after()
+        if self.surface is not None:
+            surface = make_surface(self.surface)
+            model = surface
+            if isinstance(surface, CurvedPlate) and not self.controller_knows:
+                model = surface.flat_model
+            want = replace(want, surface=surface, surface_model=model)
+        out = []
+        if base != self.preset:
+            out.append(f"preset {base} (the step's: {self.preset})")
+        if controller != self.controller:
+            out.append(f"controller {controller} (the step's: {self.controller})")
+        if not math.isclose(preset.T, want.T, rel_tol=1e-12):
+            out.append(f"T = {preset.T * 1e3:g} ms (the step's: {want.T * 1e3:g} ms)")
+        if controller != "model_based" and preset.gains != want.gains:  # it has no such gains
+            names = [n for n in GAIN_NAMES if getattr(preset.gains, n) != getattr(want.gains, n)]
+            out.append(f"gains {', '.join(names)} differ from the step's")
+        if preset.friction != want.friction:
+            out.append(
+                f"contact friction {preset.friction.name} (the step's: {want.friction.name})"
+            )
+        if preset.joint_friction != want.joint_friction:
+            out.append("joint friction differs from the step's")
+        if preset.perturbation != want.perturbation:
+            out.append("perturbation differs from the step's")
+        if preset.surface != want.surface or preset.surface_model != want.surface_model:
+            out.append(
+                f"surface {surface_choice(preset.surface)} (the step's: "
+                f"{surface_choice(want.surface)}"
+                + (", controller told the curvature" if self.controller_knows else "")
+                + ")"
+            )
+        return out
 
     def messages(self) -> tuple[list[m.Event], dict[str, Any]]:
         """The lab's messages for this set-up, in order, and the gains to post after them."""
@@ -563,20 +601,7 @@ def apply_setup(worker: Worker, inbox: m.Inbox, setup: Setup) -> None:
         inbox.set_gain(name, value)
     worker._apply(inbox.take())
     live = worker.live
-    want = setup.preset_after()
-    problems = []
-    if live.base.name != setup.preset:
-        problems.append(f"preset {live.base.name} (wanted {setup.preset})")
-    if live.controller != setup.controller:
-        problems.append(f"controller {live.controller} (wanted {setup.controller})")
-    if not math.isclose(live.T, want.T, rel_tol=1e-12):
-        problems.append(f"T = {live.T} (wanted {want.T})")
-    if setup.controller != "model_based" and live.gains != want.gains:  # it has no such gains
-        problems.append(f"gains {live.gains} (wanted {want.gains})")
-    if live.preset.friction != want.friction:
-        problems.append(f"friction {live.preset.friction} (wanted {want.friction})")
-    if setup.surface is not None and surface_choice(live.preset.surface) != setup.surface:
-        problems.append(f"surface {surface_choice(live.preset.surface)} (wanted {setup.surface})")
+    problems = setup.differences(live.preset, live.base.name, live.controller)
     if problems:
         raise LessonError(
             f"the lab did not set up as asked: {'; '.join(problems)} ({worker.message})"
