@@ -86,9 +86,12 @@ class LessonPanel:
                 lessons, problem = {}, f"⚠ The lessons could not be loaded: {exc}"
         self.lessons = lessons
         self.camera = camera
-        #: Filled by the comparison view (after the merge): called with the ids of two steps
-        #: of the lesson whose runs a relative checkpoint has just compared.
+        #: Filled by the comparison view (after the merge): called with the ids of two saved
+        #: runs (app.store) that a relative checkpoint has just compared: (earlier, this step's).
         self.on_compare: CompareHook | None = None
+        self.runs: dict[str, str] = {}  # step id -> the run saved when the step was measured
+        self._saving: tuple[str, str] | None = None  # (step id, saved_run before the request)
+        self._saved_for: set[tuple[str, int]] = set()  # (step id, run number) saved already
         self._lock = threading.RLock()
         self.lesson: Lesson | None = None
         self.index = 0
@@ -201,6 +204,8 @@ class LessonPanel:
             self.results, self.met, self.answers = {}, {}, {}
             self.shown = []
             self._compared.clear()
+            self.runs, self._saving = {}, None
+            self._saved_for.clear()
             self.worker.metric_windows = () if self.lesson is None else self.lesson.windows()
             self._restore()
             self._render()
@@ -355,6 +360,9 @@ class LessonPanel:
         """Evaluate the current step's checkpoints on the latest snapshot (watcher thread)."""
         with self._lock:
             lesson, step = self.lesson, self.step
+            if self._saving is not None and snap.saved_run != self._saving[1]:
+                self.runs[self._saving[0]] = snap.saved_run  # the run SaveRun stored
+                self._saving = None
             if lesson is None or step is None or step.setup is None or step.run <= 0.0:
                 return
             differs = step.setup.differences(snap.preset, snap.base_preset, snap.controller)
@@ -372,6 +380,11 @@ class LessonPanel:
             ended = lm.diverged or snap.status == "finished"
             if lm.t >= step.run - EPS or ended:
                 self.results[step.id] = {w: dict(v) for w, v in lm.by_window.items()}
+                if self.store is not None and (step.id, lm.run) not in self._saved_for:
+                    # keep the step's run (trace, figures) for the comparison view
+                    self._saved_for.add((step.id, lm.run))
+                    self._saving = (step.id, snap.saved_run)
+                    self.inbox.post(m.SaveRun())
             decided = {w: dict(v) for w, v in lm.by_window.items() if ended or lm.t >= w[1] - EPS}
             results = evaluate(step, decided, self.results)
             self.shown = results
@@ -382,17 +395,20 @@ class LessonPanel:
                 self._save()
             for r in results:
                 ref = None if r is None else r.checkpoint.relative_to
-                if (
-                    ref is not None
-                    and self.on_compare is not None
-                    and (ref, step.id) not in self._compared
-                ):
+                pair = (self.runs.get(ref or ""), self.runs.get(step.id))
+                if ref is None or self.on_compare is None or None in pair:
+                    continue
+                if (ref, step.id) not in self._compared:
                     self._compared.add((ref, step.id))
-                    self.on_compare(ref, step.id)
+                    self.on_compare(*pair)  # type: ignore[arg-type]
             if lm.diverged:
                 state = f"The run failed at t = {lm.t:.2f} s."
             elif lm.t >= step.run - EPS or snap.status == "finished":
                 state = f"Measured: the run reached {lm.t:.2f} s."
+                if step.id in self.runs:
+                    state += (
+                        f" Saved as run [{self.runs[step.id]}](/api/runs/{self.runs[step.id]})."
+                    )
             else:
                 state = f"Running: t = {lm.t:.1f} s of {step.run:g} s."
             self._render_checks(state)

@@ -140,6 +140,22 @@ def test_lesson_1_from_set_up_to_green(lesson_server: tuple[str, Path]) -> None:
             panel_shot(page, "lesson-1-green.png")
             page.screenshot(path=ARTIFACTS / "lesson-1-page.png")
 
+            # The lesson saved the step's run in the run store (for the comparison view).
+            state = page.locator("p", has_text="Measured: the run reached")
+            text = wait_until(
+                "the lesson to save the run",
+                lambda: state.count() == 1 and "Saved as run" in (t := state.inner_text()) and t,
+                30.0,
+                explain=lambda: [p.inner_text() for p in state.all()],
+            )
+            run_id = text.split("Saved as run")[1].strip(" .")
+            record = wait_until(
+                "the saved run to be written",
+                lambda: (r := api.get(f"/api/runs/{run_id}").json()).get("status") == "done" and r,
+                60.0,
+            )
+            assert (record["preset"], record["source"]) == ("exp1", "live")
+
             # The server recorded the checkpoints as met, for this student and lesson.
             rows = wait_until("progress in the store", lambda: progress_rows(data), 15.0)
             ((student, lesson, step, met),) = rows
