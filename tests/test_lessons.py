@@ -3,8 +3,9 @@ check`), bad lessons are refused with the file, step and key, and an unreachable
 reported as broken.
 
 Lesson 7 (model-free) runs the model-based baseline in the Python loop (about 20 s of wall
-time for its two 1 s runs at T = 0.1 ms): its full check is marked slow; by default its two
-model-free steps run and the model-based steps are checked in the slow run only.
+time for its two 1 s runs at T = 0.1 ms): its full check is marked slow and runs with
+`-m slow` (as the browser tests' slow ones); by default its two model-free steps run, and the
+model-based steps are checked in the slow run only.
 """
 
 from __future__ import annotations
@@ -47,7 +48,9 @@ def test_the_issue_lessons_exist_in_order() -> None:
 @pytest.mark.parametrize(
     "lesson_id", [pytest.param(i, marks=pytest.mark.slow) if i in SLOW else i for i in LESSONS]
 )
-def test_lesson_check_passes(lesson_id: str) -> None:
+def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> None:
+    if lesson_id in SLOW and "slow" not in (request.config.getoption("-m") or ""):
+        pytest.skip("slow (about 20 s of model-based runs): run with -m slow")
     report = check_lesson(LESSONS[lesson_id])
     assert report.passed, report.table()
     ran = [s for s in report.steps if s.status != "no run"]
