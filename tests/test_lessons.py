@@ -352,3 +352,71 @@ def test_progress_is_kept_per_student_and_lesson(tmp_path: Path) -> None:
     assert set(store.lessons_of("Ada L")) == {"friction"}
     with pytest.raises(ValueError, match="student name"):
         store.save("   ", Progress("friction"))
+
+
+# --- every lesson in a real lab session --------------------------------------------------------
+def test_every_lesson_and_step_sets_up_in_a_lab_session() -> None:
+    """A real Lab (viser server) and one websocket client: the Lesson folder opens every
+    lesson, shows every step, and "Set up this step" makes the session run that step's
+    settings (the same rule the panel counts checkpoints by)."""
+    import time as _time
+
+    import msgspec
+    import viser
+    from websockets.sync.client import connect
+
+    from app.lab import Lab
+
+    camera = {
+        "type": "ViewerCameraMessage",
+        "wxyz": [1.0, 0.0, 0.0, 0.0],
+        "position": [1.0, -1.0, 1.0],
+        "fov": 1.0,
+        "near": 0.01,
+        "far": 100.0,
+        "image_height": 480,
+        "image_width": 640,
+        "look_at": [0.4, 0.0, 0.4],
+        "up_direction": [0.0, 0.0, 1.0],
+    }
+    lab = Lab()
+    try:
+        url = f"ws://127.0.0.1:{lab.port}"
+        protocol = f"viser-v{viser.__version__}"
+        with connect(url, subprotocols=[protocol], max_size=None) as ws:  # type: ignore[list-item]
+            ws.recv(timeout=20)
+            ws.send(msgspec.msgpack.encode(camera))
+            deadline = _time.monotonic() + 30.0
+            while not lab.sessions and _time.monotonic() < deadline:
+                _time.sleep(0.1)
+            (session,) = lab.sessions.values()
+            panel = session.lesson_panel
+            assert set(panel.lessons) == set(LESSONS)
+            for lesson in LESSONS.values():
+                panel.select(lesson.id)
+                assert f"Lesson {lesson.number}: {lesson.title}" in panel.head_md.content
+                assert session.worker.metric_windows == lesson.windows()
+                for i, step in enumerate(lesson.steps):
+                    panel.go(i)
+                    assert f"Step {i + 1} of {len(lesson.steps)}: {step.title}" in (
+                        panel.step_md.content
+                    )
+                    assert panel.predict.visible == (step.predict is not None)
+                    if step.setup is None:
+                        continue
+                    panel.set_up()
+                    setup = step.setup
+                    deadline = _time.monotonic() + 30.0
+                    problems: list[str] = ["no snapshot"]
+                    while problems and _time.monotonic() < deadline:
+                        snap = session.latest()
+                        if snap is not None and snap.k == 0:
+                            problems = setup.differences(
+                                snap.preset, snap.base_preset, snap.controller
+                            )
+                        _time.sleep(0.05)
+                    assert problems == [], f"{lesson.id}/{step.id}: {problems}"
+            panel.select(None)
+            assert session.worker.metric_windows == ()
+    finally:
+        lab.stop()
