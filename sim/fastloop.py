@@ -77,6 +77,13 @@ _F_NONE, _F_PAPER, _F_COULOMB, _F_LUGRE = 0, 1, 2, 3
 _OK, _NONFINITE, _PHI, _COND, _LIMITS, _CONTACT, _SINGULAR, _CONTACT_INIT = range(8)
 _JOINT_KINDS = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
+#: The compiled kernels that allocate nothing run without numba's reference counting (_nrt=False):
+#: every array they touch is owned by the caller (_run_chunk, _terms, _sphere_desired) for the
+#: whole call, and in functions with loops and branches the counting of each array view they make
+#: (an atomic increment and decrement per view, not pruned) was about a seventh of the loop's
+#: time. Same arithmetic, same results bit for bit; numba refuses to compile an allocation here.
+_KERNEL = {"cache": True, "error_model": "numpy", "_nrt": False}
+
 
 # =============================================================================================
 # The chain, read from pinocchio
@@ -164,7 +171,7 @@ def _workspace(n):
     return np.empty((3, n, 3, 3)), np.empty((9, n, 3)), np.empty((2, 3, 3)), np.empty(n)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _joint_rotation(kind, ax, qi, out):
     c = math.cos(qi)
     s = math.sin(qi)
@@ -212,7 +219,7 @@ def _joint_rotation(kind, ax, qi, out):
         out[2, 2] = c + C * z * z
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _e3(a0, a1, a2, b0, b1, b2, row):
     """Row `row` of a 3x3 Eigen product: rows 0-1 sum left to right, row 2 right-grouped."""
     if row < 2:
@@ -220,7 +227,7 @@ def _e3(a0, a1, a2, b0, b1, b2, row):
     return a0 * b0 + (a1 * b1 + a2 * b2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _kinematics(rob, wk, q, Rf, pf, J):
     """Joint placements, tool pose (Rf, pf) and the tool Jacobian in LOCAL_WORLD_ALIGNED.
 
@@ -310,12 +317,12 @@ def _kinematics(rob, wk, q, Rf, pf, J):
                 J[a, c] = 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _dynamics(rob, wk, dq, Rf, M, nle, acc):
     """M (with armature), C qd + g and the tool's classical acceleration at qdd = 0.
 
@@ -496,7 +503,7 @@ def _dynamics(rob, wk, dq, Rf, M, nle, acc):
             cm[i - 1] = mab
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cholesky(M, L, Linv):
     """M = L L^T (M symmetric positive definite); Linv holds 1 / diag(L)."""
     n = M.shape[0]
@@ -513,7 +520,7 @@ def _cholesky(M, L, Linv):
             L[i, j] = s * Linv[j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cholesky_solve(L, Linv, b, x):
     n = b.shape[0]
     for i in range(n):
@@ -528,7 +535,7 @@ def _cholesky_solve(L, Linv, b, x):
         x[i] = s * Linv[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _lu_solve(A, b, LU, piv, x):
     """x = A^-1 b by Gaussian elimination with partial pivoting (LAPACK gesv); False if singular."""
     n = b.shape[0]
@@ -572,7 +579,7 @@ def _lu_solve(A, b, LU, piv, x):
 # =============================================================================================
 # Compiled plant: one evaluation of sim.plant.Plant._evaluate (+ the LuGre state derivative)
 # =============================================================================================
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _surface_gradient(surf, p, g):
     """grad phi; surf = [kind, n(3), offset, c(3), r, s] (Plane: n; Sphere: (s/r)(p - c))."""
     if surf[0] == _PLANE:
@@ -584,7 +591,7 @@ def _surface_gradient(surf, p, g):
         g[2] = k * (p[2] - surf[7])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _evaluate_state(t, q, dq, w, P, wk, B):
     """The part of Plant._evaluate that does not depend on V (kept for the next stage)."""
     rob, kvolt, visc, surf, fkind, fpar, jf, pert, alpha, beta = P
@@ -685,7 +692,7 @@ def _evaluate_state(t, q, dq, w, P, wk, B):
     sv[0], sv[1], sv[2], sv[3], sv[4] = phi, phi_dot, Adot, AxA, Axb
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _evaluate_input(V, P, B, out):
     """The rest of Plant._evaluate for this V: tau, lambda (eqs. 52 and 54), qdd and f_f."""
     rob, kvolt, visc, surf, fkind, fpar, jf, pert, alpha, beta = P
@@ -742,7 +749,7 @@ def _plant_buffers(n):
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _plant_step(P, wk, B, q, dq, w, ps, V, nsub, h, st, ev, info, fresh):
     """sim.plant.Plant.step: RK4 in nsub steps of h with V held, then the state at t + T.
 
@@ -814,7 +821,7 @@ def _plant_step(P, wk, B, q, dq, w, ps, V, nsub, h, st, ev, info, fresh):
 # =============================================================================================
 # Compiled controller + loop
 # =============================================================================================
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _quaternion(m, out):
     """Eigen's Quaternion(Matrix3) then normalize() (pinocchio.Quaternion): out = [x, y, z, w]."""
     t = m[0, 0] + (m[1, 1] + m[2, 2])
@@ -844,7 +851,7 @@ def _quaternion(m, out):
         out[c] = out[c] / nrm
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _matvec(A, x, y):
     for i in range(A.shape[0]):
         s = 0.0
@@ -853,7 +860,7 @@ def _matvec(A, x, y):
         y[i] = s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cond(J, Vs, Aw):
     """cond(J) = sigma_max / sigma_min by one-sided Jacobi (Hestenes), warm-started.
 
@@ -1227,13 +1234,13 @@ def _fma(typingctx, a, b, c):
     return sig, codegen
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _ddot3(x0, x1, x2, y0, y1, y2):
     """numpy's x @ y of two 3-vectors (OpenBLAS ddot: fused multiply-adds in order)."""
     return _fma(y2, x2, _fma(y1, x1, y0 * x0))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _quintic1(s, e3, e2):
     """sim.trajectory.quintic; e3 = 3.0 and e2 = 2.0 come in at run time, so that pow stays
     the C library's pow (as Python's float ** calls it) and is not rewritten by the compiler."""
@@ -1241,7 +1248,7 @@ def _quintic1(s, e3, e2):
     return math.pow(s, e3) * (10.0 - 15.0 * s + 6.0 * s * s), 30.0 * s * s * math.pow(1.0 - s, e2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _sphere_point(t, prm, ex, p, dp):
     """SpherePathTask.position; prm = [T, theta0, theta_amp, psi0, psi1, c(3), r, s, ...]."""
     Td = prm[0]
@@ -1262,7 +1269,7 @@ def _sphere_point(t, prm, ex, p, dp):
     dp[2] = r * (cth * dth + 0.0 * dps)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _sphere_frame(t, prm, ex, p, dp, R):
     """SpherePathTask.rotation = tangent_frame(sphere.gradient(p)); False when degenerate."""
     _sphere_point(t, prm, ex, p, dp)
