@@ -119,10 +119,10 @@ def _t_plant_step(P, q, dq, w, V, h, reps):  # type: ignore[no-untyped-def]
 
 @njit(cache=False)
 def _t_cond(J, reps):  # type: ignore[no-untyped-def]
-    Vs, Aw = np.eye(6), np.empty((6, 6))
+    Vs, Aw, d2 = np.eye(6), np.empty((6, 6)), np.empty(6)
     acc = 0.0
     for _ in range(reps):
-        acc += fl._cond(J, Vs, Aw)  # warm-started from its own last result, as in the loop
+        acc += fl._cond(J, Vs, Aw, d2)  # warm-started from its own last result, as in the loop
     return acc
 
 

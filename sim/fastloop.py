@@ -861,11 +861,19 @@ def _matvec(A, x, y):
 
 
 @njit(**_KERNEL)
-def _cond(J, Vs, Aw):
+def _cond(J, Vs, Aw, d2):
     """cond(J) = sigma_max / sigma_min by one-sided Jacobi (Hestenes), warm-started.
 
     Vs: the right singular vectors of the previous sample (re-orthonormalised here), updated in
-    place; Aw: 6x6 scratch. High relative accuracy for every singular value, as LAPACK's.
+    place; Aw: 6x6 scratch, d2: n scratch (squared column norms). High relative accuracy for
+    every singular value, as LAPACK's. The columns of Aw = J Vs are rotated pairwise until they
+    are orthogonal; their norms are then the singular values. Warm-started, the first sweep's
+    rotations are about as large as J's change in one sample (1e-4), the second's about their
+    square (1e-8); a sweep whose rotations were all below 1e-8 leaves cosines of about 1e-16
+    (each later rotation of the sweep changes the zeroed pairs by the product of two such
+    angles), so it is the last: no sweep is spent only to find nothing left to rotate. The
+    norms are kept updated through a sweep (LAPACK's dgesvj does the same) and recomputed at the
+    start of each sweep and at the end.
     """
     n = J.shape[1]
     for j in range(n):  # modified Gram-Schmidt on the columns of Vs
@@ -889,19 +897,25 @@ def _cond(J, Vs, Aw):
                 s += J[i, k] * Vs[k, j]
             Aw[i, j] = s
     for _sweep in range(60):
-        rotated = False
+        for j in range(n):
+            s = 0.0
+            for i in range(m):
+                s += Aw[i, j] * Aw[i, j]
+            d2[j] = s
+        largest = 0.0
         for p in range(n - 1):
             for q in range(p + 1, n):
-                al = 0.0
-                be = 0.0
+                al = d2[p]
+                be = d2[q]
                 ga = 0.0
                 for i in range(m):
-                    al += Aw[i, p] * Aw[i, p]
-                    be += Aw[i, q] * Aw[i, q]
                     ga += Aw[i, p] * Aw[i, q]
-                if ga == 0.0 or abs(ga) <= 1e-15 * math.sqrt(al * be):
+                if ga == 0.0:
                     continue
-                rotated = True
+                cosine = abs(ga) / math.sqrt(al * be)
+                if cosine <= 1e-15:
+                    continue
+                largest = max(largest, cosine)
                 zeta = (be - al) / (2.0 * ga)
                 t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
                 c = 1.0 / math.sqrt(1.0 + t * t)
@@ -916,7 +930,9 @@ def _cond(J, Vs, Aw):
                     vq = Vs[i, q]
                     Vs[i, p] = c * vp - s * vq
                     Vs[i, q] = s * vp + c * vq
-        if not rotated:
+                d2[p] = al - t * ga  # the rotated columns' squared norms
+                d2[q] = be + t * ga
+        if largest <= 1e-8:
             break
     smax = 0.0
     smin = np.inf
@@ -989,6 +1005,9 @@ def _run_chunk(
     force = np.empty(6)
     qm = np.empty(n)
     Aw = np.empty((6, n))
+    d2 = np.empty(n)
+    # views made once, not per sample (each view is reference-counted)
+    Jw, JcT, RdT = Jc[3:], Jc.T, Rd.T
     t3 = np.empty(3)
     t6 = np.empty(n)
     Kp, Lx, Lz, kg, kb = G[0:6], G[6:12], G[12:18], G[18:24], G[24:30]
@@ -1013,7 +1032,7 @@ def _run_chunk(
             if started:
                 for i in range(n):
                     t6[i] = qm[i] - q_prev[i]
-                np.dot(Jc[3:], t6, t3)
+                np.dot(Jw, t6, t3)
                 for a in range(3):
                     phi_o[a] = phi_o[a] + t3[a]
             for i in range(n):
@@ -1024,7 +1043,7 @@ def _run_chunk(
             for a in range(3):
                 for b in range(3):
                     Rd[a, b] = D[r, 6 + 3 * a + b]
-            np.dot(Rd.T, Rn, dR)
+            np.dot(RdT, Rn, dR)
             _quaternion(dR, quat)
             eta = quat[3]
             eps[0], eps[1], eps[2] = quat[0], quat[1], quat[2]
@@ -1104,12 +1123,12 @@ def _run_chunk(
             fscale = lam_d - xi1 * dF
             for i in range(6):
                 t1[i] = Jphix[i] * fscale
-            np.dot(Jc.T, t1, force)
+            np.dot(JcT, t1, force)
             if not _lu_solve(Jc, s_o, LU, piv, sol):
                 return k, _SINGULAR
             for i in range(n):
                 V[i] = -Kp[i] * sol[i] + vpt[i] * force[i]
-            cond = _cond(Jc, Vs, Aw)
+            cond = _cond(Jc, Vs, Aw, d2)
             # --- sim.runner.ClosedLoop._check on plant.state and the output
             finite = math.isfinite(lam)
             for i in range(n):
@@ -1289,14 +1308,14 @@ def _sphere_frame(t, prm, ex, p, dp, R):
     return True
 
 
-@njit(cache=True, error_model="numpy")
-def _log3_fd(Rp, Rm, out):
+@njit(**_KERNEL)
+def _log3_fd(Rp, Rm, out, M):
     """pinocchio.log3(Rp @ Rm.T) for the small angles of a finite difference; False if not.
 
     Rp @ Rm.T as numpy's matmul rounds it (fused multiply-adds in order), log3 in Eigen's
-    order of sums (renormalisation, trace, the Taylor branch of theta / sin theta).
+    order of sums (renormalisation, trace, the Taylor branch of theta / sin theta). M: 3x3
+    scratch.
     """
-    M = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
             M[i, j] = _fma(Rp[i, 2], Rm[j, 2], _fma(Rp[i, 1], Rm[j, 1], Rp[i, 0] * Rm[j, 0]))
@@ -1340,25 +1359,26 @@ def _sphere_desired(ts, prm, ex, D):
     w = np.empty(3)
     wp = np.empty(3)
     wm = np.empty(3)
+    M = np.empty((3, 3))
     fw = math.pi / prm[14]
     for k in range(ts.shape[0]):
         t = ts[k]
         tp = t + hh
         tm = t - hh
         ok = _sphere_frame(tp + h, prm, ex, p, dp, Rp) and _sphere_frame(tp - h, prm, ex, p, dp, Rm)
-        ok = ok and _log3_fd(Rp, Rm, wp)
+        ok = ok and _log3_fd(Rp, Rm, wp, M)
         ok = (
             ok
             and _sphere_frame(tm + h, prm, ex, p, dp, Rp)
             and _sphere_frame(tm - h, prm, ex, p, dp, Rm)
         )
-        ok = ok and _log3_fd(Rp, Rm, wm)
+        ok = ok and _log3_fd(Rp, Rm, wm, M)
         ok = (
             ok
             and _sphere_frame(t + h, prm, ex, p, dp, Rp)
             and _sphere_frame(t - h, prm, ex, p, dp, Rm)
         )
-        ok = ok and _log3_fd(Rp, Rm, w)
+        ok = ok and _log3_fd(Rp, Rm, w, M)
         ok = ok and _sphere_frame(t, prm, ex, p, dp, Rp)
         if not ok:
             return False
