@@ -19,6 +19,8 @@ the `bench` extra); without it that part is skipped.
 from __future__ import annotations
 
 import argparse
+import math
+import multiprocessing
 import os
 import statistics
 import subprocess
@@ -87,11 +89,12 @@ def fast_steady(name: str, duration: float, repeats: int = 5) -> dict[str, float
     fl = FastLoop(preset, "paper")
     fl.run(n_samples=10)  # load or compile
     n = preset.n_samples
-    walls = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         tr = fl.run()
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.thread_time() - c0)  # this thread's CPU: less moved by others' load
         assert len(tr) == n and tr.status == "finished", (name, tr.events)
     t_des = []
     for _ in range(repeats):
@@ -101,6 +104,7 @@ def fast_steady(name: str, duration: float, repeats: int = 5) -> dict[str, float
         t_des.append(time.perf_counter() - t0)
     return {
         "total": 1e6 * min(walls) / n,
+        "cpu": 1e6 * min(cpus) / n,
         "median": 1e6 * statistics.median(walls) / n,
         "desired": 1e6 * min(t_des) / n,
         "T": preset.T,
@@ -143,17 +147,49 @@ def cold_compile() -> tuple[float, float]:
     return wall, cpu
 
 
-def sweep(n_runs: int = 10, duration: float = 0.5) -> float:
-    """Wall time of n_runs short sec5 runs with different gains (a student's parameter sweep)."""
-    from sim.fastloop import FastLoop
+def _sweep_job(job: tuple[float, float, float, float]) -> tuple[str, float]:
+    """One run of the sweep (in a worker process): sim.sweep.evaluate, as the T study runs it."""
+    from sim.controller import Gains
+    from sim.sweep import evaluate
 
-    robot = A465()
+    T, kp, xi1, duration = job
+    s5 = Gains.section5()
+    g = s5.with_values(Kp=tuple(kp * v for v in s5.Kp), xi1=xi1 * s5.xi1)
+    r = evaluate(T, g, duration, 1.0)
+    return r["status"], duration if r["diverged_at"] is None else float(r["diverged_at"])
+
+
+def sweep_jobs(n_runs: int, duration: float, T: float = 1e-4) -> list[tuple[float, ...]]:
+    """n_runs distinct gain sets of Section 5 (Kp and xi1 scaled by 0.6..1.5), all at T."""
+    side = math.ceil(math.sqrt(n_runs))
+    factors = np.linspace(0.6, 1.5, side)
+    grid = [(T, float(a), float(b), duration) for a in factors for b in factors]
+    return grid[:n_runs]  # type: ignore[return-value]
+
+
+def sweep(n_runs: int = 100, duration: float = 10.0, workers: int = 2) -> dict[str, float]:
+    """Wall time of n_runs sec5 runs of `duration` s at T = 0.1 ms on a pool of `workers`.
+
+    The unit of work of sim.sweep (sim.sweep.evaluate: the run and its scores), gains varied;
+    a concurrent.futures.ProcessPoolExecutor with fork, the compiled loop loaded in the parent
+    first, as sim.sweep.run_sweep does it.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    from sim.sweep import _warm_up
+
+    _warm_up()
+    jobs = sweep_jobs(n_runs, duration)
+    ctx = multiprocessing.get_context("fork")
     t0 = time.perf_counter()
-    for i in range(n_runs):
-        p = with_overrides(get_preset("sec5"), {"duration": duration, "Kp": 0.5 + 0.05 * i})
-        tr = FastLoop(p, "paper", robot=robot).run()
-        assert tr.status == "finished"
-    return time.perf_counter() - t0
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        results = list(pool.map(_sweep_job, jobs))
+    wall = time.perf_counter() - t0
+    return {
+        "wall": wall, "runs": float(len(jobs)), "workers": float(workers),
+        "finished": float(sum(st == "finished" for st, _ in results)),
+        "simulated": float(sum(d for _, d in results)),
+    }  # fmt: skip
 
 
 # --- MuJoCo ---------------------------------------------------------------------------------
@@ -218,7 +254,7 @@ def _mujoco_loop_once(contact: bool, duration: float) -> dict[str, float]:
     clock = time.perf_counter
     t_ctrl = t_step = 0.0
     force = np.zeros(6)
-    start = clock()
+    start, cpu0 = clock(), time.thread_time()
     for k in range(n):
         c0 = clock()
         lam = 0.0
@@ -233,6 +269,7 @@ def _mujoco_loop_once(contact: bool, duration: float) -> dict[str, float]:
         t_ctrl += c1 - c0
         t_step += c2 - c1
     total = clock() - start
+    cpu = time.thread_time() - cpu0
     # mj_step alone, in a tight loop (the physics' own cost per sample)
     d2 = mujoco.MjData(m)
     d2.qpos[:] = q0
@@ -242,7 +279,8 @@ def _mujoco_loop_once(contact: bool, duration: float) -> dict[str, float]:
         mujoco.mj_step(m, d2)
     alone = (clock() - c0) / reps
     return {
-        "total": 1e6 * total / n, "controller": 1e6 * t_ctrl / n, "mj_step": 1e6 * t_step / n,
+        "total": 1e6 * total / n, "cpu": 1e6 * cpu / n, "controller": 1e6 * t_ctrl / n,
+        "mj_step": 1e6 * t_step / n,
         "mj_step_alone": 1e6 * alone, "T": preset.T,
     }  # fmt: skip
 
@@ -254,6 +292,8 @@ def rtf(T: float, us: float) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short runs, no cold compile")
+    ap.add_argument("--no-live", action="store_true", help="skip the live-lab measurement")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the sweep of 100 runs")
     args = ap.parse_args()
     q = args.quick
     print(
@@ -265,14 +305,18 @@ def main() -> None:
 
     ref = {"sec5": reference_split("sec5", 0.05 if q else 0.2),
            "exp1": reference_split("exp1", 0.3 if q else 1.0)}  # fmt: skip
-    fast = {"sec5": fast_steady("sec5", 0.5 if q else 2.0),
-            "exp1": fast_steady("exp1", 1.0 if q else 2.0)}  # fmt: skip
+    fast = {"sec5": fast_steady("sec5", 0.5 if q else 2.0)}
+    for name in ("exp1", "exp2", "exp3", "exp4", "exp5"):
+        fast[name] = fast_steady(name, 1.0 if q else 3.0, repeats=3)
     try:
         import mujoco  # noqa: F401
 
         mj = {c: mujoco_loop(c, 0.05 if q else 0.2) for c in (False, True)}
     except ImportError:
         mj = None
+    from benchmarks.profile import profile
+
+    parts = profile("sec5")
 
     print("us per closed-loop sample (real-time factor = T / time per sample)")
     print(f"{'':38s} {'sec5 (T=0.1 ms)':>22s} {'exp1 (T=10 ms)':>22s}")
@@ -284,10 +328,13 @@ def main() -> None:
         s, e = r["sec5"], r["exp1"]
         print(f"  {label:36s} {s['total']:10.1f} {rtf(s['T'], s['total'])} "
               f"{e['total']:10.1f} {rtf(e['T'], e['total'])}")  # fmt: skip
-    print(f"  {'  of which desired values':36s} {fast['sec5']['desired']:10.2f}"
-          f"            {fast['exp1']['desired']:10.2f}")  # fmt: skip
-    up_s = ref["sec5"]["total"] / fast["sec5"]["total"]
-    up_e = ref["exp1"]["total"] / fast["exp1"]["total"]
+    s5, e1 = fast["sec5"], fast["exp1"]
+    print(f"  {'fast loop, thread CPU time':36s} {s5['cpu']:10.1f} {rtf(s5['T'], s5['cpu'])} "
+          f"{e1['cpu']:10.1f} {rtf(e1['T'], e1['cpu'])}")  # fmt: skip
+    print(f"  {'  of which desired values':36s} {s5['desired']:10.2f}"
+          f"            {e1['desired']:10.2f}")  # fmt: skip
+    up_s = ref["sec5"]["total"] / s5["total"]
+    up_e = ref["exp1"]["total"] / e1["total"]
     print(f"  {'speed-up fast / reference':36s} {up_s:10.0f}x           {up_e:10.0f}x")
     if mj is not None:
         for c, label in ((False, "MuJoCo + Python controller, free"),
@@ -299,9 +346,22 @@ def main() -> None:
         r = mj[True]
         print(
             f"  {'ratio MuJoCo+Python / fast (sec5)':36s} "
-            f"{r['total'] / fast['sec5']['total']:10.1f}x   "
-            f"(mj_step alone / fast: {r['mj_step_alone'] / fast['sec5']['total']:.2f})"
+            f"{r['total'] / s5['total']:10.1f}x   (thread CPU: {r['cpu'] / s5['cpu']:.1f}x; "
+            f"mj_step alone / fast: {r['mj_step_alone'] / s5['total']:.2f})"
         )
+    print()
+    print("fast loop, every preset (its own T, the paper's controller), per simulated second:")
+    for name, r in fast.items():
+        print(f"  {name}: T = {r['T'] * 1e3:g} ms, {r['total']:7.1f} us per sample, "
+              f"{r['total'] * 1e-6 / r['T']:.4f} s per simulated s = {rtf(r['T'], r['total'])}"
+              f" real time (thread CPU {rtf(r['T'], r['cpu'])})")  # fmt: skip
+    print()
+    print("fast loop, sec5, where the time goes (benchmarks/profile.py, us, compiled):")
+    for k, v in parts.items():
+        print(f"  {k:52s} {v:8.3f}")
+    rest = parts["whole loop per sample (FastLoop.advance)"] - parts[
+        "plant, one sample (_plant_step)"] - parts["  desired values per sample"]  # fmt: skip
+    print(f"  {'controller + checks + recording (the remainder)':52s} {rest:8.3f}")
     print()
     print(f"numba first call in this process (cache load): import {fc['import']:.2f} s, "
           f"FastLoop() {fc['construct']:.2f} s, first run {fc['first']:.2f} s, "
@@ -311,13 +371,22 @@ def main() -> None:
             f"numba cold compile (empty cache, subprocess): {cold[0]:.1f} s wall, "
             f"{cold[1]:.1f} s CPU"
         )
-    n_sweep = 10
-    t_sweep = sweep(n_sweep, 0.5)
-    est_ref = n_sweep * 5000 * ref["sec5"]["total"] * 1e-6
-    print(
-        f"sweep: {n_sweep} runs of sec5, 0.5 s each (5000 samples): fast {t_sweep:.2f} s "
-        f"measured, reference about {est_ref:.0f} s (from its time per sample)"
-    )
+    if not args.no_sweep:
+        n_runs = 10 if q else 100
+        sw = sweep(n_runs, 10.0)
+        est_ref = sw["simulated"] / 1e-4 * ref["sec5"]["total"] * 1e-6 / sw["workers"]
+        print(
+            f"sweep: {n_runs} runs of sec5 at T = 0.1 ms, 10 s each (sim.sweep.evaluate, gains "
+            f"varied), {sw['workers']:.0f} processes: {sw['wall']:.1f} s wall measured "
+            f"({sw['finished']:.0f} finished, {sw['simulated']:.0f} s simulated; the reference "
+            f"loop: about {est_ref / 3600:.1f} h from its time per sample), "
+            f"load {os.getloadavg()[0]:.1f}"
+        )
+    if not args.no_live:
+        from benchmarks.live import report
+
+        print()
+        print("\n".join(report(3.0 if q else 6.0)))
 
 
 if __name__ == "__main__":

@@ -683,12 +683,17 @@ def _evaluate_state(t, q, dq, w, P, wk, B):
         Adot = Adot + (surf[9] / surf[8]) * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     _cholesky(M, L, Ld)
     _cholesky_solve(L, Ld, A, xA)
-    _cholesky_solve(L, Ld, rb, xb)
     AxA = 0.0
-    Axb = 0.0
     for j in range(n):
         AxA += A[j] * xA[j]
-        Axb += A[j] * xb[j]
+    Axb = 0.0
+    if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0:
+        _cholesky_solve(L, Ld, rb, xb)
+        for j in range(n):
+            Axb += A[j] * xb[j]
+    else:  # f_f does not grow with |lambda| (none, the paper's eq. 50-51): M^-1 0 = 0, exactly
+        for j in range(n):
+            xb[j] = 0.0
     sv[0], sv[1], sv[2], sv[3], sv[4] = phi, phi_dot, Adot, AxA, Axb
 
 

@@ -321,3 +321,30 @@ def test_stepping_stops_at_divergence_as_the_reference() -> None:
     assert fast_exc.value.t == ref_exc.value.t
     assert fast_exc.value.reason == ref_exc.value.reason
     assert fast_rec.k == ref_rec.k and fast_loop.k == ref_loop.k
+
+
+# --- cond(J), the divergence guard of Assumption 2.1 ----------------------------------------------
+def test_cond_is_numpys_cond() -> None:
+    """The warm-started Jacobi cond(J) against LAPACK's (np.linalg.cond), cold and warm.
+
+    Random matrices with condition numbers up to 1e8 (beyond the 1e4 guard), each started from
+    the identity, and a slowly changing J (as from sample to sample: one Jacobi sweep of
+    rotations of 1e-5 and one of 1e-10) warm-started from the last result, to 1e-12 relative.
+    """
+    rng = np.random.default_rng(3)
+    Aw, d2 = np.empty((6, 6)), np.empty(6)
+    for k in range(200):
+        U, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        W, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        s = np.logspace(0.0, -(k % 9), 6) * rng.uniform(0.5, 2.0)
+        J = U @ np.diag(s) @ W.T
+        got = fastloop._cond(J, np.eye(6), Aw, d2)
+        assert abs(got / np.linalg.cond(J) - 1.0) < 1e-12 * max(1.0, np.linalg.cond(J) / 1e4)
+    J = rng.standard_normal((6, 6))
+    dJ = 1e-4 * rng.standard_normal((6, 6))
+    Vs = np.eye(6)
+    for k in range(500):
+        Jk = J + math.sin(0.01 * k) * dJ
+        got = fastloop._cond(Jk, Vs, Aw, d2)
+        assert abs(got / np.linalg.cond(Jk) - 1.0) < 1e-12
+    np.testing.assert_allclose(Vs.T @ Vs, np.eye(6), atol=1e-14)  # still orthonormal
