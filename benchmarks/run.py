@@ -1,19 +1,24 @@
 """How fast is the closed loop? One command, every number measured in this one run:
 
-    .venv/bin/python benchmarks/run.py            # about 3-4 minutes on the lab machine
-    .venv/bin/python benchmarks/run.py --quick    # shorter runs, no cold compile
+    .venv/bin/python benchmarks/run.py            # about 8-10 minutes on the lab machine
+    .venv/bin/python benchmarks/run.py --quick    # shorter runs, 10-run sweep, no cold compile
+    .venv/bin/python benchmarks/run.py --no-sweep --no-live   # the loops only (3-4 minutes)
 
 Prints, for sec5 (T = 0.1 ms, 1 RK4 step per sample) and exp1 (T = 10 ms, 10 RK4 steps,
 LuGre): microseconds per closed-loop sample of the reference loop (sim.runner, split into
-task(t), controller, recording and plant) and of the compiled loop (sim.fastloop), the
-real-time factor of each (T / time per sample), numba's first-call time (cache load) and cold
-compile time (a fresh cache, in a subprocess), a sweep estimate (10 short runs), and MuJoCo
-(mj_step with RK4 at the same T, same URDF, armature and damping) stepped with the reference
-controller in Python, with and without MuJoCo's own (soft) contact.
+task(t), controller, recording and plant) and of the compiled loop (sim.fastloop, wall and
+thread CPU time), the real-time factor of each (T / time per sample), MuJoCo (mj_step with RK4
+at the same T, same URDF, armature and damping) stepped with the reference controller in
+Python, with and without MuJoCo's own (soft) contact, and the ratio; the fast loop on
+exp1..exp5 per simulated second; where the compiled loop's time goes (benchmarks/profile.py);
+numba's first-call time (cache load) and cold compile time (a fresh cache, in a subprocess);
+a measured sweep of 100 sec5 runs of 10 s at T = 0.1 ms on two processes; and the live lab
+(benchmarks/live.py: one and two sessions at 1x, and as fast as possible).
 
 Not a test: numbers drift by about 1.5x on the shared machine (each figure is the fastest of a
-few repeats); same-run ratios are what to trust. MuJoCo is optional (pip install mujoco, or
-the `bench` extra); without it that part is skipped.
+few repeats; thread CPU time is less moved by the other processes); same-run ratios are what to
+trust. MuJoCo is optional (pip install mujoco, or the `bench` extra); without it that part is
+skipped.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import argparse
 import math
 import multiprocessing
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -95,7 +101,7 @@ def fast_steady(name: str, duration: float, repeats: int = 5) -> dict[str, float
         tr = fl.run()
         walls.append(time.perf_counter() - t0)
         cpus.append(time.thread_time() - c0)  # this thread's CPU: less moved by others' load
-        assert len(tr) == n and tr.status == "finished", (name, tr.events)
+    n = len(tr)  # the printed Section 4 gains diverge after 2.3 s or more: the samples run
     t_des = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -108,6 +114,7 @@ def fast_steady(name: str, duration: float, repeats: int = 5) -> dict[str, float
         "median": 1e6 * statistics.median(walls) / n,
         "desired": 1e6 * min(t_des) / n,
         "T": preset.T,
+        "finished": float(tr.status == "finished"),
     }
 
 
@@ -181,12 +188,15 @@ def sweep(n_runs: int = 100, duration: float = 10.0, workers: int = 2) -> dict[s
     _warm_up()
     jobs = sweep_jobs(n_runs, duration)
     ctx = multiprocessing.get_context("fork")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         results = list(pool.map(_sweep_job, jobs))
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the workers, once they have ended
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     return {
-        "wall": wall, "runs": float(len(jobs)), "workers": float(workers),
+        "wall": wall, "cpu": cpu, "runs": float(len(jobs)), "workers": float(workers),
         "finished": float(sum(st == "finished" for st, _ in results)),
         "simulated": float(sum(d for _, d in results)),
     }  # fmt: skip
@@ -307,11 +317,12 @@ def main() -> None:
            "exp1": reference_split("exp1", 0.3 if q else 1.0)}  # fmt: skip
     fast = {"sec5": fast_steady("sec5", 0.5 if q else 2.0)}
     for name in ("exp1", "exp2", "exp3", "exp4", "exp5"):
-        fast[name] = fast_steady(name, 1.0 if q else 3.0, repeats=3)
+        fast[name] = fast_steady(name, 1.0 if q else 2.0, repeats=3)
     try:
         import mujoco  # noqa: F401
 
-        mj = {c: mujoco_loop(c, 0.05 if q else 0.2) for c in (False, True)}
+        # 0.1 s: with the paper's gains MuJoCo's soft contact goes unstable at t = 0.12 s
+        mj = {c: mujoco_loop(c, 0.05 if q else 0.1) for c in (False, True)}
     except ImportError:
         mj = None
     from benchmarks.profile import profile
@@ -354,7 +365,8 @@ def main() -> None:
     for name, r in fast.items():
         print(f"  {name}: T = {r['T'] * 1e3:g} ms, {r['total']:7.1f} us per sample, "
               f"{r['total'] * 1e-6 / r['T']:.4f} s per simulated s = {rtf(r['T'], r['total'])}"
-              f" real time (thread CPU {rtf(r['T'], r['cpu'])})")  # fmt: skip
+              f" real time (thread CPU {rtf(r['T'], r['cpu'])})"
+              + ("" if r["finished"] else "; diverged before the end (printed gains)"))  # fmt: skip
     print()
     print("fast loop, sec5, where the time goes (benchmarks/profile.py, us, compiled):")
     for k, v in parts.items():
@@ -380,7 +392,8 @@ def main() -> None:
             f"varied), {sw['workers']:.0f} processes: {sw['wall']:.1f} s wall measured "
             f"({sw['finished']:.0f} finished, {sw['simulated']:.0f} s simulated; the reference "
             f"loop: about {est_ref / 3600:.1f} h from its time per sample), "
-            f"load {os.getloadavg()[0]:.1f}"
+            f"load {os.getloadavg()[0]:.1f}; CPU of the workers {sw['cpu']:.1f} s = "
+            f"{sw['cpu'] / sw['workers']:.1f} s on {sw['workers']:.0f} free cores"
         )
     if not args.no_live:
         from benchmarks.live import report

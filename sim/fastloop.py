@@ -82,7 +82,7 @@ _JOINT_KINDS = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 #: whole call, and in functions with loops and branches the counting of each array view they make
 #: (an atomic increment and decrement per view, not pruned) was about a seventh of the loop's
 #: time. Same arithmetic, same results bit for bit; numba refuses to compile an allocation here.
-_KERNEL = {"cache": True, "error_model": "numpy", "_nrt": False}
+_KERNEL: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
 
 
 # =============================================================================================
