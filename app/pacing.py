@@ -30,6 +30,10 @@ CHUNK_WALL_BUDGET = 1.0 / 60.0
 MAX_SLEEP = 1.0 / 30.0
 #: Time window [s of wall time] of the achieved real-time factor.
 RATE_WINDOW = 1.0
+#: Least wall time [s] of samples computed per call when on time: each advance() call has a fixed
+#: cost of about 0.1 ms (benchmarks/live.py), so at T = 0.1 ms waking for every sample or two
+#: spent 5x the loop's own CPU. 4 ms is far below a display frame (33 ms).
+MIN_BATCH_WALL = 1.0 / 250.0
 
 
 class Pacer:
@@ -64,9 +68,10 @@ class Pacer:
             self.resyncs += 1
             self.anchor(wall, sim_t)  # give up the backlog: slower than asked, never a burst
             return chunk, 0.0
-        if behind >= T * (1.0 - 1e-9):
+        due = max(T, MIN_BATCH_WALL * self.speed)  # [s of simulated time] worth a call
+        if behind >= due * (1.0 - 1e-9):
             return min(chunk, max(1, int(behind / T + 1e-9))), 0.0
-        return 0, min(MAX_SLEEP, (T - behind) / self.speed)
+        return 0, min(MAX_SLEEP, (due - behind) / self.speed)
 
 
 class RateMeter:

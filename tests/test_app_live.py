@@ -21,7 +21,7 @@ import pytest
 from app import messages as m
 from app.jobs import RunExecutor
 from app.live import LiveRun, make_surface, surface_choice
-from app.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, Pacer, RateMeter
+from app.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, MIN_BATCH_WALL, Pacer, RateMeter
 from app.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
 from app.store import RunStore, write_atomic
 from app.worker import Worker
@@ -186,6 +186,19 @@ def test_pacer_computes_the_samples_due_and_sleeps_when_ahead() -> None:
     pacer.set_speed(0.5, wall=200.0, sim_t=1.0)
     n, _ = pacer.plan(wall=200.05, sim_t=1.0, T=0.01, cost=1e-4)
     assert n == 2  # half speed: 25 ms of simulated time in 50 ms
+
+
+def test_pacer_batches_small_sampling_times() -> None:
+    """At T = 0.1 ms the worker waits until MIN_BATCH_WALL of samples is due, not one sample."""
+    pacer = Pacer(1.0)
+    pacer.anchor(wall=0.0, sim_t=0.0)
+    n, sleep = pacer.plan(wall=1e-3, sim_t=0.0, T=1e-4, cost=1e-5)
+    assert n == 0 and sleep == pytest.approx(MIN_BATCH_WALL - 1e-3)
+    n, _ = pacer.plan(wall=MIN_BATCH_WALL, sim_t=0.0, T=1e-4, cost=1e-5)
+    assert n == round(MIN_BATCH_WALL / 1e-4)
+    pacer.set_speed(0.1, wall=1.0, sim_t=0.0)  # slower: the batch is the same wall time
+    n, _ = pacer.plan(wall=1.0 + MIN_BATCH_WALL, sim_t=0.0, T=1e-4, cost=1e-5)
+    assert n == round(0.1 * MIN_BATCH_WALL / 1e-4)
 
 
 def test_pacer_chunks_are_bounded_by_the_wall_budget() -> None:
