@@ -77,6 +77,13 @@ _F_NONE, _F_PAPER, _F_COULOMB, _F_LUGRE = 0, 1, 2, 3
 _OK, _NONFINITE, _PHI, _COND, _LIMITS, _CONTACT, _SINGULAR, _CONTACT_INIT = range(8)
 _JOINT_KINDS = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
+#: The compiled kernels that allocate nothing run without numba's reference counting (_nrt=False):
+#: every array they touch is owned by the caller (_run_chunk, _terms, _sphere_desired) for the
+#: whole call, and in functions with loops and branches the counting of each array view they make
+#: (an atomic increment and decrement per view, not pruned) was about a seventh of the loop's
+#: time. Same arithmetic, same results bit for bit; numba refuses to compile an allocation here.
+_KERNEL: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
+
 
 # =============================================================================================
 # The chain, read from pinocchio
@@ -164,7 +171,7 @@ def _workspace(n):
     return np.empty((3, n, 3, 3)), np.empty((9, n, 3)), np.empty((2, 3, 3)), np.empty(n)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _joint_rotation(kind, ax, qi, out):
     c = math.cos(qi)
     s = math.sin(qi)
@@ -212,7 +219,7 @@ def _joint_rotation(kind, ax, qi, out):
         out[2, 2] = c + C * z * z
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _e3(a0, a1, a2, b0, b1, b2, row):
     """Row `row` of a 3x3 Eigen product: rows 0-1 sum left to right, row 2 right-grouped."""
     if row < 2:
@@ -220,7 +227,7 @@ def _e3(a0, a1, a2, b0, b1, b2, row):
     return a0 * b0 + (a1 * b1 + a2 * b2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _kinematics(rob, wk, q, Rf, pf, J):
     """Joint placements, tool pose (Rf, pf) and the tool Jacobian in LOCAL_WORLD_ALIGNED.
 
@@ -310,12 +317,12 @@ def _kinematics(rob, wk, q, Rf, pf, J):
                 J[a, c] = 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cross(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _dynamics(rob, wk, dq, Rf, M, nle, acc):
     """M (with armature), C qd + g and the tool's classical acceleration at qdd = 0.
 
@@ -496,7 +503,7 @@ def _dynamics(rob, wk, dq, Rf, M, nle, acc):
             cm[i - 1] = mab
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cholesky(M, L, Linv):
     """M = L L^T (M symmetric positive definite); Linv holds 1 / diag(L)."""
     n = M.shape[0]
@@ -513,7 +520,7 @@ def _cholesky(M, L, Linv):
             L[i, j] = s * Linv[j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _cholesky_solve(L, Linv, b, x):
     n = b.shape[0]
     for i in range(n):
@@ -528,7 +535,7 @@ def _cholesky_solve(L, Linv, b, x):
         x[i] = s * Linv[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _lu_solve(A, b, LU, piv, x):
     """x = A^-1 b by Gaussian elimination with partial pivoting (LAPACK gesv); False if singular."""
     n = b.shape[0]
@@ -572,7 +579,7 @@ def _lu_solve(A, b, LU, piv, x):
 # =============================================================================================
 # Compiled plant: one evaluation of sim.plant.Plant._evaluate (+ the LuGre state derivative)
 # =============================================================================================
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _surface_gradient(surf, p, g):
     """grad phi; surf = [kind, n(3), offset, c(3), r, s] (Plane: n; Sphere: (s/r)(p - c))."""
     if surf[0] == _PLANE:
@@ -584,7 +591,7 @@ def _surface_gradient(surf, p, g):
         g[2] = k * (p[2] - surf[7])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _evaluate_state(t, q, dq, w, P, wk, B):
     """The part of Plant._evaluate that does not depend on V (kept for the next stage)."""
     rob, kvolt, visc, surf, fkind, fpar, jf, pert, alpha, beta = P
@@ -676,16 +683,21 @@ def _evaluate_state(t, q, dq, w, P, wk, B):
         Adot = Adot + (surf[9] / surf[8]) * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     _cholesky(M, L, Ld)
     _cholesky_solve(L, Ld, A, xA)
-    _cholesky_solve(L, Ld, rb, xb)
     AxA = 0.0
-    Axb = 0.0
     for j in range(n):
         AxA += A[j] * xA[j]
-        Axb += A[j] * xb[j]
+    Axb = 0.0
+    if b[0] != 0.0 or b[1] != 0.0 or b[2] != 0.0:
+        _cholesky_solve(L, Ld, rb, xb)
+        for j in range(n):
+            Axb += A[j] * xb[j]
+    else:  # f_f does not grow with |lambda| (none, the paper's eq. 50-51): M^-1 0 = 0, exactly
+        for j in range(n):
+            xb[j] = 0.0
     sv[0], sv[1], sv[2], sv[3], sv[4] = phi, phi_dot, Adot, AxA, Axb
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _evaluate_input(V, P, B, out):
     """The rest of Plant._evaluate for this V: tau, lambda (eqs. 52 and 54), qdd and f_f."""
     rob, kvolt, visc, surf, fkind, fpar, jf, pert, alpha, beta = P
@@ -742,7 +754,7 @@ def _plant_buffers(n):
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _plant_step(P, wk, B, q, dq, w, ps, V, nsub, h, st, ev, info, fresh):
     """sim.plant.Plant.step: RK4 in nsub steps of h with V held, then the state at t + T.
 
@@ -814,7 +826,7 @@ def _plant_step(P, wk, B, q, dq, w, ps, V, nsub, h, st, ev, info, fresh):
 # =============================================================================================
 # Compiled controller + loop
 # =============================================================================================
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _quaternion(m, out):
     """Eigen's Quaternion(Matrix3) then normalize() (pinocchio.Quaternion): out = [x, y, z, w]."""
     t = m[0, 0] + (m[1, 1] + m[2, 2])
@@ -844,7 +856,7 @@ def _quaternion(m, out):
         out[c] = out[c] / nrm
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _matvec(A, x, y):
     for i in range(A.shape[0]):
         s = 0.0
@@ -853,12 +865,20 @@ def _matvec(A, x, y):
         y[i] = s
 
 
-@njit(cache=True, error_model="numpy")
-def _cond(J, Vs, Aw):
+@njit(**_KERNEL)
+def _cond(J, Vs, Aw, d2):
     """cond(J) = sigma_max / sigma_min by one-sided Jacobi (Hestenes), warm-started.
 
     Vs: the right singular vectors of the previous sample (re-orthonormalised here), updated in
-    place; Aw: 6x6 scratch. High relative accuracy for every singular value, as LAPACK's.
+    place; Aw: 6x6 scratch, d2: n scratch (squared column norms). High relative accuracy for
+    every singular value, as LAPACK's. The columns of Aw = J Vs are rotated pairwise until they
+    are orthogonal; their norms are then the singular values. Warm-started, the first sweep's
+    rotations are about as large as J's change in one sample (1e-4), the second's about their
+    square (1e-8); a sweep whose rotations were all below 1e-8 leaves cosines of about 1e-16
+    (each later rotation of the sweep changes the zeroed pairs by the product of two such
+    angles), so it is the last: no sweep is spent only to find nothing left to rotate. The
+    norms are kept updated through a sweep (LAPACK's dgesvj does the same) and recomputed at the
+    start of each sweep and at the end.
     """
     n = J.shape[1]
     for j in range(n):  # modified Gram-Schmidt on the columns of Vs
@@ -882,19 +902,25 @@ def _cond(J, Vs, Aw):
                 s += J[i, k] * Vs[k, j]
             Aw[i, j] = s
     for _sweep in range(60):
-        rotated = False
+        for j in range(n):
+            s = 0.0
+            for i in range(m):
+                s += Aw[i, j] * Aw[i, j]
+            d2[j] = s
+        largest = 0.0
         for p in range(n - 1):
             for q in range(p + 1, n):
-                al = 0.0
-                be = 0.0
+                al = d2[p]
+                be = d2[q]
                 ga = 0.0
                 for i in range(m):
-                    al += Aw[i, p] * Aw[i, p]
-                    be += Aw[i, q] * Aw[i, q]
                     ga += Aw[i, p] * Aw[i, q]
-                if ga == 0.0 or abs(ga) <= 1e-15 * math.sqrt(al * be):
+                if ga == 0.0:
                     continue
-                rotated = True
+                cosine = abs(ga) / math.sqrt(al * be)
+                if cosine <= 1e-15:
+                    continue
+                largest = max(largest, cosine)
                 zeta = (be - al) / (2.0 * ga)
                 t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
                 c = 1.0 / math.sqrt(1.0 + t * t)
@@ -909,7 +935,9 @@ def _cond(J, Vs, Aw):
                     vq = Vs[i, q]
                     Vs[i, p] = c * vp - s * vq
                     Vs[i, q] = s * vp + c * vq
-        if not rotated:
+                d2[p] = al - t * ga  # the rotated columns' squared norms
+                d2[q] = be + t * ga
+        if largest <= 1e-8:
             break
     smax = 0.0
     smin = np.inf
@@ -982,6 +1010,9 @@ def _run_chunk(
     force = np.empty(6)
     qm = np.empty(n)
     Aw = np.empty((6, n))
+    d2 = np.empty(n)
+    # views made once, not per sample (each view is reference-counted)
+    Jw, JcT, RdT = Jc[3:], Jc.T, Rd.T
     t3 = np.empty(3)
     t6 = np.empty(n)
     Kp, Lx, Lz, kg, kb = G[0:6], G[6:12], G[12:18], G[18:24], G[24:30]
@@ -1006,7 +1037,7 @@ def _run_chunk(
             if started:
                 for i in range(n):
                     t6[i] = qm[i] - q_prev[i]
-                np.dot(Jc[3:], t6, t3)
+                np.dot(Jw, t6, t3)
                 for a in range(3):
                     phi_o[a] = phi_o[a] + t3[a]
             for i in range(n):
@@ -1017,7 +1048,7 @@ def _run_chunk(
             for a in range(3):
                 for b in range(3):
                     Rd[a, b] = D[r, 6 + 3 * a + b]
-            np.dot(Rd.T, Rn, dR)
+            np.dot(RdT, Rn, dR)
             _quaternion(dR, quat)
             eta = quat[3]
             eps[0], eps[1], eps[2] = quat[0], quat[1], quat[2]
@@ -1097,12 +1128,12 @@ def _run_chunk(
             fscale = lam_d - xi1 * dF
             for i in range(6):
                 t1[i] = Jphix[i] * fscale
-            np.dot(Jc.T, t1, force)
+            np.dot(JcT, t1, force)
             if not _lu_solve(Jc, s_o, LU, piv, sol):
                 return k, _SINGULAR
             for i in range(n):
                 V[i] = -Kp[i] * sol[i] + vpt[i] * force[i]
-            cond = _cond(Jc, Vs, Aw)
+            cond = _cond(Jc, Vs, Aw, d2)
             # --- sim.runner.ClosedLoop._check on plant.state and the output
             finite = math.isfinite(lam)
             for i in range(n):
@@ -1227,13 +1258,13 @@ def _fma(typingctx, a, b, c):
     return sig, codegen
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _ddot3(x0, x1, x2, y0, y1, y2):
     """numpy's x @ y of two 3-vectors (OpenBLAS ddot: fused multiply-adds in order)."""
     return _fma(y2, x2, _fma(y1, x1, y0 * x0))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _quintic1(s, e3, e2):
     """sim.trajectory.quintic; e3 = 3.0 and e2 = 2.0 come in at run time, so that pow stays
     the C library's pow (as Python's float ** calls it) and is not rewritten by the compiler."""
@@ -1241,7 +1272,7 @@ def _quintic1(s, e3, e2):
     return math.pow(s, e3) * (10.0 - 15.0 * s + 6.0 * s * s), 30.0 * s * s * math.pow(1.0 - s, e2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _sphere_point(t, prm, ex, p, dp):
     """SpherePathTask.position; prm = [T, theta0, theta_amp, psi0, psi1, c(3), r, s, ...]."""
     Td = prm[0]
@@ -1262,7 +1293,7 @@ def _sphere_point(t, prm, ex, p, dp):
     dp[2] = r * (cth * dth + 0.0 * dps)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(**_KERNEL)
 def _sphere_frame(t, prm, ex, p, dp, R):
     """SpherePathTask.rotation = tangent_frame(sphere.gradient(p)); False when degenerate."""
     _sphere_point(t, prm, ex, p, dp)
@@ -1282,14 +1313,14 @@ def _sphere_frame(t, prm, ex, p, dp, R):
     return True
 
 
-@njit(cache=True, error_model="numpy")
-def _log3_fd(Rp, Rm, out):
+@njit(**_KERNEL)
+def _log3_fd(Rp, Rm, out, M):
     """pinocchio.log3(Rp @ Rm.T) for the small angles of a finite difference; False if not.
 
     Rp @ Rm.T as numpy's matmul rounds it (fused multiply-adds in order), log3 in Eigen's
-    order of sums (renormalisation, trace, the Taylor branch of theta / sin theta).
+    order of sums (renormalisation, trace, the Taylor branch of theta / sin theta). M: 3x3
+    scratch.
     """
-    M = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
             M[i, j] = _fma(Rp[i, 2], Rm[j, 2], _fma(Rp[i, 1], Rm[j, 1], Rp[i, 0] * Rm[j, 0]))
@@ -1333,25 +1364,26 @@ def _sphere_desired(ts, prm, ex, D):
     w = np.empty(3)
     wp = np.empty(3)
     wm = np.empty(3)
+    M = np.empty((3, 3))
     fw = math.pi / prm[14]
     for k in range(ts.shape[0]):
         t = ts[k]
         tp = t + hh
         tm = t - hh
         ok = _sphere_frame(tp + h, prm, ex, p, dp, Rp) and _sphere_frame(tp - h, prm, ex, p, dp, Rm)
-        ok = ok and _log3_fd(Rp, Rm, wp)
+        ok = ok and _log3_fd(Rp, Rm, wp, M)
         ok = (
             ok
             and _sphere_frame(tm + h, prm, ex, p, dp, Rp)
             and _sphere_frame(tm - h, prm, ex, p, dp, Rm)
         )
-        ok = ok and _log3_fd(Rp, Rm, wm)
+        ok = ok and _log3_fd(Rp, Rm, wm, M)
         ok = (
             ok
             and _sphere_frame(t + h, prm, ex, p, dp, Rp)
             and _sphere_frame(t - h, prm, ex, p, dp, Rm)
         )
-        ok = ok and _log3_fd(Rp, Rm, w)
+        ok = ok and _log3_fd(Rp, Rm, w, M)
         ok = ok and _sphere_frame(t, prm, ex, p, dp, Rp)
         if not ok:
             return False
