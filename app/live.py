@@ -130,6 +130,7 @@ class LiveRun:
         self.controller = _check_controller(controller)
         self.world_version = 0
         self.settings_version = 0
+        self.run_serial = 0  # one number per run started (t = 0): what was saved of which run
         self._start(Event(0.0, "load", {"preset": preset, "controller": self.controller}))
 
     # --- the run ---------------------------------------------------------------------------
@@ -139,6 +140,7 @@ class LiveRun:
         self.fast = _fast_loop(self.preset, self.controller, self.robot)
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self.loop.events.append(first)
+        self.run_serial += 1
         self.world_version += 1
         self.settings_version += 1
         self.world = self._make_world()
@@ -240,6 +242,10 @@ class LiveRun:
         """Add the numbers of a change to the event sim's ClosedLoop has just logged for it."""
         last = self.loop.events[-1]
         self.loop.events[-1] = Event(last.t, last.kind, {**last.detail, **numbers})
+
+    def note(self, kind: str, **detail: object) -> None:
+        """Log an event of the session that is not a change of the loop (play, pause, ...)."""
+        self.loop.events.append(Event(self.t, kind, dict(detail)))
 
     # --- changes that restart the run -------------------------------------------------------
     def reset(self) -> None:

@@ -63,6 +63,7 @@ class Worker(threading.Thread):
         self.message = ""
         self.failure = ""  # why the run failed ('' unless status is "failed")
         self.saved_run = ""
+        self._saved_key: tuple[int, int, int] | None = None
         self.cost = 0.0  # [s] wall time per sample, smoothed
         self.samples_done = 0
         self._stop_event = threading.Event()
@@ -105,6 +106,8 @@ class Worker(threading.Thread):
         if live.finished:
             self.status, self.message = "finished", "the run has finished: Play starts it again"
             self.meter.clear()
+            live.note("finished")
+            self._save(auto=True)
             self.publish()
             return 0.25
         now = self.clock()
@@ -216,8 +219,12 @@ class Worker(threading.Thread):
         self.status = "failed"
         self.failure = f"{exc}. Play or Reset starts the run again."
         self.meter.clear()
+        self.live.note("failed", reason=exc.reason)
+        self._save(auto=True)
 
     def _play(self) -> None:
+        if self.status != "playing":
+            self.live.note("play")
         self.status = "playing"
         self.message = ""
         self.failure = ""
@@ -227,6 +234,7 @@ class Worker(threading.Thread):
     def _pause(self) -> None:
         if self.status == "playing":
             self.status = "paused"
+            self.live.note("pause")
         self.meter.clear()
 
     def _after_restart(self, note: str) -> None:
@@ -239,16 +247,36 @@ class Worker(threading.Thread):
             self._play()
             self.message = note
 
-    def _save(self) -> None:
+    def _save(self, auto: bool = False) -> None:
+        """Store the run so far; `auto`: because it finished or failed (never the same samples
+        twice: a run saved at its end by the student is not stored again)."""
         if self.on_save is None:
-            self.message = "saving is not available here"
+            if not auto:
+                self.message = "saving is not available here"
             return
-        trace = self.live.trace(wall_time=self._wall_run)
-        if len(trace) == 0:
-            self.message = "nothing to save yet: press Play or Step first"
+        live = self.live
+        if live.recorder.k == 0:
+            if not auto:
+                self.message = "nothing to save yet: press Play or Step first"
             return
-        self.saved_run = self.on_save(trace)
-        self.message = f"saved as run {self.saved_run}"
+        key = (live.run_serial, live.loop.k, len(live.events))
+        if key == self._saved_key:
+            self.message = f"already saved as run {self.saved_run}"
+            return
+        trace = live.trace(wall_time=self._wall_run)
+        try:
+            self.saved_run = self.on_save(trace)
+        except Exception as exc:  # the store refused: the run stays here, say so
+            log.exception("saving the live run")
+            self.message = f"could not save the run: {exc}"
+            return
+        self._saved_key = key
+        why = "the run has " + ("finished" if self.status == "finished" else "failed")
+        self.message = (
+            f"{why}: saved as run {self.saved_run}" if auto else f"saved as run {self.saved_run}"
+        )
+        if auto and self.status == "finished":
+            self.message += "; Play starts it again"
 
     # --- publishing ---------------------------------------------------------------------------
     def publish(self) -> Snapshot:
