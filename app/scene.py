@@ -26,6 +26,7 @@ import viser.transforms as vtf
 from numpy.typing import NDArray
 
 from app.live import World
+from app.replay import Frame, OrientationError, orientation_error
 from app.snapshot import MAX_POINTS, Snapshot
 from sim.robot import LINK_NAMES, URDF_PATH
 from sim.surfaces import Surface
@@ -45,6 +46,15 @@ COLOR_PATH = (40, 160, 90)
 COLOR_TRAIL = (220, 60, 40)
 COLOR_FORCE = (215, 40, 40)
 COLOR_FORCE_DESIRED = (40, 150, 70)
+COLOR_FRICTION = (240, 150, 20)
+COLOR_CONE = (250, 200, 60)
+COLOR_STICK = (40, 110, 220)  # trail where the contact sticks (|f_t| < mu lambda)
+COLOR_SLIP = (230, 40, 160)  # ... and where it slips (on the cone)
+COLOR_ORIENT = (130, 60, 200)
+COLOR_GHOST = (70, 130, 255)
+GHOST_OPACITY = 0.3
+ORIENT_ARROW_PER_RAD = 10.0  # [m/rad]: 10 mrad of orientation error draw 10 cm
+CONE_SIDES = 32
 
 #: Camera presets: (position, look_at) in frame 0 [m]; z is up.
 OVERVIEW = ((-0.2, -1.1, 1.0), (0.45, 0.0, 0.42))
@@ -109,6 +119,62 @@ def _segments(points: Vector, count: int) -> NDArray[np.float32]:
     return out
 
 
+@dataclass(frozen=True)
+class Pose:
+    """What one frame draws, live (from a Snapshot) or replayed (from a replay Frame)."""
+
+    world: World
+    link_poses: dict[str, Vector]
+    p: Vector
+    R_n: Vector
+    R_d: Vector
+    normal: Vector
+    lam: float
+    lam_d: float
+    f_f: Vector
+    mu: float | None
+    trail: Vector
+    stick: NDArray | None
+
+
+def unit_cone(sides: int = CONE_SIDES) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+    """A cone with its apex at the origin and its base (radius 1) at z = -1 (open base)."""
+    a = np.linspace(0.0, 2 * np.pi, sides, endpoint=False)
+    rim = np.stack((np.cos(a), np.sin(a), -np.ones(sides)), axis=1)
+    vertices = np.vstack(([0.0, 0.0, 0.0], rim)).astype(np.float32)
+    faces = np.array([(0, 1 + i, 1 + (i + 1) % sides) for i in range(sides)], dtype=np.uint32)
+    return vertices, faces
+
+
+def rotation_z_to(n: Vector) -> NDArray[np.float64]:
+    """wxyz of a rotation taking +z onto the unit vector n."""
+    z = np.array([0.0, 0.0, 1.0])
+    n = np.asarray(n, dtype=float) / max(float(np.linalg.norm(n)), 1e-12)
+    c = float(z @ n)
+    if c < -1.0 + 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    axis = np.cross(z, n)
+    q = np.array([1.0 + c, *axis])
+    return q / np.linalg.norm(q)
+
+
+def trail_colors(stick: NDArray, count: int) -> NDArray[np.uint8]:
+    """Per-segment colours of a trail of len(stick) points drawn as `count` segments (as
+    _segments lays them out): stick, slip, or the trail's colour where there is no cone."""
+    st = np.asarray(stick).reshape(-1)
+    seg = st[1:][-count:] if len(st) >= 2 else st[:0]
+    palette = np.array([COLOR_SLIP, COLOR_STICK, COLOR_TRAIL], dtype=np.uint8)
+    index = np.where(seg == 1, 1, np.where(seg == 0, 0, 2))
+    out = np.empty((count, 2, 3), dtype=np.uint8)
+    out[:] = COLOR_TRAIL
+    out[: len(seg)] = palette[index][:, None, :]
+    return out
+
+
+def plain_trail_colors(count: int = TRAIL_SEGMENTS) -> NDArray[np.uint8]:
+    return np.tile(np.array(COLOR_TRAIL, dtype=np.uint8), (count, 2, 1))
+
+
 class LabScene:
     """The scene of one client, updated from snapshots by the session's publisher."""
 
@@ -169,6 +235,20 @@ class LabScene:
         self.world_version = -1
         self.world: World | None = None
         self.last: Snapshot | None = None
+        # Overlays (off until the panel turns them on) and the ghost arm: made on first use.
+        self.contact_overlay = False
+        self.orientation_overlay = False
+        self.tangential: viser.ArrowsHandle | None = None
+        self.contact_label: viser.LabelHandle | None = None
+        self.cone: viser.MeshHandle | None = None
+        self._trail_coloured = False
+        self.orient_arrow: viser.ArrowsHandle | None = None
+        self.orient_label: viser.LabelHandle | None = None
+        self.last_orientation: OrientationError | None = None
+        self.ghost_root: viser.FrameHandle | None = None
+        self.ghost_frames: dict[str, viser.FrameHandle] = {}
+        self.ghost_tools: dict[str, viser.MeshHandle] = {}
+        self.ghost_visible = False
 
     # --- the world (sent once per change) -----------------------------------------------------
     def _show_world(self, world: World) -> None:
@@ -207,30 +287,210 @@ class LabScene:
     # --- every frame --------------------------------------------------------------------------
     def show(self, snap: Snapshot) -> None:
         """Move everything to the snapshot's state (call from the publisher thread)."""
+        w = snap.window
+        self.draw(
+            Pose(
+                world=snap.world,
+                link_poses=snap.link_poses,
+                p=snap.p,
+                R_n=snap.R_n,
+                R_d=snap.R_d,
+                normal=snap.normal,
+                lam=snap.lam,
+                lam_d=snap.lam_d,
+                f_f=snap.f_f,
+                mu=snap.mu,
+                trail=w.trail,
+                stick=w.stick,
+            )
+        )
+        self.last = snap
+
+    def show_frame(self, world: World, frame: Frame) -> None:
+        """A replay frame: run a's arm at the replay time, run b's as a ghost (replay thread)."""
+        self.draw(
+            Pose(
+                world=world,
+                link_poses=frame.link_poses,
+                p=frame.p,
+                R_n=frame.R_n,
+                R_d=frame.R_d,
+                normal=frame.normal,
+                lam=frame.lam,
+                lam_d=frame.lam_d,
+                f_f=frame.f_f,
+                mu=frame.mu,
+                trail=frame.trail,
+                stick=frame.stick,
+            ),
+            ghost=frame.ghost_poses,
+            ghost_tool=frame.ghost_tool,
+        )
+
+    def draw(
+        self,
+        pose: Pose,
+        ghost: dict[str, Vector] | None = None,
+        ghost_tool: str | None = None,
+    ) -> None:
         with self.client.atomic():
-            if snap.world.version != self.world_version:
-                self._show_world(snap.world)
-            for name, pose in snap.link_poses.items():
+            if pose.world.version != self.world_version:
+                self._show_world(pose.world)
+            for name, m in pose.link_poses.items():
                 frame = self.frames.get(name)
                 if frame is not None:
-                    frame.position = pose[:3, 3]
-                    frame.wxyz = wxyz(pose[:3, :3])
-            q_n = wxyz(snap.R_n)
-            self.R_n.position = snap.p
-            self.R_n.wxyz = q_n
-            self.R_d.position = snap.p
-            self.R_d.wxyz = wxyz(snap.R_d)
-            n = snap.normal
-            side = snap.R_d[:, 0] * DESIRED_OFFSET
-            arrow = self._arrow_length(snap.lam, snap.world.force_scale)
-            arrow_d = self._arrow_length(snap.lam_d, snap.world.force_scale)
+                    frame.position = m[:3, 3]
+                    frame.wxyz = wxyz(m[:3, :3])
+            self.R_n.position = pose.p
+            self.R_n.wxyz = wxyz(pose.R_n)
+            self.R_d.position = pose.p
+            self.R_d.wxyz = wxyz(pose.R_d)
+            n = pose.normal
+            side = pose.R_d[:, 0] * DESIRED_OFFSET
+            scale = pose.world.force_scale
+            arrow = self._arrow_length(pose.lam, scale)
+            arrow_d = self._arrow_length(pose.lam_d, scale)
             # The tool presses along +n with lambda > 0: the arrow ends at the contact point.
-            self.force.points = np.array([[snap.p - n * arrow, snap.p]])
-            self.force_d.points = np.array([[snap.p + side - n * arrow_d, snap.p + side]])
-            self.force_label.position = snap.p - n * max(arrow, arrow_d, 0.0)
-            self.force_label.text = f"λ = {snap.lam:.1f} N (λ_d = {snap.lam_d:.1f} N)"
-            self.trail.points = _segments(snap.window.trail, TRAIL_SEGMENTS)
-        self.last = snap
+            self.force.points = np.array([[pose.p - n * arrow, pose.p]])
+            self.force_d.points = np.array([[pose.p + side - n * arrow_d, pose.p + side]])
+            self.force_label.position = pose.p - n * max(arrow, arrow_d, 0.0)
+            self.force_label.text = f"λ = {pose.lam:.1f} N (λ_d = {pose.lam_d:.1f} N)"
+            self.trail.points = _segments(pose.trail, TRAIL_SEGMENTS)
+            self._show_contact(pose, arrow)
+            self._show_orientation(pose)
+            self.show_ghost(ghost, ghost_tool)
+
+    # --- overlays -----------------------------------------------------------------------------
+    def set_overlays(self, contact: bool | None = None, orientation: bool | None = None) -> None:
+        """Which overlays to draw from the next frame on (the panel's checkboxes)."""
+        if contact is not None:
+            self.contact_overlay = contact
+        if orientation is not None:
+            self.orientation_overlay = orientation
+
+    def _show_contact(self, pose: Pose, arrow: float) -> None:
+        """Tangential (friction) arrow, friction cone, stick/slip trail; hidden when off."""
+        if not self.contact_overlay:
+            for h in (self.tangential, self.cone, self.contact_label):
+                if h is not None and h.visible:
+                    h.visible = False
+            if self._trail_coloured:
+                self.trail.colors = plain_trail_colors()
+                self._trail_coloured = False
+            return
+        scene = self.client.scene
+        if self.tangential is None:
+            self.tangential = scene.add_arrows(
+                "/force/tangential",
+                np.zeros((1, 2, 3)),
+                COLOR_FRICTION,
+                shaft_radius=0.004,
+                head_radius=0.010,
+                head_length=0.02,
+            )
+            self.contact_label = scene.add_label(
+                "/force/tangential_label", "", font_screen_scale=0.8, anchor="top-left"
+            )
+            self.cone = scene.add_mesh_simple(
+                "/force/cone", *unit_cone(), color=COLOR_CONE, opacity=0.25, side="double"
+            )
+        assert self.tangential is not None and self.cone is not None
+        assert self.contact_label is not None
+        scale = pose.world.force_scale
+        f_t = np.asarray(pose.f_f, dtype=float)
+        if not np.all(np.isfinite(f_t)):
+            f_t = np.zeros(3)
+        length = float(np.linalg.norm(f_t)) * scale
+        direction = f_t / max(float(np.linalg.norm(f_t)), 1e-12)
+        length = min(length, MAX_ARROW)
+        # Like the normal arrow, it ends at the contact: normal + tangential = the contact force.
+        self.tangential.points = np.array([[pose.p - direction * length, pose.p]])
+        self.tangential.visible = True
+        self.contact_label.position = pose.p - direction * length
+        self.contact_label.text = f"|f_t| = {np.linalg.norm(f_t):.2f} N"
+        self.contact_label.visible = True
+        if pose.mu is not None and np.isfinite(pose.lam) and arrow > 0.0:
+            r = pose.mu * arrow  # half-angle atan(mu) around the normal, height = |lambda n|
+            self.cone.position = pose.p
+            self.cone.wxyz = rotation_z_to(pose.normal)
+            self.cone.scale = (r, r, arrow)
+            self.cone.visible = True
+        elif self.cone.visible:
+            self.cone.visible = False
+        if pose.stick is not None and len(pose.trail) >= 2:
+            self.trail.colors = trail_colors(pose.stick, TRAIL_SEGMENTS)
+            self._trail_coloured = True
+        elif self._trail_coloured:
+            self.trail.colors = plain_trail_colors()
+            self._trail_coloured = False
+
+    def _show_orientation(self, pose: Pose) -> None:
+        """The orientation error as an axis-angle arrow at the tool (from dR = R_d^T R_n)."""
+        if not self.orientation_overlay:
+            for h in (self.orient_arrow, self.orient_label):
+                if h is not None and h.visible:
+                    h.visible = False
+            return
+        if self.orient_arrow is None:
+            self.orient_arrow = self.client.scene.add_arrows(
+                "/tool/orientation_error",
+                np.zeros((1, 2, 3)),
+                COLOR_ORIENT,
+                shaft_radius=0.003,
+                head_radius=0.008,
+                head_length=0.016,
+            )
+            self.orient_label = self.client.scene.add_label(
+                "/tool/orientation_label", "", font_screen_scale=0.8, anchor="bottom-left"
+            )
+        assert self.orient_arrow is not None and self.orient_label is not None
+        err = orientation_error(pose.R_d.T @ pose.R_n)
+        self.last_orientation = err
+        vec = pose.R_d @ err.axis  # the axis in frame 0
+        length = min(err.angle * ORIENT_ARROW_PER_RAD, MAX_ARROW)
+        tip = pose.p + vec * length
+        self.orient_arrow.points = np.array([[pose.p, tip]])
+        self.orient_arrow.visible = True
+        self.orient_label.position = tip
+        self.orient_label.text = f"θ = {err.angle * 1e3:.2f} mrad"
+        self.orient_label.visible = True
+
+    def show_ghost(self, poses: dict[str, Vector] | None, tool: str | None) -> None:
+        """Run b's arm, translucent, in another colour (created on first use)."""
+        if poses is None:
+            if self.ghost_visible and self.ghost_root is not None:
+                self.ghost_root.visible = False
+                self.ghost_visible = False
+            return
+        scene = self.client.scene
+        if self.ghost_root is None:
+            self.ghost_root = scene.add_frame("/ghost", show_axes=False)
+            for mesh in link_meshes():
+                parent = "link6" if mesh.name in TOOLS else mesh.name
+                if parent not in self.ghost_frames:
+                    self.ghost_frames[parent] = scene.add_frame(f"/ghost/{parent}", show_axes=False)
+                handle = scene.add_mesh_simple(
+                    f"/ghost/{parent}/{mesh.name}_mesh",
+                    mesh.vertices,
+                    mesh.faces,
+                    color=COLOR_GHOST,
+                    opacity=GHOST_OPACITY,
+                    visible=mesh.name not in TOOLS,
+                )
+                if mesh.name in TOOLS:
+                    self.ghost_tools[mesh.name] = handle
+        for name, m in poses.items():
+            frame = self.ghost_frames.get(name)
+            if frame is not None:
+                frame.position = m[:3, 3]
+                frame.wxyz = wxyz(m[:3, :3])
+        for name, handle in self.ghost_tools.items():
+            if handle.visible != (name == tool):
+                handle.visible = name == tool
+        if not self.ghost_visible:
+            assert self.ghost_root is not None
+            self.ghost_root.visible = True
+            self.ghost_visible = True
 
     @staticmethod
     def _arrow_length(lam: float, scale: float) -> float:

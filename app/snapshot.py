@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.live import LiveRun, World
+from app.replay import classify_stick, friction_mu
 from sim.controller import Gains
 from sim.experiments import Preset
 from sim.runner import Event
@@ -43,6 +44,7 @@ class PlotWindow:
     t: Vector
     series: dict[str, Vector]
     trail: Vector  # (n, 3) tool positions [m]
+    stick: NDArray[np.int8] | None = None  # per trail point: 1 stick, 0 slip (None: no cone)
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,8 @@ class Snapshot:
     normal: Vector  # unit gradient of phi at p: the direction in which lambda > 0 presses
     lam: float  # [N]
     lam_d: float  # [N]
+    f_f: Vector  # contact friction force [N] (tangential), frame 0
+    mu: float | None  # Coulomb coefficient of the contact friction (None: no friction cone)
     window: PlotWindow
     recent_events: tuple[Event, ...]
     message: str  # the last note or error for the student ('' if none)
@@ -109,10 +113,16 @@ def plot_window(live: LiveRun) -> PlotWindow:
         **{f"dx{i + 1}": dx[:, i] * 1e3 for i in range(6)},  # [mm] / [mrad]
         **{f"z{i + 1}": z[:, i] * 1e3 for i in range(6)},
     }
+    mu = friction_mu(live.preset.friction)
+    stick = None
+    if mu is not None:
+        stick = classify_stick(d["f_f"][sel], lam, mu).astype(np.int8)
+        stick.setflags(write=False)
     return PlotWindow(
         t=_ro(d["t"][sel]),
         series={k: _ro(v) for k, v in series.items()},
         trail=_ro(d["p"][sel]),
+        stick=stick,
     )
 
 
@@ -156,6 +166,8 @@ def make_snapshot(
         normal=_ro(grad / max(float(np.linalg.norm(grad)), 1e-12)),
         lam=float(state.lam),
         lam_d=float(desired.lam),
+        f_f=_ro(state.f_f),
+        mu=friction_mu(live.preset.friction),
         window=plot_window(live),
         recent_events=tuple(live.events[-RECENT_EVENTS:]),
         message=message,
