@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -18,8 +19,20 @@ import numpy as np
 import viser
 
 from app import messages as m
-from app.live import surface_choice
+from app.live import World, surface_choice
 from app.pacing import DEFAULT_SPEED, SPEEDS
+from app.replay import (
+    REPLAY_SPEEDS,
+    Comparison,
+    OrientationError,
+    ReplayClock,
+    ReplayError,
+    ReplayPlayer,
+    RunSource,
+    StoredRun,
+    load_run,
+    run_label,
+)
 from app.scene import LabScene
 from app.snapshot import Snapshot
 from sim.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
@@ -127,18 +140,56 @@ def friction_params(f: ContactFriction) -> dict[str, float | None]:
     }
 
 
-class LabPanel:
-    """The GUI of one client; posts to `inbox`, shows snapshots."""
+#: Why a viewer's control is refused in lecture mode.
+LECTURE_REFUSAL = (
+    "⚠ lecture mode: only the teacher controls the shared run (enter the teacher token "
+    "below); replays and comparisons under Replay & compare are yours"
+)
 
-    def __init__(self, client: viser.ClientHandle, inbox: m.Inbox, scene: LabScene) -> None:
+
+class LabPanel:
+    """The GUI of one client; posts to `inbox`, shows snapshots.
+
+    `gate` (lecture mode): None while this client may control the loop, else why not. Loop
+    controls are then disabled in the page and refused here if a message comes anyway.
+    `check_token` (lecture mode): whether a typed teacher token is right; `on_teacher` is told
+    when this client becomes the teacher.
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        inbox: m.Inbox,
+        scene: LabScene,
+        *,
+        gate: Callable[[], str | None] | None = None,
+        check_token: Callable[[str], bool] | None = None,
+        on_teacher: Callable[[], None] | None = None,
+    ) -> None:
         self.client = client
         self.inbox = inbox
         self.scene = scene
+        self.gate = gate
+        self.check_token = check_token
+        self.on_teacher = on_teacher
         self.snap: Snapshot | None = None
         self._settings_version = -1
+        self.replaying = False  # the Replay panel shows a stored run: the live plots rest
         gui = client.gui
         self.status = gui.add_markdown("**ForceLab** starting ...")
         self.note = gui.add_markdown("")
+        self.lecture_md = gui.add_markdown("")
+        self.token: viser.GuiTextHandle | None = None
+        if check_token is not None:
+            self.lecture_md.content = (
+                "**Lecture mode**: everyone watches one shared run; the teacher controls it."
+            )
+            self.token = gui.add_text(
+                "Teacher token",
+                "",
+                hint="the token printed when the server started; it makes this page the teacher",
+            )
+            self.token_submit = gui.add_button("I am the teacher", icon=viser.Icon.KEY)
 
         with gui.add_folder("Run"):
             self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value="exp1")
@@ -186,7 +237,8 @@ class LabPanel:
             self.save = gui.add_button(
                 "Save run",
                 icon=viser.Icon.DEVICE_FLOPPY,
-                hint="store the run so far: trace.csv and figures under /api/runs/{id}",
+                hint="store the run so far (trace.csv and figures under /api/runs/{id}); a run is "
+                "also stored by itself when it finishes or fails, so none is lost",
             )
         with gui.add_folder("Camera"):
             self.cam_overview = gui.add_button("Overview", icon=viser.Icon.CAMERA)
@@ -290,7 +342,22 @@ class LabPanel:
                         self._gain_group[name] = group
                     self.gain_msg[group] = gui.add_markdown("")
 
-        with gui.add_folder("Live traces"):
+        with gui.add_folder("Overlays"):
+            self.ov_contact = gui.add_checkbox(
+                "Contact force parts",
+                False,
+                hint="normal part λn (red), tangential part = the friction force f_f (orange); "
+                "for Coulomb and LuGre the friction cone (half-angle atan mu) and the trail "
+                "coloured blue where the contact sticks (|f_t| < mu λ), magenta where it slips",
+            )
+            self.ov_orient = gui.add_checkbox(
+                "Orientation error",
+                False,
+                hint="the unit quaternion (eta, eps) of dR = R_d^T R_n as the controller takes "
+                "it: an axis-angle arrow at the tool (10 cm per 10 mrad)",
+            )
+            self.orient_md = gui.add_markdown("")
+        with gui.add_folder("Live traces") as self.live_traces:
             colors = ("#1f77b4", "#ff7f0e", "#2ca02c", "#8c564b", "#e377c2", "#7f7f7f")
             self.plot_force = self._plot(
                 gui,
@@ -322,7 +389,14 @@ class LabPanel:
         self._plots = (self.plot_force, self.plot_dlam, self.plot_dxp, self.plot_dxo, self.plot_z)
         self._plotted = False
         self.events_md = gui.add_markdown("")
+        self.controls: list[Any] = [
+            self.preset, self.gain_set, self.controller, self.play, self.pause, self.step,
+            self.reset, self.speed, self.T, self.save, self.surface, self.knows, self.f_model,
+            self.f_mu, self.f_b, self.f_cb, self.j_visc, self.j_coul, self.p_amp, self.p_freq,
+            self.f_apply, *self.gain_slider.values(), *self.gain_text.values(),
+        ]  # fmt: skip
         self._connect()
+        self.refresh_gate()
 
     @staticmethod
     def _plot(gui: viser.GuiApi, title: str, *series: Any) -> viser.GuiUplotHandle:
@@ -337,14 +411,17 @@ class LabPanel:
         )
 
     # --- callbacks (viser's thread pool): validate, then post --------------------------------
-    def _on(self, handle: Any, action: Callable[[], None]) -> None:
+    def _on(self, handle: Any, action: Callable[[], None], control: bool = True) -> None:
         # async: viser awaits it on its event loop, in the order the messages came, so two
         # actions never interleave (a slider's update and the Enter that sent it, ...). The
-        # actions are short: validate, post, set a few handles.
+        # actions are short: validate, post, set a few handles. `control`: it acts on the loop
+        # (refused for a lecture's viewers, whatever their page sends).
         async def callback(event: viser.GuiEvent) -> None:
             if event.client is None:  # set by the server itself (show): not a request
                 return
             log.debug("gui %s = %r", getattr(handle, "label", "?"), getattr(handle, "value", None))
+            if control and self.refused():
+                return
             action()
 
         if isinstance(handle, viser.GuiButtonHandle):
@@ -364,8 +441,25 @@ class LabPanel:
         self._on(self.gain_set, lambda: post(m.SelectGainSet(self.gain_set.value)))
         self._on(self.speed, lambda: self.inbox.set_speed(SPEEDS[self.speed.value]))
         self._on(self.T, lambda: post(m.SetSamplingTime(SAMPLING_TIMES[self.T.value])))
-        self._on(self.cam_overview, self.scene.camera_overview)
-        self._on(self.cam_close, self.scene.camera_close_up)
+        self._on(self.cam_overview, self.scene.camera_overview, control=False)
+        self._on(self.cam_close, self.scene.camera_close_up, control=False)
+        self._on(
+            self.ov_contact,
+            lambda: self.scene.set_overlays(contact=bool(self.ov_contact.value)),
+            control=False,
+        )
+        self._on(
+            self.ov_orient,
+            lambda: self.scene.set_overlays(orientation=bool(self.ov_orient.value)),
+            control=False,
+        )
+        if self.token is not None:
+
+            async def token_given(event: viser.GuiEvent) -> None:  # never logs the value
+                if event.client is not None:
+                    self._token_entered()
+
+            self.token_submit.on_click(token_given)
         self._on(self.surface, self._surface_changed)
         self._on(self.knows, self._surface_changed)
         self._on(self.f_model, self._friction_model_changed)
@@ -380,9 +474,53 @@ class LabPanel:
         async def callback(event: viser.GuiEvent) -> None:  # in order, as in _on
             if event.client is not None:
                 log.debug("gui submit %s", form.label)
-                action()
+                if not self.refused():
+                    action()
 
         form.on_submit(callback)
+
+    # --- lecture mode ---------------------------------------------------------------------------
+    def may_control(self) -> bool:
+        return self.gate is None or self.gate() is None
+
+    def refused(self) -> bool:
+        """True (and say why, and show the settings in force again) if this client may not
+        control the loop now."""
+        reason = None if self.gate is None else self.gate()
+        if reason is None:
+            return False
+        log.info("client %s: a loop control refused (lecture mode)", self.client.client_id)
+        self.lecture_md.content = f"{LECTURE_REFUSAL}  \n({reason})"
+        if self.snap is not None:  # put back what a refused control may show
+            self._shown_gain.clear()
+            self._shown_world.clear()
+            self._show_settings(self.snap)
+        return True
+
+    def refresh_gate(self) -> None:
+        """Enable or disable the loop controls as the gate says (lecture mode)."""
+        disabled = not self.may_control()
+        for handle in self.controls:
+            if handle.disabled != disabled:
+                handle.disabled = disabled
+
+    def _token_entered(self) -> None:
+        assert self.token is not None and self.check_token is not None
+        typed = self.token.value
+        if not typed:
+            return
+        set_value(self.token, "")  # the token does not stay in the page
+        if self.check_token(typed):
+            if self.on_teacher is not None:
+                self.on_teacher()
+            self.lecture_md.content = (
+                "**Lecture mode**: you are the teacher; the controls are yours."
+            )
+            self.token.visible = False
+            self.token_submit.visible = False
+            self.refresh_gate()
+        else:
+            self.lecture_md.content = "⚠ that is not the teacher token"
 
     def _preset(self) -> Preset:
         return self.snap.preset if self.snap is not None else PRESETS[self.preset.value]
@@ -541,7 +679,7 @@ class LabPanel:
                 self._shown_gain[name] = value
 
     def show(self, snap: Snapshot) -> None:
-        """Status, settings (when they changed) and the live traces."""
+        """Status, settings (when they changed) and the live traces (unless replaying)."""
         self.snap = snap
         if snap.settings_version != self._settings_version:
             self._settings_version = snap.settings_version
@@ -568,6 +706,33 @@ class LabPanel:
                 f" · [force figure](/api/runs/{run}/figures/force.png)"
             )
         self._set(self.note, note)
+        if not self.replaying:
+            self.show_orientation(self.scene.last_orientation)
+            self._show_plots(snap)
+        events = "  \n".join(
+            f"t = {e.t:.3f} s · {e.kind} "
+            + ", ".join(f"{k}={_short(v)}" for k, v in e.detail.items())
+            for e in snap.recent_events
+        )
+        self._set(self.events_md, f"**Events of this run**  \n{events}" if events else "")
+
+    def show_orientation(self, err: OrientationError | None) -> None:
+        """Sign in use, angle and norm drift of the orientation quaternion (overlay on)."""
+        if err is None or not self.ov_orient.value:
+            self._set(self.orient_md, "")
+            return
+        sign = "η ≥ 0" + (
+            " (the matrix gave η < 0: −q is used, the same rotation)" if err.flipped else ""
+        )
+        self._set(
+            self.orient_md,
+            f"dR = R_dᵀR_n: η = {err.eta:.6f}, ε = ({', '.join(f'{x:.2e}' for x in err.eps)})  \n"
+            f"angle **{err.angle * 1e3:.3f} mrad** · sign in use: {sign}  \n"
+            f"|q| − 1 = {err.norm_drift:.1e}: q is computed from a rotation matrix at every "
+            "sample (not integrated), so its norm drifts by rounding only",
+        )
+
+    def _show_plots(self, snap: Snapshot) -> None:
         w = snap.window
         if len(w.t) >= 2:
             s = w.series
@@ -580,12 +745,6 @@ class LabPanel:
             for plot in self._plots:
                 plot.data = (np.array([0.0, 1.0]), *((np.zeros(2),) * (len(plot.data) - 1)))
         self._plotted = len(w.t) >= 2
-        events = "  \n".join(
-            f"t = {e.t:.3f} s · {e.kind} "
-            + ", ".join(f"{k}={_short(v)}" for k, v in e.detail.items())
-            for e in snap.recent_events
-        )
-        self._set(self.events_md, f"**Events of this run**  \n{events}" if events else "")
 
     @staticmethod
     def _set(handle: viser.GuiMarkdownHandle, content: str) -> None:
@@ -599,3 +758,316 @@ def _short(v: object) -> str:
     if isinstance(v, tuple):
         return fmt_gain(v)
     return str(v)
+
+
+#: Colours of run b's series in a comparison (lighter, dashed) and of a - b.
+B_COLORS = ("#9ecae1", "#fdae6b", "#a1d99b", "#c7a99b", "#f4b6dc", "#c7c7c7")
+A_COLORS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#8c564b", "#e377c2")
+NO_RUNS = "(no stored run yet)"
+NO_COMPARE = "(none)"
+
+
+class ReplayPanel:
+    """Replay & compare: a stored run on a time slider, another overlaid; this client's own.
+
+    The replay has its own clock and thread (app.replay.ReplayPlayer); GUI callbacks only set
+    the clock or load runs, and the player draws. While a run is replayed, the publisher leaves
+    the scene and the live plots alone (`live_panel.replaying`); Back to live gives them back.
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        store: RunSource | None,
+        scene: LabScene,
+        live_panel: LabPanel,
+        display_lock: threading.Lock,
+        redraw_live: Callable[[], None],
+    ) -> None:
+        self.client = client
+        self.store = store
+        self.scene = scene
+        self.live_panel = live_panel
+        self.lock = display_lock
+        self.redraw_live = redraw_live
+        self.comparison: Comparison | None = None
+        self.clock: ReplayClock | None = None
+        self.player: ReplayPlayer | None = None
+        self.plots: list[viser.GuiUplotHandle] = []
+        self.runs: dict[str, str] = {}  # label -> run id
+        self._world_version = 0
+        self._world: World | None = None
+        self.shown_t: float | None = None  # replay time last drawn (scene and plots)
+        self.shown_cursor: int | None = None
+        self._cache: dict[str, StoredRun] = {}
+        gui = client.gui
+        with gui.add_folder("Replay & compare", expand_by_default=False) as self.folder:
+            gui.add_markdown(
+                "Every run is stored: when you press **Save run**, and by itself when it "
+                "finishes or fails. Replay one here (your own view: the live run goes on)."
+            )
+            self.run = gui.add_dropdown("Stored run", (NO_RUNS,), hint="newest first")
+            self.refresh = gui.add_button("Refresh list", icon=viser.Icon.REFRESH)
+            self.load = gui.add_button(
+                "Load", icon=viser.Icon.PLAYER_PLAY, hint="show this run: time slider, plots"
+            )
+            self.compare = gui.add_dropdown(
+                "Compare with",
+                (NO_COMPARE,),
+                hint="a second run overlaid in every plot (dashed, at the first run's times) "
+                "and as a translucent ghost arm in the scene",
+            )
+            self.difference = gui.add_checkbox(
+                "Difference a − b", False, hint="plot the replayed run minus the compared one"
+            )
+            self.time = gui.add_slider("Replay time [s]", 0.0, 1.0, 0.01, 0.0, disabled=True)
+            self.r_play = gui.add_button("Play replay", icon=viser.Icon.PLAYER_PLAY, disabled=True)
+            self.r_pause = gui.add_button(
+                "Pause replay", icon=viser.Icon.PLAYER_PAUSE, disabled=True
+            )
+            self.r_speed = gui.add_dropdown(
+                "Replay speed", tuple(REPLAY_SPEEDS), initial_value="1x", disabled=True
+            )
+            self.info = gui.add_markdown("")
+            self.back = gui.add_button("Back to live", icon=viser.Icon.ARROW_BACK, disabled=True)
+        with gui.add_folder("Replay traces", visible=False) as self.traces:
+            self.traces_md = gui.add_markdown("")
+        self._connect()
+        self.refresh_list()
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def _on(self, handle: Any, action: Callable[[], object]) -> None:
+        # Not async: loading a run reads its file and builds plots, which must not hold up
+        # viser's event loop; viser runs these in its thread pool (open and draw take the lock).
+        def callback(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            log.debug("replay gui %s", getattr(handle, "label", "?"))
+            action()
+
+        if isinstance(handle, viser.GuiButtonHandle):
+            handle.on_click(callback)
+        else:
+            handle.on_update(callback)
+
+    def _connect(self) -> None:
+        self._on(self.refresh, self.refresh_list)
+        self._on(self.load, lambda: self.open(self.runs.get(self.run.value, "")))
+        self._on(self.compare, self._compare_changed)
+        self._on(self.difference, self._compare_changed)
+        self._on(self.time, lambda: self.seek(float(self.time.value)))
+        self._on(self.r_play, self.play)
+        self._on(self.r_pause, self.pause)
+        self._on(self.r_speed, self._speed_changed)
+        self._on(self.back, self.leave)
+
+    def refresh_list(self) -> None:
+        """The stored runs, newest first (finished ones; a run still saving shows as such)."""
+        records = self.store.list(limit=50) if self.store is not None else []
+        self.runs = {run_label(r): r.id for r in records}
+        labels = tuple(self.runs) or (NO_RUNS,)
+        current = self.run.value
+        self.run.options = labels
+        set_value(self.run, current if current in self.runs else labels[0])
+        ccur = self.compare.value
+        self.compare.options = (NO_COMPARE, *self.runs)
+        set_value(self.compare, ccur if ccur in self.runs else NO_COMPARE)
+
+    def _stored(self, run_id: str) -> StoredRun:
+        run = self._cache.get(run_id)
+        if run is None:
+            if self.store is None:
+                raise ReplayError("this lab has no run store")
+            run = load_run(self.store, run_id)
+            self._cache[run_id] = run
+        return run
+
+    # --- replay -------------------------------------------------------------------------------
+    @property
+    def active(self) -> bool:
+        return self.comparison is not None
+
+    def open(self, run_id: str, compare_id: str | None = None) -> bool:
+        """Leave the live view and show run `run_id` (and `compare_id` overlaid); False (with
+        the reason shown) if it cannot be replayed."""
+        if not run_id:
+            self.info.content = "⚠ no stored run to load: save one (or let one finish) first"
+            return False
+        try:
+            a = self._stored(run_id)
+            if compare_id is None:
+                compare_id = self.runs.get(self.compare.value)
+            b = self._stored(compare_id) if compare_id else None
+        except ReplayError as exc:
+            self.info.content = f"⚠ {exc}"
+            return False
+        comparison = Comparison(a, b, difference=bool(self.difference.value) and b is not None)
+        with self.lock:
+            t = 0.0 if self.clock is None or self.comparison is None else self.clock.t
+            if self.comparison is None or self.comparison.a.run_id != run_id:
+                t = 0.0
+            self.comparison = comparison
+            self.live_panel.replaying = True
+            self.live_panel.live_traces.visible = False
+            self._world_version -= 1  # negative: never a live world's version
+            self._world = a.world(self._world_version)
+            self._make_plots(comparison, t)
+            self.traces.visible = True
+        step = max(float(a.preset.T), a.duration / 2000.0)
+        self.time.min, self.time.max, self.time.step = 0.0, max(a.duration, step), step
+        for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
+            h.disabled = False
+        if self.clock is None:
+            self.clock = ReplayClock(a.duration)
+            self.clock.set_speed(REPLAY_SPEEDS[self.r_speed.value])
+        self.clock.duration = a.duration
+        self.clock.seek(t)
+        self.shown_t = None
+        if self.player is None:
+            self.player = ReplayPlayer(
+                self.clock, self.draw, name=f"forcelab-replay-{self.client.client_id}"
+            )
+            self.player.start()
+        self.player.redraw()
+        return True
+
+    def _compare_changed(self) -> None:
+        if self.comparison is not None:
+            self.open(self.comparison.a.run_id)
+
+    def _speed_changed(self) -> None:
+        if self.clock is not None:
+            self.clock.set_speed(REPLAY_SPEEDS[self.r_speed.value])
+
+    def seek(self, t: float) -> None:
+        if self.clock is not None and self.player is not None:
+            self.clock.seek(t)
+            self.player.wake()
+
+    def play(self) -> None:
+        if self.clock is not None and self.player is not None:
+            self.clock.play()
+            self.player.wake()
+
+    def pause(self) -> None:
+        if self.clock is not None and self.player is not None:
+            self.clock.pause()
+            self.player.wake()
+
+    def leave(self) -> None:
+        """Back to live: the replay stops; the publisher draws the live run again."""
+        if self.clock is not None:
+            self.clock.pause()
+        with self.lock:
+            self.comparison = None
+            for plot in self.plots:
+                plot.remove()
+            self.plots = []
+            self.traces.visible = False
+            self.live_panel.live_traces.visible = True
+            self.live_panel.replaying = False
+            self.scene.show_ghost(None, None)
+        for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
+            h.disabled = True
+        self.info.content = ""
+        self.shown_t = None
+        self.redraw_live()
+
+    def close(self) -> None:
+        if self.player is not None:
+            self.player.stop()
+
+    # --- drawing (the player's thread) --------------------------------------------------------
+    def _make_plots(self, comparison: Comparison, t: float) -> None:
+        for plot in self.plots:
+            plot.remove()
+        self.plots = []
+        with self.traces:
+            for pd in comparison.plots(t):
+                series: list[Any] = [T_SERIES]
+                ia = ib = 0
+                for label, kind in zip(pd.labels, pd.kinds, strict=True):
+                    if kind == "b":
+                        series.append(_series(label, B_COLORS[ib % 6], dash=(5.0, 4.0)))
+                        ib += 1
+                    else:
+                        series.append(_series(label, A_COLORS[ia % 6], width=1.5))
+                        ia += 1
+                # Marks only: no line (transparent), a point where the value is not NaN.
+                series.append(
+                    {
+                        "label": "events",
+                        "stroke": "rgba(0,0,0,0)",
+                        "points": {"show": True, "size": 8, "fill": "#333333", "stroke": "#333333"},
+                    }
+                )
+                series.append(
+                    {
+                        "label": "cursor",
+                        "stroke": "rgba(0,0,0,0)",
+                        "points": {
+                            "show": True,
+                            "size": 13,
+                            "fill": "#ffd400",
+                            "stroke": "#000000",
+                            "width": 2,
+                        },
+                    }
+                )
+                # NaN marks gaps (b outside its span, all but the cursor's point): uPlot cannot
+                # find a y range through them, so the range is set here, from the finite values.
+                scales = {"x": SCALES["x"], "y": {"auto": False, "range": pd.y_range()}}
+                self.plots.append(
+                    self.client.gui.add_uplot(
+                        pd.arrays(),
+                        tuple(series),
+                        title=f"{pd.title} · replay",
+                        scales=scales,
+                        height=PLOT_HEIGHT,
+                    )
+                )
+
+    def draw(self, t: float) -> None:
+        """The replay at time t: a's arm, b's ghost, every plot's cursor (player thread)."""
+        with self.lock:
+            comparison, world = self.comparison, self._world
+            if comparison is None or world is None:
+                return
+            frame = comparison.frame(t)
+            self.scene.show_frame(world, frame)
+            cursor = comparison.cursor_index(t)
+            if cursor != self.shown_cursor or self.shown_t is None:
+                for plot, pd in zip(self.plots, comparison.plots(t), strict=True):
+                    plot.data = pd.arrays()
+                self.shown_cursor = cursor
+            if abs(float(self.time.value) - frame.t) > 0.5 * float(self.time.step):
+                set_value(self.time, round(frame.t, 6))  # the slider follows a playing replay
+            self.live_panel.show_orientation(self.scene.last_orientation)
+            self.shown_t = frame.t
+            self._describe(frame.t)
+
+    def _describe(self, t: float | None = None) -> None:
+        c = self.comparison
+        if c is None:
+            return
+        a, b = c.a, c.b
+        lines = [f"Replaying **{a.run_id}** ({a.preset.name}, {a.controller}, {a.duration:g} s)"]
+        if b is not None:
+            what = "a − b plotted" if c.difference else "dashed in the plots, ghost arm in blue"
+            lines.append(f"compared with **{b.run_id}** ({b.preset.name}, {b.controller}): {what}")
+        if t is not None:
+            lines.append(f"replay t = **{t:.3f} s**")
+        events = [e for e in a.events if not (e.get("kind") == "load" and e.get("t") == 0.0)]
+        if events:
+            lines.append(
+                "events (dots on the time axis): "
+                + "; ".join(f"{float(e['t']):.2f} s {e['kind']}" for e in events[:12])
+            )
+        lines.append(
+            f"download: [trace.csv](/api/runs/{a.run_id}/trace.csv)"
+            f" · [bundle.zip](/api/runs/{a.run_id}/bundle.zip)"
+            f" · [status](/api/runs/{a.run_id})"
+        )
+        content = "  \n".join(lines)
+        if self.info.content != content:
+            self.info.content = content

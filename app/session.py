@@ -1,18 +1,26 @@
-"""A session: one browser client's own live run (sandbox mode).
+"""A session: one browser client's view of a live run, with its own replays.
 
     GUI callbacks --post--> Inbox --take--> Worker (owns the LiveRun) --put--> SnapshotSlot
                                                                                   |
     client scene and plots <--show-- Publisher (~30 Hz, latest snapshot only) <---+
 
-Three threads per session: viser's callback pool (shared), the worker, the publisher. The
-publisher drops snapshots it has no time for; the worker never waits for it.
+A `Loop` is the live run with its inbox, snapshot slot and worker thread. In sandbox mode each
+session owns one; in lecture mode (`forcelab serve --lecture`) every session shows the one shared
+loop, and only the teacher's panel may post to it.
+
+Per session: viser's callback pool (shared), the publisher, and a replay thread once a stored run
+is opened (app.replay.ReplayPlayer). The publisher drops snapshots it has no time for; the worker
+never waits for it. While the client replays a stored run the publisher leaves the scene and the
+live plots to the replay (one display lock for both).
 """
 
 from __future__ import annotations
 
+import hmac
 import logging
 import threading
 import time
+from collections.abc import Callable
 
 import viser
 
@@ -20,7 +28,7 @@ from app.jobs import RunExecutor
 from app.live import LiveRun
 from app.messages import Inbox
 from app.pacing import DEFAULT_SPEED, SPEEDS
-from app.panel import LabPanel
+from app.panel import LabPanel, ReplayPanel
 from app.scene import LabScene
 from app.snapshot import Snapshot, SnapshotSlot
 from app.worker import Worker
@@ -35,11 +43,21 @@ DEFAULT_PRESET = "exp1"
 class Publisher(threading.Thread):
     """Shows the latest snapshot in the client's scene and panel, at most DISPLAY_HZ times/s."""
 
-    def __init__(self, slot: SnapshotSlot, scene: LabScene, panel: LabPanel, name: str) -> None:
+    def __init__(
+        self,
+        slot: SnapshotSlot,
+        scene: LabScene,
+        panel: LabPanel,
+        name: str,
+        lock: threading.Lock | None = None,
+        hz: float = DISPLAY_HZ,
+    ) -> None:
         super().__init__(name=name, daemon=True)
         self.slot = slot
         self.scene = scene
         self.panel = panel
+        self.lock = lock if lock is not None else threading.Lock()
+        self.hz = hz
         self.frames = 0
         self.show_time = 0.0  # [s] spent showing, in all
         self._stop_event = threading.Event()
@@ -49,17 +67,23 @@ class Publisher(threading.Thread):
         if self.is_alive():
             self.join(timeout)
 
+    def show(self, snap: Snapshot) -> None:
+        """One frame: the scene unless a replay has it, then the panel."""
+        with self.lock:
+            if not self.panel.replaying:
+                self.scene.show(snap)
+            self.panel.show(snap)
+
     def run(self) -> None:
         seq = 0
-        period = 1.0 / DISPLAY_HZ
+        period = 1.0 / self.hz
         while not self._stop_event.is_set():
             snap = self.slot.wait_newer(seq, timeout=0.25)
             if snap is None:
                 continue
             start = time.perf_counter()
             try:
-                self.scene.show(snap)
-                self.panel.show(snap)
+                self.show(snap)
             except Exception:  # a closing client may refuse messages: stop quietly
                 if self._stop_event.is_set():
                     return
@@ -71,41 +95,137 @@ class Publisher(threading.Thread):
             self._stop_event.wait(max(0.0, period - spent))
 
 
-class Session:
-    """The live run of one client, with its GUI and scene."""
+class Loop:
+    """A live run and the worker that owns it: one per session, or one shared (lecture)."""
 
     def __init__(
         self,
-        client: viser.ClientHandle,
         executor: RunExecutor | None = None,
         preset: str = DEFAULT_PRESET,
+        name: str = "forcelab-worker",
     ) -> None:
-        self.client = client
         self.inbox = Inbox()
         self.slot = SnapshotSlot()
         self.live = LiveRun(preset)
-        self.scene = LabScene(client)
-        self.panel = LabPanel(client, self.inbox, self.scene)
-        cid = client.client_id
         self.worker = Worker(
             self.live,
             self.inbox,
             self.slot,
             speed=SPEEDS[DEFAULT_SPEED],
             on_save=executor.save_live if executor is not None else None,
-            name=f"forcelab-worker-{cid}",
+            name=name,
         )
-        self.publisher = Publisher(self.slot, self.scene, self.panel, f"forcelab-publish-{cid}")
 
     def start(self) -> None:
-        self.worker.start()
+        if not self.worker.is_alive():
+            self.worker.start()
+
+    def stop(self) -> None:
+        self.worker.stop()
+
+    def latest(self) -> Snapshot | None:
+        return self.slot.latest()
+
+
+class Lecture:
+    """Lecture mode: one shared loop; the clients that gave the teacher token control it."""
+
+    def __init__(self, loop: Loop, token: str) -> None:
+        if not token:
+            raise ValueError("the teacher token must not be empty")
+        self.loop = loop
+        self._token = token.encode()
+        self._teachers: set[int] = set()
+        self._lock = threading.Lock()
+
+    def check(self, typed: str) -> bool:
+        return hmac.compare_digest(typed.encode(), self._token)
+
+    def make_teacher(self, client_id: int) -> None:
+        with self._lock:
+            self._teachers.add(client_id)
+        log.info("client %s is a teacher of the lecture", client_id)
+
+    def forget(self, client_id: int) -> None:
+        with self._lock:
+            self._teachers.discard(client_id)
+
+    def is_teacher(self, client_id: int) -> bool:
+        with self._lock:
+            return client_id in self._teachers
+
+
+class Session:
+    """The view of one client: its scene, panel, publisher and replays, on a live loop."""
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        executor: RunExecutor | None = None,
+        preset: str = DEFAULT_PRESET,
+        lecture: Lecture | None = None,
+    ) -> None:
+        self.client = client
+        cid = client.client_id
+        self.lecture = lecture
+        self.owns_loop = lecture is None
+        self.loop = (
+            Loop(executor, preset, f"forcelab-worker-{cid}") if lecture is None else (lecture.loop)
+        )
+        self.inbox = self.loop.inbox
+        self.slot = self.loop.slot
+        self.live = self.loop.live
+        self.worker = self.loop.worker
+        self.display_lock = threading.Lock()
+        self.scene = LabScene(client)
+        gate: Callable[[], str | None] | None = None
+        if lecture is not None:
+            gate = self._lecture_gate
+        self.panel = LabPanel(
+            client,
+            self.inbox,
+            self.scene,
+            gate=gate,
+            check_token=lecture.check if lecture is not None else None,
+            on_teacher=(lambda: lecture.make_teacher(cid)) if lecture is not None else None,
+        )
+        self.replay = ReplayPanel(
+            client,
+            executor.store if executor is not None else None,
+            self.scene,
+            self.panel,
+            self.display_lock,
+            self.redraw,
+        )
+        self.publisher = Publisher(
+            self.slot, self.scene, self.panel, f"forcelab-publish-{cid}", self.display_lock
+        )
+
+    def _lecture_gate(self) -> str | None:
+        assert self.lecture is not None
+        if self.lecture.is_teacher(self.client.client_id):
+            return None
+        return "this page has not given the teacher token"
+
+    def redraw(self) -> None:
+        """Show the latest live snapshot again (after a replay gave the view back)."""
+        snap = self.slot.latest()
+        if snap is not None:
+            self.publisher.show(snap)
+
+    def start(self) -> None:
+        self.loop.start()
         self.publisher.start()
         self.scene.camera_overview()
 
     def close(self) -> None:
-        """End the loop (the tab was closed): first stop showing, then stop computing."""
+        """The tab was closed: stop showing, then (sandbox) stop computing."""
         self.publisher.stop()
-        self.worker.stop()
+        self.replay.close()
+        if self.lecture is not None:
+            self.lecture.forget(self.client.client_id)
+        if self.owns_loop:
+            self.loop.stop()
 
     def latest(self) -> Snapshot | None:
         return self.slot.latest()

@@ -11,24 +11,31 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from app import messages as m
+from app import replay as rp
 from app.jobs import RunExecutor
+from app.lab import Lab
 from app.live import LiveRun, make_surface, surface_choice
 from app.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, Pacer, RateMeter
 from app.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
-from app.store import RunStore, write_atomic
+from app.store import RunStore, events_json, write_atomic
 from app.worker import Worker
 from sim.controller import CONTROLLER_NAMES, GainError
-from sim.experiments import PRESETS
+from sim.experiments import PRESETS, with_overrides
 from sim.friction import CoulombFriction, NoFriction
+from sim.robot import A465
+from sim.runner import run as run_headless
 from sim.surfaces import CurvedPlate, Plane, Sphere
+from tests.browser.raw_client import RawClient
 
 T4 = PRESETS["exp2"].T  # 10 ms
 
@@ -389,3 +396,218 @@ def test_live_fast_path_reports_divergence_as_loop_failed() -> None:
     with pytest.raises(LoopFailed) as exc:
         live.advance(live.remaining)
     assert exc.value.t == live.t and live.recorder.k in (live.loop.k, live.loop.k + 1)
+
+
+# --- live runs as bundles: play/pause on the timeline, stored when they end -------------------
+def test_a_live_run_logs_play_and_pause_and_is_stored_when_it_finishes(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    inbox, slot = m.Inbox(), SnapshotSlot()
+    live = LiveRun("exp2")
+    worker = Worker(live, inbox, slot, speed=None, on_save=RunExecutor(store).save_live)
+    worker.start()
+    try:
+        _wait(lambda: slot.latest() is not None)
+        inbox.post(m.Play())
+        _wait(lambda: slot.latest().k > 5)  # type: ignore[union-attr]
+        inbox.post(m.Pause())
+        _wait(lambda: slot.latest().status == "paused")  # type: ignore[union-attr]
+        assert store.list() == []  # paused is not finished: nothing stored yet
+        inbox.post(m.Play())
+        _wait(lambda: slot.latest().status == "finished", 120.0)  # type: ignore[union-attr]
+        _wait(lambda: len(store.list()) == 1 and store.list()[0].status == "done")
+        run_id = store.list()[0].id
+        assert slot.latest().saved_run == run_id  # type: ignore[union-attr]
+        assert "finished: saved as run" in slot.latest().message  # type: ignore[union-attr]
+        inbox.post(m.SaveRun())  # the same samples again: not stored twice
+        _wait(lambda: "already saved" in slot.latest().message)  # type: ignore[union-attr]
+    finally:
+        worker.stop()
+    assert len(store.list()) == 1
+    rec = store.get(run_id)
+    assert rec is not None and rec.events is not None
+    kinds = [e["kind"] for e in rec.events]
+    assert kinds.count("play") == 2 and kinds.count("pause") == 1 and kinds[-1] == "finished"
+    t_pause = next(e["t"] for e in rec.events if e["kind"] == "pause")
+    assert 0.0 < t_pause < PRESETS["exp2"].duration
+    assert rec.metrics is not None and rec.metrics["samples"] == PRESETS["exp2"].n_samples
+
+
+def test_a_failed_live_run_is_stored_too(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    inbox, slot = m.Inbox(), SnapshotSlot()
+    worker = Worker(LiveRun("exp1"), inbox, slot, speed=None, on_save=RunExecutor(store).save_live)
+    worker.start()
+    try:
+        _wait(lambda: slot.latest() is not None)
+        inbox.post(m.SelectGainSet("paper"))  # the printed Section 4.1 gains diverge here
+        inbox.post(m.Play())
+        _wait(lambda: slot.latest().status == "failed", 120.0)  # type: ignore[union-attr]
+        _wait(lambda: len(store.list()) == 1 and store.list()[0].status == "done")
+    finally:
+        worker.stop()
+    rec = store.list()[0]
+    assert rec.events is not None and rec.events[-1]["kind"] == "failed"
+    assert "failed: saved as run" in slot.latest().message  # type: ignore[union-attr]
+
+
+# --- replay and comparison --------------------------------------------------------------------
+def test_nearest_index_and_interpolation_onto_another_time_base() -> None:
+    t = np.array([0.0, 0.1, 0.2, 0.3])
+    assert [rp.nearest_index(t, x) for x in (-1.0, 0.04, 0.06, 0.25001, 9.0)] == [0, 0, 1, 3, 3]
+    t_b = np.array([0.05, 0.15, 0.25])
+    y = rp.interp_onto(t, t_b, np.array([1.0, 2.0, 3.0]))
+    assert np.isnan(y[0]) and np.isnan(y[3])  # outside b's span: a gap, not extrapolated
+    assert y[1:3] == pytest.approx([1.5, 2.5])
+    y2 = rp.interp_onto(t, t_b, np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0]]))
+    assert y2.shape == (4, 2) and y2[2] == pytest.approx([2.5, 25.0])
+    idx = rp.display_indices(1001, 400)
+    assert len(idx) <= 401 and idx[0] == 0 and idx[-1] == 1000
+
+
+def test_stick_and_slip_of_a_coulomb_contact() -> None:
+    lam = np.array([10.0, 10.0, 10.0, -10.0])
+    f = np.array([[1.0, 0.0, 0.0], [0.0, 4.9, 0.0], [3.0, 4.0, 0.0], [0.0, 0.0, 4.0]])
+    stick = rp.classify_stick(f, lam, mu=0.5)  # bound 5 N, slip within 2 % of it
+    assert stick.tolist() == [True, False, False, True]
+
+
+def test_the_orientation_quaternion_as_the_controller_takes_it() -> None:
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    for angle in (1e-3, 0.5, 3.0):
+        R = pin.AngleAxis(angle, axis).toRotationMatrix()
+        err = rp.orientation_error(R)
+        assert err.eta >= 0.0  # sim.controller's side of the double cover
+        assert err.angle == pytest.approx(angle, rel=1e-9)
+        assert err.axis == pytest.approx(axis, abs=1e-9)
+        assert abs(err.norm_drift) < 1e-14  # from a rotation matrix: rounding only
+    # A matrix off SO(3) shows as norm drift (it is measured, not assumed).
+    assert rp.orientation_error(1.01 * np.eye(3)).norm_drift > 1e-3
+
+
+def _stored(store: RunStore, **overrides: object) -> str:
+    preset = with_overrides(PRESETS["exp2"], {"duration": 0.5, **overrides})
+    trace = run_headless(preset)
+    run_id = store.create(preset.name, "paper", {"duration": 0.5, **overrides})
+    store.save_trace(run_id, trace)
+    store.update(run_id, status="done", events=events_json(trace))
+    return run_id
+
+
+def test_a_comparison_overlays_b_on_a_s_time_and_takes_the_difference(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    a_id = _stored(store)
+    b_id = _stored(store, friction="none", T=0.005)  # another time base
+    a, b = rp.load_run(store, a_id), rp.load_run(store, b_id)
+    assert a.mu_at(0.1) == pytest.approx(0.02) and b.mu_at(0.1) is None
+    cmp = rp.Comparison(a, b)
+    lam_b = cmp.b_on_a("lambda")
+    assert lam_b.shape == a.t.shape
+    k = 20
+    assert lam_b[k] == pytest.approx(np.interp(a.t[k], b.t, b.series["lambda"]))
+    assert cmp.difference_of("lambda")[k] == pytest.approx(a.series["lambda"][k] - lam_b[k])
+    plots = cmp.plots(0.3)
+    force = plots[0]
+    assert force.kinds == ("a", "a", "b", "b") and len(force.arrays()) == 1 + 4 + 2
+    assert force.x[force.cursor_index] == pytest.approx(0.3, abs=0.011)
+    cursor = force.cursor()
+    assert np.isfinite(cursor).sum() == 1 and np.isfinite(cursor[force.cursor_index])
+    diff = rp.Comparison(a, b, difference=True).plots(0.3)[0]
+    assert diff.kinds == ("diff", "diff")
+    # The frame: a's arm at the nearest sample, b's as the ghost at the same time.
+    frame = cmp.frame(0.3)
+    assert frame.t == pytest.approx(a.t[rp.nearest_index(a.t, 0.3)])
+    expected = A465().link_poses(a.data["q"][frame.index])
+    assert frame.link_poses["link6"] == pytest.approx(expected["link6"])
+    assert frame.ghost_poses is not None
+    kb = rp.nearest_index(b.t, 0.3)
+    assert frame.ghost_poses["link6"] == pytest.approx(A465().link_poses(b.data["q"][kb])["link6"])
+    assert frame.stick is not None and set(np.unique(frame.stick)) <= {0, 1}
+    assert rp.Comparison(a).frame(0.3).ghost_poses is None
+
+
+def test_a_run_still_saving_cannot_be_replayed(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    run_id = store.create("exp2", "paper", {})
+    with pytest.raises(rp.ReplayError, match="queued|running"):
+        rp.load_run(store, run_id)
+    with pytest.raises(rp.ReplayError, match="no run"):
+        rp.load_run(store, "nope")
+
+
+def test_the_replay_clock_plays_pauses_seeks_and_stops_at_the_end() -> None:
+    now = [100.0]
+    clock = rp.ReplayClock(2.0, clock=lambda: now[0])
+    clock.seek(0.5)
+    assert clock.t == 0.5 and not clock.playing
+    clock.set_speed(2.0)
+    clock.play()
+    now[0] += 0.25
+    assert clock.t == pytest.approx(1.0)
+    clock.pause()
+    now[0] += 5.0
+    assert clock.t == pytest.approx(1.0)
+    clock.play()
+    now[0] += 5.0
+    assert clock.t == 2.0 and not clock.playing  # stopped at the end
+    clock.play()  # from the start again
+    assert clock.t == 0.0 and clock.playing
+
+
+# --- lecture mode -----------------------------------------------------------------------------
+def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Two real viser clients on one lecture: what a page sends is refused unless the page gave
+    the teacher token (a viewer's page could send a click on a disabled button anyway)."""
+    caplog.set_level(logging.DEBUG)
+    token = "a-teacher-token-42"
+    lab = Lab(RunExecutor(RunStore(tmp_path)), lecture=True, teacher_token=token)
+    clients = []
+    try:
+        clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(2)]
+        _wait(lambda: lab.session_count == 2)
+        viewer, teacher = (lab.sessions[cid] for cid in sorted(lab.sessions))
+        assert viewer.live is teacher.live  # one shared loop
+        assert list(lab.snapshots()) == [0]  # shown once
+        assert viewer.panel.play.disabled and teacher.panel.play.disabled
+        assert viewer.panel.gain_slider["xi1"].disabled
+
+        clients[0].click(viewer.panel.play)
+        clients[0].update(viewer.panel.gain_slider["xi1"], value=1.5)
+        _wait(lambda: "only the teacher" in viewer.panel.lecture_md.content)
+        time.sleep(0.5)  # the worker would have taken a posted message by now
+        snap = lab.snapshots()[0]
+        assert snap is not None and snap.status == "paused" and snap.t == 0.0
+        assert [e.kind for e in viewer.live.events] == ["load"]  # nothing reached the loop
+
+        clients[0].update(viewer.panel.token, value="not-it")
+        clients[0].click(viewer.panel.token_submit)
+        _wait(lambda: "not the teacher token" in viewer.panel.lecture_md.content)
+        assert viewer.panel.play.disabled
+
+        clients[1].update(teacher.panel.token, value=token)
+        _wait(lambda: teacher.panel.token is not None and teacher.panel.token.value == token)
+        assert teacher.panel.play.disabled  # typing alone does nothing
+        clients[1].click(teacher.panel.token_submit)
+        _wait(lambda: not teacher.panel.play.disabled)
+        assert teacher.panel.token.value == ""  # the token does not stay in the page
+        assert viewer.panel.play.disabled  # the other page is still a viewer
+        clients[1].click(teacher.panel.play)
+        _wait(lambda: (s := lab.snapshots()[0]) is not None and s.t > 0.05)
+        clients[0].click(viewer.panel.pause)  # still refused
+        time.sleep(0.5)
+        snap = lab.snapshots()[0]
+        assert snap is not None and snap.status == "playing"
+        # Both pages show the shared run; a viewer can still open replays of its own.
+        assert viewer.panel.snap is not None and teacher.panel.snap is not None
+        assert viewer.replay.active is False and not viewer.replay.load.disabled
+    finally:
+        for c in clients:
+            c.close()
+        lab.stop()
+    assert token not in caplog.text
+
+
+def test_lecture_mode_needs_a_token() -> None:
+    with pytest.raises(ValueError, match="token"):
+        Lab(lecture=True, teacher_token="")

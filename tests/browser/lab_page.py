@@ -111,3 +111,33 @@ def sim_time_shown(page: Page) -> float:
     match = re.search(r"t = ([0-9.]+) s", text)
     assert match, text
     return float(match.group(1))
+
+
+def open_lab(page: Page, api: httpx.Client, server: str, sessions: int = 1) -> None:
+    """Open /lab/, wait for the session (its first camera message) and the drawn 3D scene."""
+    page.goto(f"{server}/lab/")
+    wait_until(
+        "the live session",
+        lambda: len(api.get("/api/live").json()) >= sessions,
+        60.0,
+    )
+    wait_until(
+        "the 3D scene to draw", lambda: scene_shot(page).std() > MIN_SCENE_STD, SCENE_TIMEOUT
+    )
+    notice = page.locator(".mantine-Notification-root button")
+    if notice.count():
+        notice.first.click()
+    time.sleep(1.0)
+
+
+def choose(page: Page, label: str, option: str, exact: bool = True) -> None:
+    """Pick `option` in the dropdown labelled `label` (a substring of it if not exact)."""
+    time.sleep(4 * CLIENT_THROTTLE)
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=exact).first.click()
+
+
+def slider_box(page: Page, label: str) -> Locator:
+    """The number box beside the slider labelled `label`."""
+    slider_id = page.locator("label", has_text=label).first.get_attribute("for")
+    return page.locator(f'[id="{slider_id}"] + .mantine-NumberInput-root input')

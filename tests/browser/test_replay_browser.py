@@ -1,0 +1,225 @@
+"""Replay and comparison in a real browser (Debian's Chromium, headless, through Playwright).
+
+As a student: record two runs in the lab (exp1 with its friction, then exp1 without friction;
+each stored by itself when it finishes), open the first on the replay's time slider and see the
+arm and every plot's cursor move together, overlay the second (a ghost arm in the scene, two
+series per signal in the plots), and download the run's trace from the link in the page.
+Screenshots go to tmp/artifacts/; the comparison view is the one docs/comparison.png shows.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+if not Path("/usr/bin/chromium").exists():
+    pytest.skip("Chromium is not installed at /usr/bin/chromium", allow_module_level=True)
+
+from lab_page import (  # noqa: E402
+    ARTIFACTS,
+    CHROMIUM,
+    CLIENT_THROTTLE,
+    FLAGS,
+    VIEWPORT,
+    choose,
+    enter,
+    grey,
+    live,
+    open_lab,
+    press_until,
+    scene_shot,
+    slider_box,
+    wait_until,
+)
+from playwright.sync_api import Page, sync_playwright  # noqa: E402
+
+
+def replay_charts(page: Page) -> list[dict[str, Any]]:
+    """The replay's uPlot charts: title, series labels, where the cursor and the data are."""
+    charts: list[dict[str, Any]] = page.evaluate(
+        """() => Object.values(window.__viserTestpoints?.uplots ?? {}).map(p => {
+            const c = p.chart;
+            const title = c.root.querySelector('.u-title')?.textContent ?? '';
+            const last = c.data[c.data.length - 1];
+            let cursor = -1;
+            for (let i = 0; i < last.length; i++) {
+                if (last[i] !== null && !Number.isNaN(last[i])) { cursor = i; break; }
+            }
+            const finite = c.data.slice(1, -2).map(
+                s => Array.from(s).filter(v => v !== null && !Number.isNaN(v)).length);
+            return {title, labels: c.series.map(s => s.label), cursor, finite,
+                    x: cursor >= 0 ? c.data[0][cursor] : null, top: c.root.offsetTop};
+        })"""
+    )
+    return sorted((c for c in charts if "replay" in c["title"]), key=lambda c: c["top"])
+
+
+def replay_time_shown(page: Page) -> float | None:
+    text = page.locator("p", has_text="replay t =").first
+    if not text.count():
+        return None
+    match = re.search(r"replay t = ([0-9.]+) s", text.inner_text())
+    return float(match.group(1)) if match else None
+
+
+def record_run(page: Page, api: httpx.Client, friction: str | None) -> None:
+    """Play the loaded preset (from t = 0: Play restarts a finished run) to its end at full
+    speed, optionally with another contact friction; it is stored by itself when it ends."""
+    runs_before = len(api.get("/api/runs").json())
+    if friction is not None:
+        choose(page, "Contact friction", friction)
+        wait_until(f"{friction} friction", lambda: live(api)["friction"] == friction)
+    press_until(
+        page,
+        "Play",
+        lambda: live(api)["status"] == "playing" or len(api.get("/api/runs").json()) > runs_before,
+    )
+    wait_until(
+        "the finished run to be stored by itself",
+        lambda: (
+            len(runs := api.get("/api/runs").json()) == runs_before + 1
+            and runs[0]["status"] == "done"
+        ),
+        120.0,
+    )
+    wait_until("the run to be finished", lambda: live(api)["status"] == "finished")
+
+
+def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
+    with sync_playwright() as pw, httpx.Client(base_url=server, timeout=10.0) as api:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        try:
+            page = browser.new_page(viewport=VIEWPORT, accept_downloads=True)  # type: ignore[arg-type]
+            open_lab(page, api, server)
+            choose(page, "Speed", "as fast as possible")
+            wait_until("full speed", lambda: live(api)["speed"] is None)
+
+            # Two runs, each stored by itself when it finishes: with exp1's friction, without.
+            record_run(page, api, None)
+            record_run(page, api, "none")
+            runs = api.get("/api/runs").json()
+            without, with_f = runs[0], runs[1]  # newest first
+            assert with_f["preset"] == without["preset"] == "exp1"
+            assert with_f["source"] == "live" and without["source"] == "live"
+            kinds = [e["kind"] for e in with_f["events"]]
+            assert "play" in kinds and "finished" in kinds  # the timeline of the live run
+
+            # Open the first run on the replay's time slider.
+            page.get_by_text("Replay & compare", exact=True).click()
+            time.sleep(4 * CLIENT_THROTTLE)
+            page.get_by_role("button", name="Refresh list").click()
+            time.sleep(1.0)
+            choose(page, "Stored run", with_f["id"], exact=False)
+            time.sleep(4 * CLIENT_THROTTLE)
+            page.get_by_role("button", name="Load").click()
+            wait_until("five replay plots", lambda: len(replay_charts(page)) == 5, 30.0)
+            wait_until("the replay at t = 0", lambda: replay_time_shown(page) == 0.0)
+            charts = replay_charts(page)
+            assert charts[0]["labels"][1:] == ["λ [N]", "λ_d [N]", "events", "cursor"]
+            assert charts[0]["cursor"] == 0
+            time.sleep(2.0)
+            scene0 = scene_shot(page, "replay-t0.png")
+            plot = page.locator(".uplot").filter(has_text="replay").first
+            plot.scroll_into_view_if_needed()
+            plot0 = grey(plot.screenshot())
+
+            # Move the slider: the replay time, the arm and every plot's cursor follow together.
+            enter(slider_box(page, "Replay time [s]"), "6")
+            wait_until(
+                "the replay at t = 6 s",
+                lambda: (t := replay_time_shown(page)) is not None and abs(t - 6.0) < 0.02,
+            )
+            wait_until(
+                "every cursor at 6 s",
+                lambda: all(
+                    c["x"] is not None and abs(c["x"] - 6.0) < 0.1 for c in replay_charts(page)
+                ),
+                explain=lambda: replay_charts(page),
+            )
+            time.sleep(2.0)
+            scene6 = scene_shot(page, "replay-t6.png")
+            plot6 = grey(plot.screenshot())
+            assert np.abs(scene6 - scene0).mean() > 0.3, "the arm did not move with the slider"
+            assert np.abs(plot6 - plot0).mean() > 0.05, "the plot cursor did not move"
+
+            # Play the replay: its time advances and the slider follows.
+            page.get_by_role("button", name="Play replay").click()
+            wait_until("the replay to play", lambda: (replay_time_shown(page) or 0.0) > 6.5, 20.0)
+            page.get_by_role("button", name="Pause replay").click()
+            time.sleep(1.0)
+            paused_at = replay_time_shown(page)
+            time.sleep(1.0)
+            assert replay_time_shown(page) == paused_at
+            enter(slider_box(page, "Replay time [s]"), "3")
+            wait_until(
+                "the replay at t = 3 s",
+                lambda: (t := replay_time_shown(page)) is not None and abs(t - 3.0) < 0.02,
+            )
+            time.sleep(2.0)
+            alone = scene_shot(page)
+
+            # Overlay the run without friction: ghost arm in the scene, two series per signal.
+            choose(page, "Compare with", without["id"], exact=False)
+            wait_until(
+                "two series in every plot",
+                lambda: (
+                    len(c := replay_charts(page)) == 5
+                    and c[0]["labels"][1:5]
+                    == [
+                        "λ [N]",
+                        "λ_d [N]",
+                        f"λ [N] ({without['id']})",
+                        f"λ_d [N] ({without['id']})",
+                    ]
+                ),
+                30.0,
+                explain=lambda: replay_charts(page),
+            )
+            charts = replay_charts(page)
+            assert all(f > 0 for c in charts for f in c["finite"]), "a series is empty"
+            time.sleep(3.0)
+            ghost = scene_shot(page, "replay-compare-scene.png")
+            assert np.abs(ghost - alone).mean() > 0.3, "no ghost arm in the scene"
+            first_plot = page.locator(".uplot").filter(has_text="replay").first
+            first_plot.evaluate("e => e.scrollIntoView({block: 'start'})")
+            time.sleep(1.0)
+            page.screenshot(path=ARTIFACTS / "replay-comparison.png")
+
+            # The difference a - b replaces the overlays.
+            page.get_by_text("Difference a − b", exact=True).click()
+            wait_until(
+                "a − b plotted",
+                lambda: (c := replay_charts(page)) and c[0]["labels"][1] == "λ [N] a−b",
+                explain=lambda: replay_charts(page),
+            )
+            assert len(replay_charts(page)[0]["labels"]) == 5  # t, two a−b, events, cursor
+            time.sleep(1.0)
+            first_plot.evaluate("e => e.scrollIntoView({block: 'start'})")
+            page.screenshot(path=ARTIFACTS / "replay-difference.png")
+
+            # Download the run's trace from its link in the page (a real HTTP download).
+            link = page.get_by_role("link", name="trace.csv").last
+            assert link.get_attribute("href") == f"/api/runs/{with_f['id']}/trace.csv"
+            assert page.get_by_role("link", name="bundle.zip").count() >= 1
+            with page.expect_download() as info:
+                link.click()
+            path = info.value.path()
+            header = Path(path).read_text().splitlines()[0]
+            assert header.startswith("t,") and "lambda" in header
+
+            # Back to live: the live plots return.
+            page.get_by_role("button", name="Back to live").click()
+            wait_until("the replay plots to go", lambda: not replay_charts(page), 20.0)
+        except BaseException:
+            for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
+                ARTIFACTS.mkdir(parents=True, exist_ok=True)
+                pg.screenshot(path=ARTIFACTS / f"replay-failure-{i}.png", full_page=True)
+            raise
+        finally:
+            browser.close()
