@@ -179,7 +179,14 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_serve(args: argparse.Namespace) -> int:
     from app.server import serve
 
-    serve(host=args.host, port=args.port, data_dir=args.data_dir, max_concurrent_runs=args.max_runs)
+    serve(
+        host=args.host,
+        port=args.port,
+        data_dir=args.data_dir,
+        max_concurrent_runs=args.max_runs,
+        lecture=args.lecture,
+        teacher_token=args.teacher_token,
+    )
     return 0
 
 
@@ -248,6 +255,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_serve.add_argument(
         "--max-runs", type=int, default=2, help="headless API runs computed at once (default 2)"
+    )
+    p_serve.add_argument(
+        "--lecture",
+        action="store_true",
+        help="one shared live run; only the page given the teacher token controls it",
+    )
+    p_serve.add_argument(
+        "--teacher-token",
+        default=None,
+        help="the teacher token of --lecture (default: a random one, printed at start)",
     )
     p_serve.set_defaults(func=_cmd_serve)
     return parser

@@ -1,5 +1,8 @@
 """The live lab: a viser server on an internal loopback port, one Session per browser client.
 
+Sandbox mode: every client has its own live loop. Lecture mode: one shared loop that every
+client watches; the clients that give the teacher token control it (app.session.Lecture).
+
 The browser never talks to this port: FastAPI serves viser's client under /lab/ and relays its
 websocket here (app.relay), so the lab has one public port.
 """
@@ -14,7 +17,7 @@ import threading
 import viser
 
 from app.jobs import RunExecutor
-from app.session import Session
+from app.session import Lecture, Loop, Session
 from app.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
@@ -22,11 +25,30 @@ log = logging.getLogger(__name__)
 LAB_TITLE = "ForceLab · CRS A465"
 
 
-class Lab:
-    """Viser server plus the sessions of its clients (sandbox mode: one loop per client)."""
+#: The session number /api/live shows for the shared loop of a lecture.
+LECTURE_SESSION = 0
 
-    def __init__(self, executor: RunExecutor | None = None, host: str = "127.0.0.1") -> None:
+
+class Lab:
+    """Viser server plus the sessions of its clients (sandbox: one loop per client; lecture:
+    one shared loop, controlled by the clients holding `teacher_token`)."""
+
+    def __init__(
+        self,
+        executor: RunExecutor | None = None,
+        host: str = "127.0.0.1",
+        *,
+        lecture: bool = False,
+        teacher_token: str | None = None,
+    ) -> None:
         self.executor = executor
+        self.lecture: Lecture | None = None
+        if lecture:
+            if not teacher_token:
+                raise ValueError("lecture mode needs a teacher token")
+            shared = Loop(executor, name="forcelab-worker-lecture")
+            self.lecture = Lecture(shared, teacher_token)
+            shared.start()
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
             self.server = viser.ViserServer(host=host, port=0, label=LAB_TITLE, verbose=False)
         self.server.gui.configure_theme(
@@ -51,7 +73,7 @@ class Lab:
 
     def _connect(self, client: viser.ClientHandle) -> None:
         try:
-            session = Session(client, self.executor)
+            session = Session(client, self.executor, lecture=self.lecture)
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)
             raise
@@ -66,6 +88,9 @@ class Lab:
             session.close()
 
     def snapshots(self) -> dict[int, Snapshot | None]:
+        """The latest snapshot of each live loop (a lecture's shared loop once)."""
+        if self.lecture is not None:
+            return {LECTURE_SESSION: self.lecture.loop.latest()}
         with self._lock:
             sessions = dict(self.sessions)
         return {cid: s.latest() for cid, s in sessions.items()}
@@ -76,4 +101,6 @@ class Lab:
             self.sessions.clear()
         for s in sessions:
             s.close()
+        if self.lecture is not None:
+            self.lecture.loop.stop()
         self.server.stop()

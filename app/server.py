@@ -12,6 +12,7 @@ it binds 127.0.0.1 unless told otherwise.
 from __future__ import annotations
 
 import os
+import secrets
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -39,15 +40,23 @@ def create_app(
     *,
     lab: bool = True,
     max_concurrent_runs: int = MAX_CONCURRENT_RUNS,
+    lecture: bool = False,
+    teacher_token: str | None = None,
 ) -> FastAPI:
-    """The whole server as an ASGI app. lab=False leaves out the live lab (API only)."""
+    """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
+
+    lecture=True: one shared live run; only clients that enter `teacher_token` (one is made
+    with secrets.token_urlsafe if None; see app.state.teacher_token) control it.
+    """
+    if lecture and not teacher_token:
+        teacher_token = secrets.token_urlsafe(12)
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     executor = RunExecutor(store, max_concurrent=max_concurrent_runs)
     the_lab = None
     if lab:
         from app.lab import Lab  # viser starts its own server thread: only when asked for
 
-        the_lab = Lab(executor)
+        the_lab = Lab(executor, lecture=lecture, teacher_token=teacher_token)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -64,6 +73,7 @@ def create_app(
     app.state.store = store
     app.state.executor = executor
     app.state.lab = the_lab
+    app.state.teacher_token = teacher_token if lecture else None  # for serve() to print, once
     app.include_router(api.make_router(store, executor, the_lab))
     if the_lab is not None:
         app.include_router(relay.make_router(the_lab.port))
@@ -81,8 +91,12 @@ def serve(
     port: int = DEFAULT_PORT,
     data_dir: Path | str | None = None,
     max_concurrent_runs: int = MAX_CONCURRENT_RUNS,
+    lecture: bool = False,
+    teacher_token: str | None = None,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
+
+    lecture=True: one shared run; the teacher token (given, or made here) is printed once.
 
     $FORCELAB_LOG sets the log level (e.g. DEBUG: every GUI message and every event applied).
     """
@@ -104,7 +118,12 @@ def serve(
     logging.basicConfig(level=level, format="%(asctime)s %(threadName)s %(name)s: %(message)s")
     for noisy in ("websockets", "uvicorn", "asyncio", "matplotlib", "PIL"):
         logging.getLogger(noisy).setLevel(max(logging.INFO, logging.getLevelName(level)))
-    app = create_app(data_dir, max_concurrent_runs=max_concurrent_runs)
+    app = create_app(
+        data_dir,
+        max_concurrent_runs=max_concurrent_runs,
+        lecture=lecture,
+        teacher_token=teacher_token,
+    )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store
     print(f"ForceLab is running: open http://{shown}:{bound}/", flush=True)
@@ -113,6 +132,9 @@ def serve(
         flush=True,
     )
     print(f"  runs are stored in {store.data_dir}; stop with Ctrl-C", flush=True)
+    if lecture:
+        print("  lecture mode: one shared run; the teacher types this token in the lab", flush=True)
+        print(f"  teacher token: {app.state.teacher_token}", flush=True)
     config = uvicorn.Config(
         app,
         log_level="warning",
