@@ -175,6 +175,7 @@ class LabPanel:
         self.snap: Snapshot | None = None
         self._settings_version = -1
         self.replaying = False  # the Replay panel shows a stored run: the live plots rest
+        self.on_redraw: Callable[[], None] | None = None  # show the current frame again
         gui = client.gui
         self.status = gui.add_markdown("**ForceLab** starting ...")
         self.note = gui.add_markdown("")
@@ -354,7 +355,7 @@ class LabPanel:
                 "Orientation error",
                 False,
                 hint="the unit quaternion (eta, eps) of dR = R_d^T R_n as the controller takes "
-                "it: an axis-angle arrow at the tool (10 cm per 10 mrad)",
+                "it: an axis-angle arrow at the tool (10 cm per mrad)",
             )
             self.orient_md = gui.add_markdown("")
         with gui.add_folder("Live traces") as self.live_traces:
@@ -443,16 +444,8 @@ class LabPanel:
         self._on(self.T, lambda: post(m.SetSamplingTime(SAMPLING_TIMES[self.T.value])))
         self._on(self.cam_overview, self.scene.camera_overview, control=False)
         self._on(self.cam_close, self.scene.camera_close_up, control=False)
-        self._on(
-            self.ov_contact,
-            lambda: self.scene.set_overlays(contact=bool(self.ov_contact.value)),
-            control=False,
-        )
-        self._on(
-            self.ov_orient,
-            lambda: self.scene.set_overlays(orientation=bool(self.ov_orient.value)),
-            control=False,
-        )
+        self._on(self.ov_contact, self._overlays_changed, control=False)
+        self._on(self.ov_orient, self._overlays_changed, control=False)
         if self.token is not None:
 
             async def token_given(event: viser.GuiEvent) -> None:  # never logs the value
@@ -478,6 +471,13 @@ class LabPanel:
                     action()
 
         form.on_submit(callback)
+
+    def _overlays_changed(self) -> None:
+        self.scene.set_overlays(
+            contact=bool(self.ov_contact.value), orientation=bool(self.ov_orient.value)
+        )
+        if self.on_redraw is not None:  # draw them now, even if nothing moves
+            self.on_redraw()
 
     # --- lecture mode ---------------------------------------------------------------------------
     def may_control(self) -> bool:
@@ -972,6 +972,13 @@ class ReplayPanel:
         self.info.content = ""
         self.shown_t = None
         self.redraw_live()
+
+    def redraw(self) -> bool:
+        """Draw the replay again at its time (an overlay was switched); False if not replaying."""
+        if self.comparison is None or self.player is None:
+            return False
+        self.player.redraw()
+        return True
 
     def close(self) -> None:
         if self.player is not None:

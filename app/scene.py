@@ -53,7 +53,7 @@ COLOR_SLIP = (230, 40, 160)  # ... and where it slips (on the cone)
 COLOR_ORIENT = (130, 60, 200)
 COLOR_GHOST = (70, 130, 255)
 GHOST_OPACITY = 0.3
-ORIENT_ARROW_PER_RAD = 10.0  # [m/rad]: 10 mrad of orientation error draw 10 cm
+ORIENT_ARROW_PER_RAD = 100.0  # [m/rad]: 1 mrad of orientation error draws 10 cm
 CONE_SIDES = 32
 
 #: Camera presets: (position, look_at) in frame 0 [m]; z is up.

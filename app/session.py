@@ -200,12 +200,18 @@ class Session:
         self.publisher = Publisher(
             self.slot, self.scene, self.panel, f"forcelab-publish-{cid}", self.display_lock
         )
+        self.panel.on_redraw = self._redraw_view
 
     def _lecture_gate(self) -> str | None:
         assert self.lecture is not None
         if self.lecture.is_teacher(self.client.client_id):
             return None
         return "this page has not given the teacher token"
+
+    def _redraw_view(self) -> None:
+        """The current frame again: the replay's if one is open, else the live run's."""
+        if not self.replay.redraw():
+            self.redraw()
 
     def redraw(self) -> None:
         """Show the latest live snapshot again (after a replay gave the view back)."""

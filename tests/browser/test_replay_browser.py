@@ -191,6 +191,20 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             time.sleep(1.0)
             page.screenshot(path=ARTIFACTS / "replay-comparison.png")
 
+            # The contact and orientation overlays at the replay time: arrows, the friction cone
+            # of exp1's LuGre contact (mu_c = 0.47), the quaternion's sign and norm drift.
+            page.get_by_text("Contact force parts", exact=True).scroll_into_view_if_needed()
+            page.get_by_text("Contact force parts", exact=True).click()
+            time.sleep(4 * CLIENT_THROTTLE)
+            page.get_by_text("Orientation error", exact=True).click()
+            page.get_by_text("sign in use: η ≥ 0").wait_for(timeout=15000)
+            assert page.get_by_text("rounding only", exact=False).count() == 1
+            time.sleep(4 * CLIENT_THROTTLE)
+            page.get_by_role("button", name="Contact close-up").click()
+            time.sleep(3.0)
+            scene_shot(page, "replay-overlays.png")
+            page.get_by_role("button", name="Overview").click()
+
             # The difference a - b replaces the overlays.
             page.get_by_text("Difference a − b", exact=True).click()
             wait_until(
