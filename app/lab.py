@@ -13,11 +13,12 @@ import contextlib
 import io
 import logging
 import threading
+from collections.abc import Callable
 
 import viser
 
 from app.jobs import RunExecutor
-from app.session import Lecture, Loop, Session
+from app.session import DISPLAY_HZ, Lecture, Loop, Session, lecture_display_hz
 from app.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
@@ -77,15 +78,38 @@ class Lab:
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)
             raise
+        if self.lecture is not None:
+            session.panel.on_teacher = self._teacher_hook(session)
         with self._lock:
             self.sessions[client.client_id] = session
+        self._share_display()
         session.start()
+
+    def _teacher_hook(self, session: Session) -> Callable[[], None]:
+        def became_teacher() -> None:
+            assert self.lecture is not None
+            self.lecture.make_teacher(session.client.client_id)
+            self._share_display()
+
+        return became_teacher
+
+    def _share_display(self) -> None:
+        """Lecture mode: the viewers share a budget of frames per second; the teacher sees all."""
+        if self.lecture is None:
+            return
+        with self._lock:
+            sessions = list(self.sessions.values())
+        viewers = sum(not s.is_teacher for s in sessions)
+        hz = lecture_display_hz(viewers)
+        for s in sessions:
+            s.publisher.hz = DISPLAY_HZ if s.is_teacher else hz
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
         if session is not None:
             session.close()
+            self._share_display()
 
     def snapshots(self) -> dict[int, Snapshot | None]:
         """The latest snapshot of each live loop (a lecture's shared loop once)."""

@@ -37,6 +37,20 @@ log = logging.getLogger(__name__)
 
 #: Frames per second pushed to the browser at most.
 DISPLAY_HZ = 30.0
+#: Lecture mode: frames per second drawn for all viewers together (one frame costs about 4-5 ms
+#: of Python on this machine, under the GIL the shared loop needs: measured, the loop fell to a
+#: real-time factor of 0.12 with 30 viewers at full rate), and the least any viewer gets.
+LECTURE_FRAME_BUDGET = 120.0
+LECTURE_MIN_HZ = 1.0
+
+
+def lecture_display_hz(viewers: int) -> float:
+    """Frames per second for each of `viewers` viewers of a lecture (the teacher gets full)."""
+    if viewers <= 0:
+        return DISPLAY_HZ
+    return min(DISPLAY_HZ, max(LECTURE_MIN_HZ, LECTURE_FRAME_BUDGET / viewers))
+
+
 DEFAULT_PRESET = "exp1"
 
 
@@ -76,8 +90,8 @@ class Publisher(threading.Thread):
 
     def run(self) -> None:
         seq = 0
-        period = 1.0 / self.hz
         while not self._stop_event.is_set():
+            period = 1.0 / self.hz  # may change (lecture mode shares a budget among viewers)
             snap = self.slot.wait_newer(seq, timeout=0.25)
             if snap is None:
                 continue
@@ -201,6 +215,10 @@ class Session:
             self.slot, self.scene, self.panel, f"forcelab-publish-{cid}", self.display_lock
         )
         self.panel.on_redraw = self._redraw_view
+
+    @property
+    def is_teacher(self) -> bool:
+        return self.lecture is not None and self.lecture.is_teacher(self.client.client_id)
 
     def _lecture_gate(self) -> str | None:
         assert self.lecture is not None
