@@ -176,6 +176,8 @@ class LabPanel:
         self._settings_version = -1
         self.replaying = False  # the Replay panel shows a stored run: the live plots rest
         self.on_redraw: Callable[[], None] | None = None  # show the current frame again
+        self.on_saved: Callable[[], None] | None = None  # a run was stored from this loop
+        self._saved_seen = ""
         gui = client.gui
         self.status = gui.add_markdown("**ForceLab** starting ...")
         self.note = gui.add_markdown("")
@@ -703,8 +705,13 @@ class LabPanel:
             run = snap.saved_run
             note += (
                 f"  \nSaved run: [status](/api/runs/{run}) · [trace.csv](/api/runs/{run}/trace.csv)"
+                f" · [bundle.zip](/api/runs/{run}/bundle.zip)"
                 f" · [force figure](/api/runs/{run}/figures/force.png)"
             )
+            if run != self._saved_seen:
+                self._saved_seen = run
+                if self.on_saved is not None:  # the Replay list shows it without a Refresh
+                    self.on_saved()
         self._set(self.note, note)
         if not self.replaying:
             self.show_orientation(self.scene.last_orientation)
@@ -882,6 +889,10 @@ class ReplayPanel:
             self._cache[run_id] = run
         return run
 
+    def _keep_cached(self, *run_ids: str) -> None:
+        """Forget the runs no longer shown (a sec5 run holds 80 000 samples)."""
+        self._cache = {k: v for k, v in self._cache.items() if k in run_ids}
+
     # --- replay -------------------------------------------------------------------------------
     @property
     def active(self) -> bool:
@@ -902,6 +913,7 @@ class ReplayPanel:
             self.info.content = f"⚠ {exc}"
             return False
         comparison = Comparison(a, b, difference=bool(self.difference.value) and b is not None)
+        self._keep_cached(a.run_id, *(() if b is None else (b.run_id,)))
         with self.lock:
             t = 0.0 if self.clock is None or self.comparison is None else self.clock.t
             if self.comparison is None or self.comparison.a.run_id != run_id:

@@ -215,6 +215,7 @@ class Session:
             self.slot, self.scene, self.panel, f"forcelab-publish-{cid}", self.display_lock
         )
         self.panel.on_redraw = self._redraw_view
+        self.panel.on_saved = self.replay.refresh_list
 
     @property
     def is_teacher(self) -> bool:
