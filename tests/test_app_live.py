@@ -611,3 +611,52 @@ def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
 def test_lecture_mode_needs_a_token() -> None:
     with pytest.raises(ValueError, match="token"):
         Lab(lecture=True, teacher_token="")
+
+
+# --- overlays ---------------------------------------------------------------------------------
+def test_snapshots_carry_the_contact_friction_and_its_stick_slip() -> None:
+    live = LiveRun("exp2")  # Coulomb, mu = 0.02 (Fig. 3a)
+    live.advance(50)
+    snap = make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None)
+    assert snap.mu == pytest.approx(0.02)
+    assert snap.f_f.shape == (3,) and np.all(np.isfinite(snap.f_f))
+    stick = snap.window.stick
+    assert stick is not None and len(stick) == len(snap.window.t)
+    d, k = live.recorder.data, live.recorder.k
+    expected = rp.classify_stick(d["f_f"][:k], d["lambda"][:k], 0.02)
+    shown = np.searchsorted(d["t"][:k], snap.window.t)  # the samples the window shows
+    assert d["t"][shown] == pytest.approx(snap.window.t)
+    assert stick.tolist() == expected[shown].astype(int).tolist()
+    live.set_friction(NoFriction())
+    snap = make_snapshot(live, seq=2, status="paused", speed=1.0, rate=None)
+    assert snap.mu is None and snap.window.stick is None  # no cone without Coulomb friction
+
+
+def test_the_cone_and_the_trail_colours() -> None:
+    from app.scene import (
+        COLOR_SLIP,
+        COLOR_STICK,
+        COLOR_TRAIL,
+        rotation_z_to,
+        trail_colors,
+        unit_cone,
+    )
+
+    for n in ([0.0, 0.0, 1.0], [1.0, 2.0, -2.0], [0.0, 0.0, -1.0]):
+        q = rotation_z_to(np.array(n))
+        R = pin.Quaternion(q[0], q[1], q[2], q[3]).toRotationMatrix()
+        assert R[:, 2] == pytest.approx(np.array(n) / np.linalg.norm(n), abs=1e-12)
+    vertices, faces = unit_cone(16)
+    assert vertices[0] == pytest.approx([0.0, 0.0, 0.0])  # the apex at the contact
+    rim = vertices[1:]
+    assert np.hypot(rim[:, 0], rim[:, 1]) == pytest.approx(np.ones(16))  # radius 1 at height 1:
+    assert rim[:, 2] == pytest.approx(-np.ones(16))  # scaled (mu h, mu h, h): half-angle atan mu
+    assert faces.shape == (16, 3)
+    colours = trail_colors(np.array([1, 1, 0, -1]), 5)  # 4 points: 3 segments, 2 collapsed
+    assert colours[:, 0].tolist() == [
+        list(COLOR_STICK),
+        list(COLOR_SLIP),
+        list(COLOR_TRAIL),
+        list(COLOR_TRAIL),
+        list(COLOR_TRAIL),
+    ]
