@@ -158,21 +158,25 @@ def rotation_z_to(n: Vector) -> NDArray[np.float64]:
     return q / np.linalg.norm(q)
 
 
-def trail_colors(stick: NDArray, count: int) -> NDArray[np.uint8]:
-    """Per-segment colours of a trail of len(stick) points drawn as `count` segments (as
-    _segments lays them out): stick, slip, or the trail's colour where there is no cone."""
+def split_trail(
+    points: Vector, stick: NDArray, count: int
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The trail as two sets of `count` segments (as _segments lays them out): where the
+    contact sticks and where it slips; a segment of the other kind (or without a cone)
+    collapses onto its first point. (Two single-colour lines: viser 1.1.1 drew per-segment
+    uint8 colours of an updated line white in Chromium.)"""
+    segs = _segments(points, count)
     st = np.asarray(stick).reshape(-1)
-    seg = st[1:][-count:] if len(st) >= 2 else st[:0]
-    palette = np.array([COLOR_SLIP, COLOR_STICK, COLOR_TRAIL], dtype=np.uint8)
-    index = np.where(seg == 1, 1, np.where(seg == 0, 0, 2))
-    out = np.empty((count, 2, 3), dtype=np.uint8)
-    out[:] = COLOR_TRAIL
-    out[: len(seg)] = palette[index][:, None, :]
-    return out
-
-
-def plain_trail_colors(count: int = TRAIL_SEGMENTS) -> NDArray[np.uint8]:
-    return np.tile(np.array(COLOR_TRAIL, dtype=np.uint8), (count, 2, 1))
+    kind = np.full(count, -1)
+    flags = st[1:][-count:] if len(st) >= 2 else st[:0]
+    kind[: len(flags)] = flags
+    out = []
+    for wanted in (1, 0):
+        part = segs.copy()
+        other = kind != wanted
+        part[other, 1] = part[other, 0]
+        out.append(part)
+    return out[0], out[1]
 
 
 class LabScene:
@@ -242,6 +246,8 @@ class LabScene:
         self.contact_label: viser.LabelHandle | None = None
         self.cone: viser.MeshHandle | None = None
         self._trail_coloured = False
+        self.trail_stick: viser.LineSegmentsHandle | None = None
+        self.trail_slip: viser.LineSegmentsHandle | None = None
         self.orient_arrow: viser.ArrowsHandle | None = None
         self.orient_label: viser.LabelHandle | None = None
         self.last_orientation: OrientationError | None = None
@@ -374,9 +380,7 @@ class LabScene:
             for h in (self.tangential, self.cone, self.contact_label):
                 if h is not None and h.visible:
                     h.visible = False
-            if self._trail_coloured:
-                self.trail.colors = plain_trail_colors()
-                self._trail_coloured = False
+            self._show_stick_slip(None, None)
             return
         scene = self.client.scene
         if self.tangential is None:
@@ -417,12 +421,35 @@ class LabScene:
             self.cone.visible = True
         elif self.cone.visible:
             self.cone.visible = False
-        if pose.stick is not None and len(pose.trail) >= 2:
-            self.trail.colors = trail_colors(pose.stick, TRAIL_SEGMENTS)
+        self._show_stick_slip(pose.trail, pose.stick)
+
+    def _show_stick_slip(self, trail: Vector | None, stick: NDArray | None) -> None:
+        """The trail in two colours, stick and slip, instead of one (None: the plain trail)."""
+        if trail is None or stick is None or len(trail) < 2:
+            if self._trail_coloured:
+                for h in (self.trail_stick, self.trail_slip):
+                    if h is not None:
+                        h.visible = False
+                self.trail.visible = True
+                self._trail_coloured = False
+            return
+        stick_segs, slip_segs = split_trail(trail, stick, TRAIL_SEGMENTS)
+        if self.trail_stick is None or self.trail_slip is None:
+            scene = self.client.scene
+            self.trail_stick = scene.add_line_segments(
+                "/trail_stick", stick_segs, COLOR_STICK, thickness=0.0045
+            )
+            self.trail_slip = scene.add_line_segments(
+                "/trail_slip", slip_segs, COLOR_SLIP, thickness=0.0045
+            )
+        else:
+            self.trail_stick.points = stick_segs
+            self.trail_slip.points = slip_segs
+        if not self._trail_coloured:
+            self.trail_stick.visible = True
+            self.trail_slip.visible = True
+            self.trail.visible = False
             self._trail_coloured = True
-        elif self._trail_coloured:
-            self.trail.colors = plain_trail_colors()
-            self._trail_coloured = False
 
     def _show_orientation(self, pose: Pose) -> None:
         """The orientation error as an axis-angle arrow at the tool (from dR = R_d^T R_n)."""

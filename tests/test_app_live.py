@@ -632,15 +632,8 @@ def test_snapshots_carry_the_contact_friction_and_its_stick_slip() -> None:
     assert snap.mu is None and snap.window.stick is None  # no cone without Coulomb friction
 
 
-def test_the_cone_and_the_trail_colours() -> None:
-    from app.scene import (
-        COLOR_SLIP,
-        COLOR_STICK,
-        COLOR_TRAIL,
-        rotation_z_to,
-        trail_colors,
-        unit_cone,
-    )
+def test_the_cone_and_the_stick_slip_trail() -> None:
+    from app.scene import rotation_z_to, split_trail, unit_cone
 
     for n in ([0.0, 0.0, 1.0], [1.0, 2.0, -2.0], [0.0, 0.0, -1.0]):
         q = rotation_z_to(np.array(n))
@@ -652,11 +645,11 @@ def test_the_cone_and_the_trail_colours() -> None:
     assert np.hypot(rim[:, 0], rim[:, 1]) == pytest.approx(np.ones(16))  # radius 1 at height 1:
     assert rim[:, 2] == pytest.approx(-np.ones(16))  # scaled (mu h, mu h, h): half-angle atan mu
     assert faces.shape == (16, 3)
-    colours = trail_colors(np.array([1, 1, 0, -1]), 5)  # 4 points: 3 segments, 2 collapsed
-    assert colours[:, 0].tolist() == [
-        list(COLOR_STICK),
-        list(COLOR_SLIP),
-        list(COLOR_TRAIL),
-        list(COLOR_TRAIL),
-        list(COLOR_TRAIL),
-    ]
+    points = np.arange(12.0).reshape(4, 3)
+    stick, slip = split_trail(points, np.array([1, 1, 0, -1]), 5)  # 3 segments, 2 collapsed
+
+    def drawn(segs: np.ndarray) -> list[bool]:
+        return [bool(np.any(seg[0] != seg[1])) for seg in segs]
+
+    assert drawn(stick) == [True, False, False, False, False]  # segment 0: points 0-1 stick
+    assert drawn(slip) == [False, True, False, False, False]  # 1-2 slip; 2-3: no cone
