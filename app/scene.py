@@ -10,6 +10,11 @@ Drawn: the robot and the preset's tool (tool_ball or tool_finger), the true surf
 controller's surface model when it differs (exp5: the flat plate, faint), the desired path
 (task position over the run), the tool's trail (the plot window, bounded), the frames R_d and
 R_n at the tool, and the contact force as arrows (measured, desired) pressing on the surface.
+
+On demand (the panel's Overlays, made on first use): the tangential part of the contact force
+(the friction force f_f), the friction cone (half-angle atan mu around the normal, apex at the
+contact) and the trail split into stick and slip for Coulomb-like models; the orientation error
+of dR = R_d^T R_n as an axis-angle arrow. In a replay, run b's arm as a translucent ghost.
 """
 
 from __future__ import annotations
