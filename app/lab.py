@@ -1,5 +1,8 @@
 """The live lab: a viser server on an internal loopback port, one Session per browser client.
 
+Sandbox mode: every client has its own live loop. Lecture mode: one shared loop that every
+client watches; the clients that give the teacher token control it (app.session.Lecture).
+
 The browser never talks to this port: FastAPI serves viser's client under /lab/ and relays its
 websocket here (app.relay), so the lab has one public port.
 """
@@ -11,11 +14,12 @@ import io
 import logging
 import os
 import threading
+from collections.abc import Callable
 
 import viser
 
 from app.jobs import RunExecutor
-from app.session import Session
+from app.session import DISPLAY_HZ, Lecture, Loop, Session, lecture_display_hz
 from app.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
@@ -25,6 +29,8 @@ LAB_TITLE = "ForceLab · CRS A465"
 #: Beyond it a new client gets full_message and no loop (docs/reliability.md: the load held).
 #: $FORCELAB_MAX_SESSIONS overrides it when the server starts.
 MAX_SESSIONS = int(os.environ.get("FORCELAB_MAX_SESSIONS", "40"))
+#: Most clients of a lecture (each a view of the one shared loop: scene, panel, publisher).
+MAX_LECTURE_VIEWERS = 150
 
 
 def full_message(limit: int) -> str:
@@ -34,19 +40,35 @@ def full_message(limit: int) -> str:
     )
 
 
+#: The session number /api/live shows for the shared loop of a lecture.
+LECTURE_SESSION = 0
+
+
 class Lab:
-    """Viser server plus the sessions of its clients (sandbox mode: one loop per client)."""
+    """Viser server plus the sessions of its clients (sandbox: one loop per client; lecture:
+    one shared loop, controlled by the clients holding `teacher_token`)."""
 
     def __init__(
         self,
         executor: RunExecutor | None = None,
         host: str = "127.0.0.1",
         max_sessions: int = MAX_SESSIONS,
+        *,
+        lecture: bool = False,
+        teacher_token: str | None = None,
     ) -> None:
         self.executor = executor
-        self.max_sessions = max_sessions
+        # A lecture's viewers have no loop of their own: they may be more than the sandbox's.
+        self.max_sessions = max(max_sessions, MAX_LECTURE_VIEWERS) if lecture else max_sessions
         self.refused = 0  # clients turned away because the lab was full
         self._starting = 0  # sessions being set up (counted against max_sessions)
+        self.lecture: Lecture | None = None
+        if lecture:
+            if not teacher_token:
+                raise ValueError("lecture mode needs a teacher token")
+            shared = Loop(executor, name="forcelab-worker-lecture")
+            self.lecture = Lecture(shared, teacher_token)
+            shared.start()
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
             self.server = viser.ViserServer(host=host, port=0, label=LAB_TITLE, verbose=False)
         self.server.gui.configure_theme(
@@ -82,24 +104,50 @@ class Lab:
             client.gui.add_markdown(full_message(self.max_sessions))
             return
         try:
-            session = Session(client, self.executor)
+            session = Session(client, self.executor, lecture=self.lecture)
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)
             with self._lock:
                 self._starting -= 1
             raise
+        if self.lecture is not None:
+            session.panel.on_teacher = self._teacher_hook(session)
         with self._lock:
             self._starting -= 1
             self.sessions[client.client_id] = session
+        self._share_display()
         session.start()
+
+    def _teacher_hook(self, session: Session) -> Callable[[], None]:
+        def became_teacher() -> None:
+            assert self.lecture is not None
+            self.lecture.make_teacher(session.client.client_id)
+            self._share_display()
+
+        return became_teacher
+
+    def _share_display(self) -> None:
+        """Lecture mode: the viewers share a budget of frames per second; the teacher sees all."""
+        if self.lecture is None:
+            return
+        with self._lock:
+            sessions = list(self.sessions.values())
+        viewers = sum(not s.is_teacher for s in sessions)
+        hz = lecture_display_hz(viewers)
+        for s in sessions:
+            s.publisher.hz = DISPLAY_HZ if s.is_teacher else hz
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
         if session is not None:
             session.close()
+            self._share_display()
 
     def snapshots(self) -> dict[int, Snapshot | None]:
+        """The latest snapshot of each live loop (a lecture's shared loop once)."""
+        if self.lecture is not None:
+            return {LECTURE_SESSION: self.lecture.loop.latest()}
         with self._lock:
             sessions = dict(self.sessions)
         return {cid: s.latest() for cid, s in sessions.items()}
@@ -110,4 +158,6 @@ class Lab:
             self.sessions.clear()
         for s in sessions:
             s.close()
+        if self.lecture is not None:
+            self.lecture.loop.stop()
         self.server.stop()

@@ -72,8 +72,11 @@ class LessonPanel:
         store: ProgressStore | None = None,
         lessons: dict[str, Lesson] | None = None,
         camera: Callable[[], None] | None = None,
+        may_control: Callable[[], bool] | None = None,
     ) -> None:
         self.client = client
+        # Lecture mode: only the teacher's page sets up steps and saves the shared run.
+        self.may_control = may_control or (lambda: True)
         self.inbox = inbox
         self.slot = slot
         self.worker = worker
@@ -152,6 +155,7 @@ class LessonPanel:
             session.worker,
             store=store,
             camera=session.scene.camera_overview,
+            may_control=session.panel.may_control,
         )
 
     # --- GUI callbacks (viser's pool): only requests from the browser -------------------------
@@ -224,6 +228,11 @@ class LessonPanel:
         with self._lock:
             step = self.step
             if step is None or step.setup is None:
+                return
+            if not self.may_control():
+                self.state_md.content = (
+                    "Lecture mode: the teacher sets up each step on the shared run; follow along."
+                )
                 return
             events, gains = step.setup.messages()
             for event in events:
@@ -380,7 +389,11 @@ class LessonPanel:
             ended = lm.diverged or snap.status == "finished"
             if lm.t >= step.run - EPS or ended:
                 self.results[step.id] = {w: dict(v) for w, v in lm.by_window.items()}
-                if self.store is not None and (step.id, lm.run) not in self._saved_for:
+                if (
+                    self.store is not None
+                    and (step.id, lm.run) not in self._saved_for
+                    and self.may_control()
+                ):
                     # keep the step's run (trace, figures) for the comparison view
                     self._saved_for.add((step.id, lm.run))
                     self._saving = (step.id, snap.saved_run)
