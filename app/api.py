@@ -12,7 +12,7 @@
     GET  /api/runs/{id}/figures/{name}.png   (and .svg)
     GET  /api/runs/{id}/bundle.zip      the whole run: run.json, trace, figures, replay.html
     GET  /api/runs/{id}/replay.html     the run played offline, one self-contained page
-    POST /api/runs/import               a bundle.zip as the body: stored as a new run
+    POST /api/imports                   a bundle.zip as the body: stored as a new run
     GET  /api/compare/{a}/{b}/figures/{name}.png   (and .svg; ?diff=true for a - b)
     GET  /api/compare/{a}/{b}/replay.html
 
@@ -417,7 +417,7 @@ def make_router(
         return [_info(r) for r in store.list(max(1, min(limit, 200)), name=name or None)]
 
     @router.post(
-        "/runs/import",
+        "/imports",
         response_model=RunInfo,
         status_code=201,
         summary="Store a bundle (the body: a bundle.zip of GET /api/runs/{id}/bundle.zip)",

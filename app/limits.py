@@ -89,9 +89,12 @@ class LimitsMiddleware:
         max_body: int = MAX_BODY_BYTES,
         rate: float = RATE_PER_S,
         burst: float = BURST,
+        large_bodies: dict[str, int] | None = None,
     ) -> None:
         self.app = app
         self.max_body = max_body
+        #: Paths that take bigger bodies (a bundle upload), each with its own bound.
+        self.large_bodies = dict(large_bodies or {})
         self.bucket = TokenBucket(rate, burst)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
@@ -110,9 +113,10 @@ class LimitsMiddleware:
                 {"retry-after": str(max(1, math.ceil(wait)))},
             )
             return
+        max_body = self.large_bodies.get(scope.get("path", ""), self.max_body)
         length = _content_length(scope)
-        if length is not None and length > self.max_body:
-            await self._too_large(send, length)
+        if length is not None and length > max_body:
+            await self._too_large(send, length, max_body)
             return
         seen = 0
         answered = False  # the 413 is sent: what the app sends after it is dropped
@@ -122,9 +126,9 @@ class LimitsMiddleware:
             message = await receive()
             if message["type"] == "http.request" and not answered:
                 seen += len(message.get("body", b""))
-                if seen > self.max_body:
+                if seen > max_body:
                     answered = True
-                    await self._too_large(send, seen)
+                    await self._too_large(send, seen, max_body)
                     return {"type": "http.disconnect"}  # the app stops reading here
             return message
 
@@ -139,11 +143,11 @@ class LimitsMiddleware:
                 raise
             # the app's own error at the cut-off body (ClientDisconnect, ...): already answered
 
-    async def _too_large(self, send: Send, length: int) -> None:
+    async def _too_large(self, send: Send, length: int, max_body: int) -> None:
         await _answer(
             send,
             413,
-            f"the request body is {length} bytes or more; at most {self.max_body} bytes",
+            f"the request body is {length} bytes or more; at most {max_body} bytes",
             {"connection": "close"},
         )
 

@@ -58,9 +58,14 @@ class LoopFailed(RuntimeError):
         self.preceded = preceded
 
 
+#: Events that record what the student did with time, not a change of the loop's settings.
+TIMELINE_EVENTS = frozenset({"play", "pause", "finished", "failed"})
+
+
 def last_change(events: list[Event], t: float) -> str:
-    """The last event at or before t, as a student reads it: 't = 1.2300 s: gains kd=5e+04'."""
-    before = [e for e in events if e.t <= t + 1e-12]
+    """The last change at or before t, as a student reads it: 't = 1.2300 s: gains kd=5e+04'
+    (play and pause are not changes: they are skipped)."""
+    before = [e for e in events if e.t <= t + 1e-12 and e.kind not in TIMELINE_EVENTS]
     if not before:
         return ""
     e = before[-1]

@@ -21,6 +21,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 
 from app import api, relay
+from app.bundle import MAX_ARCHIVE_BYTES
 from app.jobs import MAX_CONCURRENT_RUNS, RunExecutor
 from app.landing import landing_page
 from app.limits import LIMIT_RESPONSES, RATE_PER_S, LimitsMiddleware
@@ -76,7 +77,10 @@ def create_app(
         lifespan=lifespan,
         responses=LIMIT_RESPONSES,
     )
-    app.add_middleware(LimitsMiddleware, rate=rate_per_s)
+    # A bundle upload is the one big body: POST /api/imports bounds it itself (app.bundle).
+    app.add_middleware(
+        LimitsMiddleware, rate=rate_per_s, large_bodies={"/api/imports": MAX_ARCHIVE_BYTES}
+    )
     app.state.store = store
     app.state.executor = executor
     app.state.lab = the_lab

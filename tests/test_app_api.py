@@ -233,7 +233,7 @@ def test_an_imported_bundle_is_a_new_run_and_can_be_deleted(
     http: httpx.Client, short_run: dict[str, Any]
 ) -> None:
     archive = get_bundle(http, short_run["id"])
-    r = http.post("/api/runs/import", content=archive, headers={"content-type": "application/zip"})
+    r = http.post("/api/imports", content=archive, headers={"content-type": "application/zip"})
     assert r.status_code == 201, r.text
     new = r.json()
     assert new["id"] != short_run["id"]
@@ -249,14 +249,14 @@ def test_an_imported_bundle_is_a_new_run_and_can_be_deleted(
 
 
 def test_import_refuses_what_is_not_a_bundle(http: httpx.Client) -> None:
-    r = http.post("/api/runs/import", content=b"not a zip at all")
+    r = http.post("/api/imports", content=b"not a zip at all")
     assert r.status_code == 422
     assert "zip" in r.json()["detail"]
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         zf.writestr("../../escape.txt", "x")
         zf.writestr("run.json", "{}")
-    r = http.post("/api/runs/import", content=buf.getvalue())
+    r = http.post("/api/imports", content=buf.getvalue())
     assert r.status_code == 422
     assert "unexpected members" in r.json()["detail"]
 

@@ -400,10 +400,10 @@ def test_the_import_route_stops_reading_at_the_size_limit(
     before = len(store.list(200))
     with TestClient(app) as client:
         monkeypatch.setattr(api, "MAX_ARCHIVE_BYTES", len(archive) - 1)
-        r = client.post("/api/runs/import", content=archive)
+        r = client.post("/api/imports", content=archive)
         assert r.status_code == 413, r.text
         assert len(store.list(200)) == before
         monkeypatch.setattr(api, "MAX_ARCHIVE_BYTES", len(archive))
-        r = client.post("/api/runs/import", content=archive)
+        r = client.post("/api/imports", content=archive)
         assert r.status_code == 201, r.text
         assert client.delete(f"/api/runs/{r.json()['id']}").status_code == 204
