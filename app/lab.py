@@ -19,7 +19,15 @@ from collections.abc import Callable
 import viser
 
 from app.jobs import RunExecutor
-from app.session import DISPLAY_HZ, Lecture, Loop, Session, lecture_display_hz
+from app.session import (
+    DISPLAY_HZ,
+    SANDBOX_MIN_HZ,
+    Lecture,
+    Loop,
+    Session,
+    lecture_display_hz,
+    shared_display_hz,
+)
 from app.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
@@ -127,11 +135,17 @@ class Lab:
         return became_teacher
 
     def _share_display(self) -> None:
-        """Lecture mode: the viewers share a budget of frames per second; the teacher sees all."""
-        if self.lecture is None:
-            return
+        """The clients share a budget of frames per second (session.FRAME_BUDGET). Lecture: the
+        teacher sees every frame, the viewers share the budget. Sandbox: every session shares
+        it, and its worker publishes snapshots only as often as they are shown."""
         with self._lock:
             sessions = list(self.sessions.values())
+        if self.lecture is None:
+            hz = shared_display_hz(len(sessions), SANDBOX_MIN_HZ)
+            for s in sessions:
+                s.publisher.hz = hz
+                s.worker.publish_hz = hz
+            return
         viewers = sum(not s.is_teacher for s in sessions)
         hz = lecture_display_hz(viewers)
         for s in sessions:

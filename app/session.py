@@ -38,18 +38,25 @@ log = logging.getLogger(__name__)
 
 #: Frames per second pushed to the browser at most.
 DISPLAY_HZ = 30.0
-#: Lecture mode: frames per second drawn for all viewers together (one frame costs about 4-5 ms
-#: of Python on this machine, under the GIL the shared loop needs: measured, the loop fell to a
-#: real-time factor of 0.12 with 30 viewers at full rate), and the least any viewer gets.
-LECTURE_FRAME_BUDGET = 120.0
+#: Frames per second drawn for all clients together, in both modes (one frame costs about 4-5 ms
+#: of Python on this machine, under the GIL the loops need: measured, a lecture's shared loop fell
+#: to a real-time factor of 0.12 with 30 viewers at full rate), and the least a client gets.
+FRAME_BUDGET = 120.0
 LECTURE_MIN_HZ = 1.0
+SANDBOX_MIN_HZ = 2.0
+
+
+def shared_display_hz(clients: int, min_hz: float = LECTURE_MIN_HZ) -> float:
+    """Frames per second for each of `clients` clients sharing FRAME_BUDGET (at most DISPLAY_HZ:
+    up to four clients each see every frame)."""
+    if clients <= 0:
+        return DISPLAY_HZ
+    return min(DISPLAY_HZ, max(min_hz, FRAME_BUDGET / clients))
 
 
 def lecture_display_hz(viewers: int) -> float:
     """Frames per second for each of `viewers` viewers of a lecture (the teacher gets full)."""
-    if viewers <= 0:
-        return DISPLAY_HZ
-    return min(DISPLAY_HZ, max(LECTURE_MIN_HZ, LECTURE_FRAME_BUDGET / viewers))
+    return shared_display_hz(viewers, LECTURE_MIN_HZ)
 
 
 DEFAULT_PRESET = "exp1"

@@ -70,6 +70,7 @@ class Worker(threading.Thread):
         self._saved_key: tuple[int, int, int] | None = None
         self.cost = 0.0  # [s] wall time per sample, smoothed
         self.samples_done = 0
+        self.publish_hz = PUBLISH_HZ  # snapshots per second while playing (the lab may lower it)
         self._stop_event = threading.Event()
         self._seq = 0
         self._last_publish = -1.0
@@ -102,7 +103,8 @@ class Worker(threading.Thread):
                 self.status, self.failure = "failed", f"internal error: {exc!r}"
                 changed, sleep = True, 0.0
             now = self.clock()
-            if changed or (self.status == "playing" and now - self._last_publish >= 1 / PUBLISH_HZ):
+            due = now - self._last_publish >= 1 / self.publish_hz
+            if changed or (self.status == "playing" and due):
                 self.publish()
             if sleep > 0.0:
                 self.inbox.wait(sleep)

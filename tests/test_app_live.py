@@ -26,6 +26,7 @@ from app.jobs import RunExecutor
 from app.lab import Lab
 from app.live import LiveRun, make_surface, surface_choice
 from app.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, MIN_BATCH_WALL, Pacer, RateMeter
+from app.session import DISPLAY_HZ, FRAME_BUDGET, SANDBOX_MIN_HZ, shared_display_hz
 from app.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
 from app.store import RunStore, events_json, write_atomic
 from app.worker import Worker
@@ -619,6 +620,31 @@ def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
             c.close()
         lab.stop()
     assert token not in caplog.text
+
+
+def test_the_clients_share_a_budget_of_display_frames(tmp_path: Path) -> None:
+    """Sandbox: up to four sessions see every frame; beyond, they share FRAME_BUDGET (a frame
+    costs milliseconds of Python under the GIL the loops need), down to SANDBOX_MIN_HZ; the
+    workers publish only as often as their frames are shown. A closed tab gives its share back."""
+    assert shared_display_hz(1) == DISPLAY_HZ and shared_display_hz(4) == DISPLAY_HZ
+    assert shared_display_hz(30, SANDBOX_MIN_HZ) == pytest.approx(FRAME_BUDGET / 30)
+    assert shared_display_hz(1000, SANDBOX_MIN_HZ) == SANDBOX_MIN_HZ
+    lab = Lab(RunExecutor(RunStore(tmp_path)))
+    clients = []
+    try:
+        clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(6)]
+        _wait(lambda: lab.session_count == 6, timeout=60.0)
+        _wait(lambda: all(s.publisher.hz == FRAME_BUDGET / 6 for s in lab.sessions.values()))
+        assert all(s.worker.publish_hz == FRAME_BUDGET / 6 for s in lab.sessions.values())
+        for c in clients[:3]:
+            c.close()
+        _wait(lambda: lab.session_count == 3)
+        _wait(lambda: all(s.publisher.hz == DISPLAY_HZ for s in lab.sessions.values()))
+        assert all(s.worker.publish_hz == DISPLAY_HZ for s in lab.sessions.values())
+    finally:
+        for c in clients[3:]:
+            c.close()
+        lab.stop()
 
 
 def test_lecture_mode_needs_a_token() -> None:
