@@ -460,7 +460,11 @@ def make_router(
         "/runs/{run_id}",
         response_model=RunInfo,
         summary="Name a run",
-        responses={404: {"description": "no such run"}, 422: {"description": "a bad name"}},
+        responses={
+            400: {"description": "the body cannot be parsed (not JSON, or not UTF-8)"},
+            404: {"description": "no such run"},
+            422: {"description": "a bad name"},
+        },
     )
     def rename_run(run_id: RunId, body: RunName) -> RunInfo:
         try:

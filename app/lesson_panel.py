@@ -93,7 +93,7 @@ class LessonPanel:
         #: runs (app.store) that a relative checkpoint has just compared: (earlier, this step's).
         self.on_compare: CompareHook | None = None
         self.runs: dict[str, str] = {}  # step id -> the run saved when the step was measured
-        self._saving: tuple[str, str] | None = None  # (step id, saved_run before the request)
+        self._saving: tuple[str, int] | None = None  # (step id, the run asked to be saved)
         self._saved_for: set[tuple[str, int]] = set()  # (step id, run number) saved already
         self._lock = threading.RLock()
         self.lesson: Lesson | None = None
@@ -369,8 +369,12 @@ class LessonPanel:
         """Evaluate the current step's checkpoints on the latest snapshot (watcher thread)."""
         with self._lock:
             lesson, step = self.lesson, self.step
-            if self._saving is not None and snap.saved_run != self._saving[1]:
-                self.runs[self._saving[0]] = snap.saved_run  # the run SaveRun stored
+            if (
+                self._saving is not None
+                and snap.saved_run
+                and snap.saved_serial == self._saving[1]
+            ):  # the run is stored (by SaveRun, or by the lab itself when it finished)
+                self.runs[self._saving[0]] = snap.saved_run
                 self._saving = None
             if lesson is None or step is None or step.setup is None or step.run <= 0.0:
                 return
@@ -396,7 +400,7 @@ class LessonPanel:
                 ):
                     # keep the step's run (trace, figures) for the comparison view
                     self._saved_for.add((step.id, lm.run))
-                    self._saving = (step.id, snap.saved_run)
+                    self._saving = (step.id, lm.run)
                     self.inbox.post(m.SaveRun())
             decided = {w: dict(v) for w, v in lm.by_window.items() if ended or lm.t >= w[1] - EPS}
             results = evaluate(step, decided, self.results)

@@ -93,6 +93,7 @@ class Snapshot:
     failure: str  # why the run failed ('' unless status is "failed")
     saved_run: str  # id of the last run saved from this session ('' if none)
     metrics: LiveMetrics | None = None  # lesson metrics (None: no lesson asks for any)
+    saved_serial: int = -1  # which run of the session saved_run holds (LiveRun.run_serial)
 
 
 def _ro(a: object) -> Vector:
@@ -151,6 +152,7 @@ def make_snapshot(
     failure: str = "",
     saved_run: str = "",
     metrics: LiveMetrics | None = None,
+    saved_serial: int = -1,
 ) -> Snapshot:
     """Copy what the display needs out of the live run (call from the worker thread only)."""
     plant = live.loop.plant
@@ -189,6 +191,7 @@ def make_snapshot(
         failure=failure,
         saved_run=saved_run,
         metrics=metrics,
+        saved_serial=saved_serial,
     )
 
 

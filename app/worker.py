@@ -80,7 +80,6 @@ class Worker(threading.Thread):
         self._metrics: LiveMetrics | None = None
         self._metrics_at = -math.inf
         self._metrics_recorder: object = None
-        self._metrics_run = 0
 
     # --- lifecycle ----------------------------------------------------------------------------
     def stop(self, timeout: float = 5.0) -> None:
@@ -308,6 +307,7 @@ class Worker(threading.Thread):
             failure=self.failure,
             saved_run=self.saved_run,
             metrics=self._live_metrics(),
+            saved_serial=-1 if self._saved_key is None else self._saved_key[0],
         )
         self.slot.put(snap)
         self._last_publish = self.clock()
@@ -323,7 +323,6 @@ class Worker(threading.Thread):
         live = self.live
         if live.recorder is not self._metrics_recorder:  # a new run (t = 0 again)
             self._metrics_recorder = live.recorder
-            self._metrics_run += 1
             self._metrics = None
         last = self._metrics
         diverged = self.status == "failed"
@@ -338,6 +337,6 @@ class Worker(threading.Thread):
         for w in windows:
             done = last is not None and w in last.by_window and last.t >= w[1] and not diverged
             by_window[w] = last.by_window[w] if done else window_metrics(data, *w, diverged)  # type: ignore[union-attr]
-        self._metrics = LiveMetrics(self._metrics_run, live.t, diverged, by_window)
+        self._metrics = LiveMetrics(live.run_serial, live.t, diverged, by_window)
         self._metrics_at = now
         return self._metrics

@@ -70,6 +70,7 @@ def _check(case: schemathesis.Case) -> None:
 @settings(
     max_examples=FUZZ_EXAMPLES,
     deadline=None,
+    derandomize=True,  # the default suite tries the same requests every time; -m slow explores
     suppress_health_check=list(HealthCheck),
 )
 def test_api_conforms_to_its_spec(case: schemathesis.Case) -> None:

@@ -101,7 +101,7 @@ def assert_valid_preset(p: Preset) -> None:
 
 
 # --- the gain boxes and sliders --------------------------------------------------------------
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
 @given(name=st.sampled_from(SLIDER_GAINS), text=gain_text)
 def test_gain_box_accepts_a_valid_gain_or_refuses_with_a_message(name: str, text: str) -> None:
     try:
@@ -115,7 +115,7 @@ def test_gain_box_accepts_a_valid_gain_or_refuses_with_a_message(name: str, text
     assert_valid_gains(Gains.section5().with_values(**{name: value}))
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
 @given(name=st.sampled_from(SLIDER_GAINS), value=st.one_of(any_float, json_like))
 def test_gain_slider_value_is_in_range_or_refused(name: str, value: Any) -> None:
     try:
@@ -159,7 +159,7 @@ def test_six_numbers_and_wrong_counts() -> None:
         gain_from_text("kd", "1e12")
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
 @given(choice=st.one_of(st.text(max_size=20), st.sampled_from(list(SAMPLING_TIMES)), json_like))
 def test_dropdown_value_is_an_option_or_refused(choice: Any) -> None:
     try:
@@ -174,7 +174,12 @@ def test_dropdown_value_is_an_option_or_refused(choice: Any) -> None:
 form_number = st.one_of(any_float, st.floats(0.0, 10.0), st.integers(-(10**30), 10**30))
 
 
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(
     preset=st.sampled_from(list(PRESETS)),
     model=st.one_of(st.sampled_from(FRICTION_MODELS), st.text(max_size=10)),
@@ -196,7 +201,12 @@ def test_friction_form_gives_a_valid_world_or_a_message(
 
 
 # --- with_overrides: the settings of --set and POST /api/runs --------------------------------
-@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(
     preset=st.sampled_from(list(PRESETS)),
     overrides=st.dictionaries(
@@ -216,7 +226,7 @@ def test_with_overrides_gives_a_valid_preset_or_a_message(
     assert_valid_preset(new)
 
 
-@settings(max_examples=EXAMPLES, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
 @given(
     name=st.sampled_from(GAIN_NAMES),
     value=st.floats(max_value=0.0, allow_nan=False, allow_infinity=False),
