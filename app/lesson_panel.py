@@ -136,6 +136,7 @@ class LessonPanel:
             with gui.add_folder("Theory recap", expand_by_default=False):
                 self.theory_md = gui.add_markdown("")
         self._connect()
+        self._closed = threading.Event()
         self._watcher = threading.Thread(
             target=self._watch, name=f"forcelab-lesson-{client.client_id}", daemon=True
         )
@@ -430,12 +431,16 @@ class LessonPanel:
                 state = f"Running: t = {lm.t:.1f} s of {step.run:g} s."
             self._render_checks(state)
 
+    def close(self) -> None:
+        """The tab was closed: the watcher ends (a lecture's shared worker lives on)."""
+        self._closed.set()  # it notices within half a second (its wait); no join here
+
     def _watch(self) -> None:
         seq = 0
         seen_alive = False
         period = 1.0 / WATCH_HZ
-        stop = threading.Event()
-        while True:
+        stop = self._closed
+        while not stop.is_set():
             alive = self.worker.is_alive()
             seen_alive = seen_alive or alive
             if seen_alive and not alive:  # the session has closed

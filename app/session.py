@@ -256,6 +256,7 @@ class Session:
         """The tab was closed: stop showing, then (sandbox) stop computing."""
         self.publisher.stop()
         self.replay.close()
+        self.lesson_panel.close()
         if self.lecture is not None:
             self.lecture.forget(self.client.client_id)
         if self.owns_loop:

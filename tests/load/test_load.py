@@ -304,14 +304,20 @@ def test_lecture_load_100_viewers(tmp_path: Path) -> None:
 
         async def main() -> None:
             ws = url.replace("http://", "ws://") + "/lab"
-            teacher = LabClient(f"{ws}?token={TEACHER_TOKEN}", name="teacher")
+            teacher = LabClient(ws, name="teacher")
             await teacher.connect()
-            await teacher.play()
-            teacher.decode_every = 15
+            await teacher.become_teacher(TEACHER_TOKEN)
             viewers = await _open(ws, LECTURE_VIEWERS, "v")
             for v in viewers:
                 v.decode_every = 30
+            # The teacher plays, and plays again whenever the run has finished (exp1: 10 s).
+            stop = asyncio.Event()
+            lecturer = asyncio.create_task(_student(teacher, stop))
+            await asyncio.wait_for(_wait_playing([teacher]), timeout=120.0)
             await _measure(url, proc.pid, [teacher, *viewers], LOAD_SECONDS, fig)
+            stop.set()
+            await asyncio.gather(lecturer, return_exceptions=True)
+            fig.restarts = teacher.restarts
             assert all(v.frames > 0 for v in viewers)
             await asyncio.gather(*(c.close() for c in (teacher, *viewers)))
 

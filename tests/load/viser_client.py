@@ -60,6 +60,7 @@ class LabClient:
     frames: int = 0
     bytes_in: int = 0
     buttons: dict[str, str] = field(default_factory=dict)  # label -> uuid
+    texts: dict[str, str] = field(default_factory=dict)  # text boxes: label -> uuid
     markdown: list[str] = field(default_factory=list)
     decode: bool = True
     decode_every: int = 1  # once playing, decode one frame in this many (the rest: counted)
@@ -119,6 +120,8 @@ class LabClient:
             props = msg.get("props") or {}
             if kind == "GuiButtonMessage":
                 self.buttons[str(props.get("label"))] = str(msg["uuid"])
+            elif kind == "GuiTextMessage":
+                self.texts[str(props.get("label"))] = str(msg["uuid"])
             elif kind == "GuiMarkdownMessage":
                 self._markdown(str(props.get("_markdown", "")))
             elif kind == "GuiUpdateMessage" and "_markdown" in (msg.get("updates") or {}):
@@ -150,6 +153,26 @@ class LabClient:
             except TimeoutError:
                 continue
         raise TimeoutError(f"{self.name}: not playing after {attempts} clicks: {self.status!r}")
+
+    async def become_teacher(self, token: str, attempts: int = 4, wait: float = 15.0) -> None:
+        """Type the token into the panel's "Teacher token" box and press "I am the teacher", as
+        a lecturer does (lecture mode), until the panel says the controls are theirs."""
+        await self.wait_for(
+            lambda c: "I am the teacher" in c.buttons and "Teacher token" in c.texts
+        )
+        for _ in range(attempts):
+            uuid = self.texts["Teacher token"]
+            await self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": token}})
+            await asyncio.sleep(0.3)  # the page's throttle: a person types, then clicks
+            await self.click("I am the teacher")
+            try:
+                await self.wait_for(
+                    lambda c: any("you are the teacher" in t for t in c.markdown), timeout=wait
+                )
+                return
+            except TimeoutError:
+                continue
+        raise TimeoutError(f"{self.name}: the token was not taken after {attempts} tries")
 
     async def close(self) -> None:
         if self._ws is not None:
