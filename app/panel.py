@@ -909,6 +909,7 @@ class ReplayPanel:
         self.shown_t: float | None = None  # replay time last drawn (scene and plots)
         self.shown_cursor: int | None = None
         self._cache: dict[str, StoredRun] = {}
+        self._armed_delete = ""  # the run a first press of Delete asked about
         gui = client.gui
         with gui.add_folder("Replay & compare", expand_by_default=False) as self.folder:
             gui.add_markdown(
@@ -917,6 +918,16 @@ class ReplayPanel:
             )
             self.run = gui.add_dropdown("Stored run", (NO_RUNS,), hint="newest first")
             self.refresh = gui.add_button("Refresh list", icon=viser.Icon.REFRESH)
+            self.name = gui.add_text(
+                "Name", "", hint="a name for the chosen run (1 to 80 characters); press Rename"
+            )
+            self.rename = gui.add_button("Rename", icon=viser.Icon.PENCIL)
+            self.delete = gui.add_button(
+                "Delete",
+                icon=viser.Icon.TRASH,
+                hint="remove the chosen run and its files (press twice: the second confirms)",
+            )
+            self.runs_msg = gui.add_markdown("")
             self.load = gui.add_button(
                 "Load", icon=viser.Icon.PLAYER_PLAY, hint="show this run: time slider, plots"
             )
@@ -961,6 +972,9 @@ class ReplayPanel:
 
     def _connect(self) -> None:
         self._on(self.refresh, self.refresh_list)
+        self._on(self.run, self._chosen)
+        self._on(self.rename, self._rename)
+        self._on(self.delete, self._delete)
         self._on(self.load, lambda: self.open(self.runs.get(self.run.value, "")))
         self._on(self.compare, self._compare_changed)
         self._on(self.difference, self._compare_changed)
@@ -981,6 +995,52 @@ class ReplayPanel:
         ccur = self.compare.value
         self.compare.options = (NO_COMPARE, *self.runs)
         set_value(self.compare, ccur if ccur in self.runs else NO_COMPARE)
+
+    # --- naming and deleting stored runs -------------------------------------------------------
+    def _chosen(self) -> None:
+        self._armed_delete = ""
+        self.runs_msg.content = ""
+        chosen = self.runs.get(self.run.value)
+        rec = self.store.get(chosen) if self.store is not None and chosen else None
+        set_value(self.name, getattr(rec, "name", "") if rec is not None else "")
+
+    def _rename(self) -> None:
+        run_id = self.runs.get(self.run.value, "")
+        if not run_id or self.store is None:
+            self.runs_msg.content = "⚠ choose a stored run first"
+            return
+        try:
+            self.store.rename(run_id, str(self.name.value))
+        except (KeyError, ValueError) as exc:  # StoreError is a ValueError: the rule broken
+            self.runs_msg.content = f"⚠ {str(exc).strip(chr(39))}; the name is kept"
+            return
+        self.runs_msg.content = f"run {run_id} is now named *{self.name.value.strip()}*"
+        self.refresh_list()
+        label = next((k for k, v in self.runs.items() if v == run_id), None)
+        if label is not None:
+            set_value(self.run, label)
+
+    def _delete(self) -> None:
+        run_id = self.runs.get(self.run.value, "")
+        if not run_id or self.store is None:
+            self.runs_msg.content = "⚠ choose a stored run first"
+            return
+        if self._armed_delete != run_id:  # the first press asks
+            self._armed_delete = run_id
+            self.runs_msg.content = f"Press **Delete** again to remove run {run_id} for good."
+            return
+        self._armed_delete = ""
+        if self.active and run_id in self._cache:
+            self.runs_msg.content = "⚠ this run is being replayed: Back to live first"
+            return
+        try:
+            self.store.delete(run_id)
+        except (KeyError, ValueError, RuntimeError) as exc:
+            self.runs_msg.content = f"⚠ {str(exc).strip(chr(39))}"
+            return
+        self._cache.pop(run_id, None)
+        self.runs_msg.content = f"run {run_id} is deleted"
+        self.refresh_list()
 
     def _stored(self, run_id: str) -> StoredRun:
         run = self._cache.get(run_id)

@@ -69,6 +69,10 @@ class RunSource(Protocol):
 
     def load_arrays(self, run_id: str) -> dict[str, np.ndarray]: ...
 
+    def rename(self, run_id: str, name: str) -> Any: ...
+
+    def delete(self, run_id: str) -> None: ...
+
 
 def run_label(rec: Any) -> str:
     """How a stored run is listed: id, name (when the store has one), preset, controller, time."""

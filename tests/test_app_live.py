@@ -647,6 +647,46 @@ def test_the_clients_share_a_budget_of_display_frames(tmp_path: Path) -> None:
         lab.stop()
 
 
+def test_a_stored_run_is_named_and_deleted_from_the_lab(tmp_path: Path) -> None:
+    """The Replay & compare folder renames the chosen run (the store's rules: a refused name
+    keeps the old one) and deletes it on a second press of Delete, through a real client."""
+    store = RunStore(tmp_path)
+    executor = RunExecutor(store)
+    live = LiveRun("exp1")
+    live.advance(3)
+    run_id = executor.save_live(live.trace())
+    _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+    lab = Lab(executor)
+    client = None
+    try:
+        client = RawClient(f"ws://127.0.0.1:{lab.port}")
+        _wait(lambda: lab.session_count == 1)
+        replay = next(iter(lab.sessions.values())).replay
+        replay.refresh_list()
+        assert list(replay.runs.values()) == [run_id]
+        client.update(replay.name, value="x" * 81)  # too long: refused, named as before
+        _wait(lambda: replay.name.value == "x" * 81)
+        client.click(replay.rename)
+        _wait(lambda: "⚠" in replay.runs_msg.content)
+        assert store.get(run_id).name == ""  # type: ignore[union-attr]
+        client.update(replay.name, value="with friction")
+        _wait(lambda: replay.name.value == "with friction")
+        client.click(replay.rename)
+        _wait(lambda: store.get(run_id).name == "with friction")  # type: ignore[union-attr]
+        _wait(lambda: "with friction" in replay.run.value)
+        client.click(replay.delete)  # the first press only asks
+        _wait(lambda: "again" in replay.runs_msg.content)
+        assert store.get(run_id) is not None
+        client.click(replay.delete)
+        _wait(lambda: store.get(run_id) is None)
+        assert not store.run_dir(run_id).exists()
+        _wait(lambda: replay.runs == {})
+    finally:
+        if client is not None:
+            client.close()
+        lab.stop()
+
+
 def test_lecture_mode_needs_a_token() -> None:
     with pytest.raises(ValueError, match="token"):
         Lab(lecture=True, teacher_token="")
