@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -1059,6 +1060,23 @@ class ReplayPanel:
     @property
     def active(self) -> bool:
         return self.comparison is not None
+
+    def open_pair(self, run_a: str, run_b: str, wait: float = 60.0) -> bool:
+        """Replay run_a with run_b overlaid, choosing both in the dropdowns (a lesson's
+        comparison); waits up to `wait` seconds for runs still being written to the store."""
+        deadline = time.monotonic() + wait
+        while self.store is not None and time.monotonic() < deadline:
+            recs = [self.store.get(r) for r in (run_a, run_b)]
+            if any(r is None for r in recs) or all(r.status == "done" for r in recs):
+                break
+            time.sleep(0.25)
+        self.refresh_list()
+        labels = {v: k for k, v in self.runs.items()}
+        if run_a in labels:
+            set_value(self.run, labels[run_a])
+        if run_b in labels:
+            set_value(self.compare, labels[run_b])
+        return self.open(run_a, run_b)
 
     def open(self, run_id: str, compare_id: str | None = None) -> bool:
         """Leave the live view and show run `run_id` (and `compare_id` overlaid); False (with

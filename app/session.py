@@ -225,6 +225,22 @@ class Session:
         self.panel.on_redraw = self._redraw_view
         self.panel.on_saved = self.replay.refresh_list
         self.lesson_panel = LessonPanel.for_session(self, executor)  # the Lesson folder
+        self.lesson_panel.on_compare = self._lesson_compare
+
+    def _lesson_compare(self, run_a: str, run_b: str) -> None:
+        """A lesson step compares its run with an earlier step's: show them side by side in
+        Replay & compare (the earlier run replayed, this one overlaid). In a thread: the runs
+        may still be being written, and the lesson's watcher must not wait for them."""
+
+        def show() -> None:
+            if self.replay.open_pair(run_a, run_b):
+                self.lesson_panel.state_md.content += (
+                    "  \nThe two runs are side by side in *Replay & compare* "
+                    "(**Back to live** there returns)."
+                )
+
+        threading.Thread(target=show, name=f"forcelab-compare-{self.client.client_id}",
+                         daemon=True).start()  # fmt: skip
 
     @property
     def is_teacher(self) -> bool:

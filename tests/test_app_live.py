@@ -687,6 +687,35 @@ def test_a_stored_run_is_named_and_deleted_from_the_lab(tmp_path: Path) -> None:
         lab.stop()
 
 
+def test_a_lessons_comparison_opens_both_runs_in_the_replay(tmp_path: Path) -> None:
+    """Lesson 1 compares exp2's run with exp1's: the lesson panel's on_compare hook opens the
+    earlier run replayed with the later one overlaid, once both are written."""
+    store = RunStore(tmp_path)
+    executor = RunExecutor(store)
+    ids = []
+    for name in ("exp1", "exp2"):
+        live = LiveRun(name)
+        live.advance(3)
+        ids.append(executor.save_live(live.trace()))
+    lab = Lab(executor)
+    client = None
+    try:
+        client = RawClient(f"ws://127.0.0.1:{lab.port}")
+        _wait(lambda: lab.session_count == 1)
+        session = next(iter(lab.sessions.values()))
+        assert session.lesson_panel.on_compare is not None
+        session.lesson_panel.on_compare(ids[0], ids[1])
+        _wait(lambda: session.replay.comparison is not None)
+        comparison = session.replay.comparison
+        assert comparison is not None and comparison.b is not None
+        assert (comparison.a.run_id, comparison.b.run_id) == (ids[0], ids[1])
+        assert session.replay.runs[session.replay.compare.value] == ids[1]
+    finally:
+        if client is not None:
+            client.close()
+        lab.stop()
+
+
 def test_lecture_mode_needs_a_token() -> None:
     with pytest.raises(ValueError, match="token"):
         Lab(lecture=True, teacher_token="")
