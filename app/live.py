@@ -169,6 +169,7 @@ class LiveRun:
         """A new run at t = 0 with the current settings."""
         self.loop = ClosedLoop(self.preset, self.controller, robot=self.robot)
         self.fast = _fast_loop(self.preset, self.controller, self.robot)
+        self._plant_stale = False  # the fast loop has run past the ClosedLoop's plant state
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self.loop.events.append(first)
         self.run_serial += 1
@@ -262,8 +263,9 @@ class LiveRun:
                 return self.fast.advance(n, rec)
             except DivergenceError as exc:
                 raise LoopFailed(exc.t, exc.reason) from exc
-            finally:
-                self._sync()
+            finally:  # the sample count now; the plant's state when someone reads it (sync)
+                self.loop.k = self.fast.k
+                self._plant_stale = True
         with np.errstate(all="ignore"):  # divergence is reported by sim, not as warnings
             for _ in range(n):
                 try:
@@ -274,16 +276,20 @@ class LiveRun:
                     raise LoopFailed(loop.t, f"{type(exc).__name__}: {exc}") from exc
         return n
 
-    def _sync(self) -> None:
-        """Bring the ClosedLoop (what the snapshot and the trace read) to the fast loop's state.
+    def sync(self) -> None:
+        """Bring the ClosedLoop's plant (what the snapshot, the trace and the changes read) to
+        the fast loop's state, if the fast loop has run since. Lazily, because it costs a Python
+        evaluation of the plant (about 0.2 ms): once per snapshot or change, not per advance.
 
-        Only the plant's state and the sample count: while the fast loop runs, the ClosedLoop's
-        controller is not stepped (its settings and events are kept up to date).
+        Only the plant's state (the sample count is kept by _advance): while the fast loop
+        runs, the ClosedLoop's controller is not stepped (its settings and events are kept up
+        to date).
         """
         fast, loop = self.fast, self.loop
-        assert fast is not None
+        if fast is None or not self._plant_stale:
+            return
+        self._plant_stale = False
         plant = loop.plant
-        loop.k = fast.k
         plant.q, plant.dq, w, plant.V = fast.plant_state()
         plant.w = w[: plant.config.friction.state_size]
         plant.t = fast.t
@@ -355,6 +361,7 @@ class LiveRun:
     def set_surface(self, choice: str, controller_knows: bool = False) -> bool:
         """Switch the true surface; return True if the run had to restart (plate <-> sphere)."""
         surface = make_surface(choice)
+        self.sync()
         model: Surface = surface
         if isinstance(surface, CurvedPlate) and not controller_knows:
             model = surface.flat_model  # the controller believes it is flat, as in exp5
@@ -384,6 +391,7 @@ class LiveRun:
         return donor.task, donor.q_guess
 
     def set_friction(self, friction: ContactFriction) -> None:
+        self.sync()
         self._fast_change(lambda f: f.set_plant(friction=friction))
         self.loop.set_plant(friction=friction)
         self._detail(**_numbers(friction))
@@ -391,6 +399,7 @@ class LiveRun:
         self.settings_version += 1
 
     def set_joint_friction(self, joint_friction: JointFriction) -> None:
+        self.sync()
         self._fast_change(lambda f: f.set_plant(joint_friction=joint_friction))
         self.loop.set_plant(joint_friction=joint_friction)
         self._detail(viscous=joint_friction.viscous[0], coulomb=joint_friction.coulomb[0])
@@ -398,6 +407,7 @@ class LiveRun:
         self.settings_version += 1
 
     def set_perturbation(self, perturbation: Perturbation) -> None:
+        self.sync()
         self._fast_change(lambda f: f.set_plant(perturbation=perturbation))
         self.loop.set_plant(perturbation=perturbation)
         self._detail(amplitude=perturbation.amplitude[0], frequency=perturbation.frequency)
@@ -407,6 +417,7 @@ class LiveRun:
     # --- the record -------------------------------------------------------------------------
     def trace(self, wall_time: float = 0.0) -> Trace:
         """The run so far as a sim Trace (copies: the loop may go on)."""
+        self.sync()
         data = {key: np.array(arr) for key, arr in self.recorder.trimmed().items()}
         events = list(self.loop.events) + [
             Event(e.t, e.kind, {"lambda": e.lam, "phi": e.phi}) for e in self.loop.plant.events

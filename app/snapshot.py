@@ -155,6 +155,7 @@ def make_snapshot(
     saved_serial: int = -1,
 ) -> Snapshot:
     """Copy what the display needs out of the live run (call from the worker thread only)."""
+    live.sync()  # the plant's state after the compiled loop's last advance
     plant = live.loop.plant
     state = plant.state
     t = live.t

@@ -1743,6 +1743,10 @@ class _Stepping:
         self._P = tuple(P)
 
 
+#: Samples of desired values computed at once for the short chunks of the live lab.
+DESIRED_BLOCK = 256
+
+
 class FastLoop(_Stepping):
     """sim.runner's closed loop for one preset and controller, compiled; `run()` -> Trace.
 
@@ -1807,6 +1811,7 @@ class FastLoop(_Stepping):
         self._smodel = _surface_params(p.surface_model)
         self._nsub = max(1, math.ceil(p.T / p.max_step - 1e-9))
         self._h = p.T / self._nsub
+        self._desired_cache: tuple[Task, float, int, Vector] | None = None
         self._vectorised = _desired_agrees(p.task, p.T, p.n_samples)
         if not self._vectorised:
             warnings.warn(
@@ -1817,11 +1822,31 @@ class FastLoop(_Stepping):
             )
 
     def desired(self, k0: int, k1: int) -> Vector:
-        """Desired values of samples k0..k1-1 (t = k T, as sim.runner.ClosedLoop.t), packed."""
-        t = np.arange(k0, k1, dtype=float) * self.preset.T
+        """Desired values of samples k0..k1-1 (t = k T, as sim.runner.ClosedLoop.t), packed.
+
+        Computed DESIRED_BLOCK samples at a time and kept: the live lab advances a few samples
+        per call, and the desired values of one sample cost as much as computing a block (about
+        0.4 ms of numpy calls per call for exp1's plane path). Each sample's values are the same
+        whichever block computes them (t = k T, elementwise arithmetic).
+        """
+        task, T = self.preset.task, self.preset.T
+        cache = self._desired_cache
+        if cache is not None:
+            c_task, c_T, b0, block = cache
+            if c_task is task and c_T == T and b0 <= k0 and k1 <= b0 + len(block):
+                return block[k0 - b0 : k1 - b0]
+        n = k1 - k0
+        if n >= DESIRED_BLOCK:  # a long chunk (headless runs): no need to keep it
+            return self._desired_values(task, np.arange(k0, k1, dtype=float) * T)
+        b1 = min(max(k0 + DESIRED_BLOCK, k1), max(self.preset.n_samples, k1))
+        block = self._desired_values(task, np.arange(k0, b1, dtype=float) * T)
+        self._desired_cache = (task, T, k0, block)
+        return block[:n]
+
+    def _desired_values(self, task: Task, t: Vector) -> Vector:
         if self._vectorised:
-            return _desired_packed(self.preset.task, t)
-        return _pack_desired(_desired_by_sample(self.preset.task, t))
+            return _desired_packed(task, t)
+        return _pack_desired(_desired_by_sample(task, t))
 
     def run(
         self,

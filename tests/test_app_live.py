@@ -394,6 +394,7 @@ def test_live_fast_path_records_what_the_python_loop_records(preset: str) -> Non
     for key in b:
         scale = max(float(np.max(np.abs(b[key]))), 1.0)
         np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-9 * scale, err_msg=key)
+    fast.sync()  # the plant's state is brought over when read (snapshots, traces, changes)
     sf, ss = fast.loop.plant.state, slow.loop.plant.state
     np.testing.assert_allclose(sf.q, ss.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(sf.p, ss.p, rtol=0, atol=1e-9)

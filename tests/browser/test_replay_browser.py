@@ -9,8 +9,10 @@ Screenshots go to tmp/artifacts/; the comparison view is the one docs/comparison
 
 from __future__ import annotations
 
+import json
 import re
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -226,6 +228,16 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             path = info.value.path()
             header = Path(path).read_text().splitlines()[0]
             assert header.startswith("t,") and "lambda" in header
+            # ... and the whole bundle (one archive: run.json, trace, figures, replay.html).
+            bundle = page.get_by_role("link", name="bundle.zip").last
+            assert bundle.get_attribute("href") == f"/api/runs/{with_f['id']}/bundle.zip"
+            with page.expect_download(timeout=120_000) as info:
+                bundle.click()
+            with zipfile.ZipFile(info.value.path()) as zf:
+                members = set(zf.namelist())
+                run = json.loads(zf.read("run.json"))
+            assert {"run.json", "trace.csv", "trace.npz", "replay.html"} <= members
+            assert run["id"] == with_f["id"] and run["events"], run
 
             # Back to live: the live plots return.
             page.get_by_role("button", name="Back to live").click()
