@@ -82,7 +82,7 @@ def simulate(
     fast: bool | None = None,
 ) -> Any:
     """Run the preset: sim.fastloop if available (and fast is not False), else sim.runner.run."""
-    from sim.runner import run
+    from sim.runner import run, stop_at_saturation
 
     if fast is None:
         fast = _fast_enabled()
@@ -94,7 +94,9 @@ def simulate(
         else:
             if supports(preset, controller):
                 try:
-                    trace = FastLoop(preset, controller).run(progress=progress)
+                    # the voltage bound as sim.runner.run applies it (the compiled loop
+                    # leaves it to the recording)
+                    trace = stop_at_saturation(FastLoop(preset, controller).run(progress=progress))
                 except Exception as exc:  # noqa: BLE001 - redo with the reference loop, noted
                     NOTES.append(
                         f"{preset.name}/{controller}: the compiled loop raised "
