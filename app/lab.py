@@ -80,8 +80,7 @@ class Lab:
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
             self.server = viser.ViserServer(host=host, port=0, label=LAB_TITLE, verbose=False)
         self.server.gui.configure_theme(
-            show_share_button=False,
-            control_layout="collapsible",
+            show_share_button=False,  # share links contact an outside service
             control_width="large",
             brand_color=(40, 90, 160),
         )
