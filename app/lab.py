@@ -21,11 +21,11 @@ import viser
 from app.jobs import RunExecutor
 from app.session import (
     DISPLAY_HZ,
+    LECTURE_MIN_HZ,
     SANDBOX_MIN_HZ,
     Lecture,
     Loop,
     Session,
-    lecture_display_hz,
     shared_display_hz,
 )
 from app.snapshot import Snapshot
@@ -146,7 +146,7 @@ class Lab:
                 s.worker.publish_hz = hz
             return
         viewers = sum(not s.is_teacher for s in sessions)
-        hz = lecture_display_hz(viewers)
+        hz = shared_display_hz(viewers, LECTURE_MIN_HZ)
         for s in sessions:
             s.publisher.hz = DISPLAY_HZ if s.is_teacher else hz
 

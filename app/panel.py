@@ -1003,7 +1003,7 @@ class ReplayPanel:
         self.runs_msg.content = ""
         chosen = self.runs.get(self.run.value)
         rec = self.store.get(chosen) if self.store is not None and chosen else None
-        set_value(self.name, getattr(rec, "name", "") if rec is not None else "")
+        set_value(self.name, rec.name if rec is not None else "")
 
     def _rename(self) -> None:
         run_id = self.runs.get(self.run.value, "")

@@ -75,8 +75,8 @@ class RunSource(Protocol):
 
 
 def run_label(rec: Any) -> str:
-    """How a stored run is listed: id, name (when the store has one), preset, controller, time."""
-    name = getattr(rec, "name", "") or ""
+    """How a stored run is listed: id, name (if it has one), preset, controller, time."""
+    name = rec.name
     when = time.strftime("%H:%M:%S", time.localtime(rec.created))
     status = "" if rec.status == "done" else f" ({rec.status})"
     return " · ".join(x for x in (rec.id, name, rec.preset, rec.controller, when) if x) + status

@@ -54,11 +54,6 @@ def shared_display_hz(clients: int, min_hz: float = LECTURE_MIN_HZ) -> float:
     return min(DISPLAY_HZ, max(min_hz, FRAME_BUDGET / clients))
 
 
-def lecture_display_hz(viewers: int) -> float:
-    """Frames per second for each of `viewers` viewers of a lecture (the teacher gets full)."""
-    return shared_display_hz(viewers, LECTURE_MIN_HZ)
-
-
 DEFAULT_PRESET = "exp1"
 
 
