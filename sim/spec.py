@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
-from sim.engine.sensors import Sensors
+from sim.engine.sensors import DELAY_MAX, Sensors
 from sim.model.friction import (
     CONTACT_FRICTION_PRESETS,
     ContactFriction,
@@ -531,6 +531,9 @@ def _settings() -> dict[str, Setting]:
         S("sensor_seed", "integer", "", "seed of the force sensor's noise", "sensors",
           _sensor_get("seed"), _sensor_put("seed"), lo=0, hi=2**32 - 1, step=1,
           label="noise seed"),
+        S("sensor_delay", "integer", "samples", "transport delay: q and lambda reach the "
+          "controller this many samples late", "sensors", _sensor_get("delay"),
+          _sensor_put("delay"), "Section 4", lo=0, hi=DELAY_MAX, step=1, label="delay"),
     ]  # fmt: skip
     return {s.name: s for s in table}
 
