@@ -24,7 +24,7 @@ import pinocchio as pin
 import pytest
 
 from app.lab import messages as m
-from app.lab.live import LiveRun, make_surface, surface_choice
+from app.lab.live import LiveRun
 from app.lab.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, MIN_BATCH_WALL, Pacer, RateMeter
 from app.lab.session import DISPLAY_HZ, FRAME_BUDGET, SANDBOX_MIN_HZ, shared_display_hz
 from app.lab.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
@@ -39,6 +39,7 @@ from sim.experiments import PRESETS, PresetError, with_overrides
 from sim.model.friction import CoulombFriction, NoFriction
 from sim.model.robot import A465
 from sim.model.surfaces import CurvedPlate, Plane, Sphere
+from sim.spec import make_surface, surface_choice
 from tests.browser.raw_client import RawClient
 
 T4 = PRESETS["exp2"].T  # 10 ms
@@ -126,8 +127,8 @@ def test_posting_wakes_the_worker() -> None:
 # --- the live run -------------------------------------------------------------------------------
 def test_changes_are_events_at_the_sample_where_they_take_effect(live: LiveRun) -> None:
     live.advance(5)
-    live.set_gains({"xi2": 0.001})
-    live.set_friction(CoulombFriction(mu=0.1, v_smooth=1e-3))
+    live.change({"xi2": 0.001})
+    live.apply(replace(live.preset, friction=CoulombFriction(mu=0.1, v_smooth=1e-3)))
     live.advance(2)
     kinds = [(e.kind, e.t) for e in live.events]
     assert kinds[0] == ("load", 0.0)
@@ -148,7 +149,7 @@ def test_a_refused_gain_changes_nothing(live: LiveRun) -> None:
     before = live.gains
     n_events = len(live.events)
     with pytest.raises(GainError, match="xi_2 > 0"):
-        live.set_gains({"xi2": -1.0})
+        live.change({"xi2": -1.0})
     assert live.gains == before
     assert len(live.events) == n_events
 
@@ -156,20 +157,20 @@ def test_a_refused_gain_changes_nothing(live: LiveRun) -> None:
 def test_plate_switches_keep_the_run_and_the_sphere_restarts_it(live: LiveRun) -> None:
     live.advance(3)
     world = live.world.version
-    assert not live.set_surface("concave plate")
+    assert not live.change({"surface": "concave plate", "surface_model": "flat"})
     assert live.t == pytest.approx(3 * T4)
     assert isinstance(live.engine.settings.surface, CurvedPlate)
     assert isinstance(live.engine.settings.surface_model, Plane)  # told it is flat (exp5)
     assert live.world.version > world and live.world.model_differs
-    assert not live.set_surface("convex plate", controller_knows=True)
+    assert not live.change({"surface": "convex plate", "surface_model": "true"})
     assert isinstance(live.engine.settings.surface_model, CurvedPlate)
-    assert live.set_surface("sphere")
+    assert live.change({"surface": "sphere"})
     assert live.t == 0.0
     assert isinstance(live.preset.surface, Sphere)
     assert live.preset.task is PRESETS["exp4"].task  # a path on the sphere
     assert live.preset.T == T4 and live.base.name == "exp2"  # the rest is kept
     live.advance(2)
-    assert live.set_surface("plane")
+    assert live.change({"surface": "plane"})
     assert live.preset.task is PRESETS["exp2"].task  # back on the preset's own path
 
 
@@ -177,10 +178,11 @@ def test_plate_switches_keep_the_run_and_the_sphere_restarts_it(live: LiveRun) -
 def test_every_controller_runs_live_and_takes_gains(controller: str) -> None:
     live = LiveRun("exp2", controller)
     assert live.advance(3) == 3
-    live.set_gains({"xi1": 5.0})
+    live.change({"xi1": 5.0})
     assert live.gains.xi1 == 5.0 and live.advance(2) == 2
-    live.select_controller("paper")
-    assert live.t == 0.0 and live.controller == "paper" and live.gains.xi1 == 5.0
+    other = "ref10" if controller == "paper" else "paper"
+    assert live.change({"controller": other})  # a new controller: a new run at t = 0
+    assert live.t == 0.0 and live.controller == other and live.gains.xi1 == 5.0
 
 
 def test_exp5_shows_the_controllers_flat_model() -> None:
@@ -195,10 +197,10 @@ def test_surface_names_round_trip() -> None:
 
 def test_a_new_sampling_time_restarts_the_run(live: LiveRun) -> None:
     live.advance(4)
-    live.set_sampling_time(2e-3)
+    live.change({"T": 2e-3})
     assert live.t == 0.0 and live.T == 2e-3
     assert live.remaining == round(live.duration / 2e-3)
-    assert live.events[0].kind == "sampling_time"
+    assert live.events[0].kind == "settings" and live.events[0].detail["T"] == 2e-3
 
 
 def test_the_run_stops_at_its_end_and_the_recorder_keeps_every_sample() -> None:
@@ -398,9 +400,9 @@ def test_section4_presets_open_with_the_printed_gains_and_the_lab_ones_are_a_cho
     assert live.gains == Gains.section4()
     assert live.engine.plant_robot.parameters.name == "plausible"
     assert abs(live.engine.plant_state().lam - 20.0) < 1e-6  # the start at rest
-    live.select_gain_set("lab")
+    live.change({"gains": "lab"})
     assert live.gains == Gains.section4_lab()
-    assert live.events[-1].kind == "gain_set"
+    assert live.events[-1].kind == "settings"
     live.load("sec5")  # Section 5's printed gains work: no lab set
     assert live.gains == Gains.section5()
 
@@ -419,12 +421,12 @@ def test_live_changes_land_at_their_sample_whatever_the_chunks(preset: str) -> N
 
     live = LiveRun(preset)
     live.advance(7)
-    live.set_gains({"xi2": 0.002})
+    live.change({"xi2": 0.002})
     live.advance(30)
-    live.set_friction(CoulombFriction(mu=0.1, v_smooth=1e-3))
+    live.apply(replace(live.preset, friction=CoulombFriction(mu=0.1, v_smooth=1e-3)))
     # exp5 (the dish believed flat) on a convex plate leaves it by 1.3 mm at 0.38 s with the
     # printed gains: its switch is to the plane
-    live.set_surface("convex plate" if preset == "exp2" else "plane")
+    live.change({"surface": "convex plate" if preset == "exp2" else "plane"})
     live.advance(40)
     assert live.k == 77 and live.t == pytest.approx(77 * live.T)
 
@@ -470,7 +472,7 @@ def test_live_divergence_is_reported_as_loop_failed() -> None:
     from app.lab.live import LoopFailed
 
     live = LiveRun("sec5")
-    live.set_gains({"kd": 50000.0})
+    live.change({"kd": 50000.0})
     with pytest.raises(LoopFailed) as exc:
         live.advance(live.remaining)
     assert exc.value.t == pytest.approx(live.t) and live.recorder.k in (live.k, live.k + 1)
@@ -803,7 +805,7 @@ def test_snapshots_carry_the_contact_friction_and_its_stick_slip() -> None:
     shown = np.searchsorted(d["t"][:k], snap.window.t)  # the samples the window shows
     assert d["t"][shown] == pytest.approx(snap.window.t)
     assert stick.tolist() == expected[shown].astype(int).tolist()
-    live.set_friction(NoFriction())
+    live.apply(replace(live.preset, friction=NoFriction()))
     snap = make_snapshot(live, seq=2, status="paused", speed=1.0, rate=None)
     assert snap.mu is None and snap.window.stick is None  # no cone without Coulomb friction
 

@@ -158,7 +158,7 @@ def test_the_voltage_bound_stops_the_printed_gains_before_the_other_checks() -> 
 
 def _gain_then_fail(live: LiveRun) -> LoopFailed:
     live.advance(5)
-    live.set_gains({"kd": 50000.0})  # an extreme slider: the observer's loop blows up
+    live.change({"kd": 50000.0})  # an extreme slider: the observer's loop blows up
     with pytest.raises(LoopFailed) as exc:
         live.advance(live.remaining)
     return exc.value

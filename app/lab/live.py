@@ -12,7 +12,6 @@ Engine.apply, which applies what changed from the next sample on.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,22 +19,17 @@ from numpy.typing import NDArray
 from sim.control.controller import CONTROLLER_NAMES, Gains
 from sim.engine.limits import DivergenceError
 from sim.engine.loop import Engine, events_of
-from sim.engine.sensors import Sensors
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
-from sim.model.friction import ContactFriction, JointFriction, Perturbation
 from sim.model.robot import A465
-from sim.model.surfaces import CurvedPlate, Surface
+from sim.model.surfaces import Surface
 from sim.spec import (
     TIMELINE_MARKS,
     RunSettings,
     Timeline,
     diff,
     field_diff,
-    make_surface,
     restarts,
-    surface_choice,
-    surface_family,
 )
 
 Vector = NDArray[np.float64]
@@ -48,10 +42,17 @@ MAX_LIVE_SAMPLES = 100_000
 PATH_POINTS = 400
 #: Length [m] of the force arrow at the largest desired force of the run.
 ARROW_LENGTH_AT_MAX_FORCE = 0.15
-#: The fields of the settings a live run changes at the next sample (the others: a new run).
-LIVE_FIELDS = frozenset(
-    {"gains", "surface", "surface_model", "friction", "joint_friction", "perturbation", "sensors"}
-)
+#: The fields of the settings a live run changes at the next sample (the others: a new run),
+#: each with the kind of the event that logs its change (app.runs.import_schema's kinds).
+LIVE_FIELDS = {
+    "gains": "gains",
+    "surface": "plant",
+    "surface_model": "surface_model",
+    "friction": "plant",
+    "joint_friction": "plant",
+    "perturbation": "plant",
+    "sensors": "plant",
+}
 
 
 class LoopFailed(RuntimeError):
@@ -93,10 +94,6 @@ def _brief(v: object) -> str:
 
 class GrowingRecorder(Recorder):
     """sim's Recorder (it grows its arrays when full: a live run may outgrow its preset)."""
-
-
-def _family(surface: Surface) -> str:
-    return surface_family(surface)
 
 
 @dataclass(frozen=True)
@@ -235,13 +232,6 @@ class LiveRun:
         self.engine.k = min(self.engine.k, int(round(t / self.preset.T)))
         return LoopFailed(t, reason, last_change(self._events, t))
 
-    def _change(self, new: Preset, kind: str, detail: dict[str, object]) -> None:
-        """Hand the new settings to the engine (from the next sample on) and log the change."""
-        self.engine.apply(new)
-        self.preset = new
-        self._events.append(Event(self.t, kind, detail))
-        self._changed()
-
     def note(self, kind: str, **detail: object) -> None:
         """Log an event of the session that is not a change of the loop (play, pause, ...)."""
         self._events.append(Event(self.t, kind, dict(detail)))
@@ -269,123 +259,37 @@ class LiveRun:
         self.preset = self.base
         self._start(Event(0.0, "load", {"preset": preset, "controller": self.controller}))
 
-    def select_gain_set(self, gain_set: str) -> None:
-        """'paper' (as printed) or 'lab'; reloads the preset (changes made so far are dropped)."""
-        if gain_set not in ("paper", "lab"):
-            raise PresetError(f"gain set must be 'paper' or 'lab', got {gain_set!r}")
-        self.gain_set = gain_set
-        self.base = self._base(self.base.name)
-        self.preset = self.base
-        self._start(Event(0.0, "gain_set", {"gains": gain_set, "preset": self.base.name}))
-
-    def select_controller(self, controller: str) -> None:
-        self._controller = _check_controller(controller)
-        self.preset = replace(self.preset, controller=self._controller)
-        self._start(Event(0.0, "controller", {"controller": self.controller}))
-
-    def set_sampling_time(self, T: float) -> None:
-        self.preset = with_overrides(self.preset, {"T": T})
-        self._start(Event(0.0, "sampling_time", {"T": self.preset.T}))
-
-    # --- changes at the next sample -------------------------------------------------------
-    def set_gains(self, changes: dict[str, object]) -> Gains:
-        """New gains from the next sample on (GainError if one is not allowed; nothing changes)."""
-        gains = self.preset.gains.with_values(**changes)  # GainError: no change
-        self._change(replace(self.preset, gains=gains), "gains", dict(changes))
-        return gains
-
-    def set_surface(self, choice: str, controller_knows: bool = False) -> bool:
-        """Switch the true surface; return True if the run had to restart (plate <-> sphere)."""
-        surface = make_surface(choice)
-        model: Surface = surface
-        if isinstance(surface, CurvedPlate) and not controller_knows:
-            model = surface.flat_model  # the controller believes it is flat, as in exp5
-        detail = {"surface": choice, "controller_model": model.name}
-        if _family(surface) != _family(self.preset.surface):
-            task, q_guess = self._task_for(_family(surface))
-            self.preset = replace(
-                self.preset, surface=surface, surface_model=model, task=task, q_guess=q_guess
-            )
-            self._start(Event(0.0, "surface", {**detail, "restart": True}))
-            return True
-        self._set_surfaces(surface, model)
-        return False
-
-    def _set_surfaces(self, surface: Surface, model: Surface) -> None:
-        """The true surface and the controller's model from the next sample (one family)."""
-        new = replace(self.preset, surface=surface, surface_model=model)
-        self.engine.apply(new)
-        self.preset = new
-        self._events.append(Event(self.t, "plant", {"surface": surface.name}))
-        self._events.append(Event(self.t, "surface_model", {"surface": model.name}))
-        self.world_version += 1
-        self._changed()
-        self.world = replace(
-            self.world, version=self.world_version, surface=surface, surface_model=model
-        )
-
-    def _task_for(self, family: str) -> tuple[Any, tuple[float, ...]]:
-        if _family(self.base.surface) == family:
-            return self.base.task, self.base.q_guess
-        donor = get_preset({"plate": "exp1", "sphere": "exp4"}[family])
-        return donor.task, donor.q_guess
-
-    def set_friction(self, friction: ContactFriction) -> None:
-        detail = {"friction": friction.name, **_numbers(friction)}
-        self._change(replace(self.preset, friction=friction), "plant", detail)
-
-    def set_joint_friction(self, joint_friction: JointFriction) -> None:
-        detail = {
-            "joint_friction": type(joint_friction).__name__,
-            "viscous": joint_friction.viscous[0],
-            "coulomb": joint_friction.coulomb[0],
-        }
-        self._change(replace(self.preset, joint_friction=joint_friction), "plant", detail)
-
-    def set_perturbation(self, perturbation: Perturbation) -> None:
-        detail = {
-            "perturbation": type(perturbation).__name__,
-            "amplitude": perturbation.amplitude[0],
-            "frequency": perturbation.frequency,
-        }
-        self._change(replace(self.preset, perturbation=perturbation), "plant", detail)
-
-    def set_sensors(self, sensors: Sensors) -> None:
-        """What the controller measures from the next sample on (sim.engine.sensors: the
-        filter's state and the noise stream are kept across the change). Logged as a "plant"
-        event (the import schema's kinds): the measuring part of the plant changed."""
-        detail: dict[str, object] = {
-            f"sensor_{f.name}": getattr(sensors, f.name) for f in fields(sensors)
-        }
-        self._change(replace(self.preset, sensors=sensors), "plant", detail)
-
     # --- the one entry of the run model (sim.spec): a whole new settings object -------------
     def apply(self, new: RunSettings) -> bool:
         """Put `new` in force: at the next sample when only LIVE_FIELDS changed (each logged in
-        the timeline at this sample), else as a new run at t = 0; True if the run restarted."""
+        the timeline at this sample), else as a new run at t = 0; True if the run restarted.
+
+        Raises PresetError / GainError / ValueError (nothing changes) for settings the engine
+        refuses."""
         changed = field_diff(self.preset, new)
         if not changed:
             return False
-        if restarts(self.preset, new) or not set(changed) <= LIVE_FIELDS:
+        if restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
             detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
             self._controller = new.controller
             self.preset = new
             self._start(Event(0.0, "settings", detail))
             return True
-        if "gains" in changed:
-            names = [n for n in GAIN_FIELDS if getattr(new.gains, n) != getattr(self.gains, n)]
-            self.set_gains({n: getattr(new.gains, n) for n in names})
+        old = self.preset
+        self.engine.apply(new)  # from the next sample on (the engine checks and packs)
+        self.preset = new
+        for name, value in changed.items():  # one event per field, its flat settings as detail
+            shown = diff(old, replace(old, **{name: value}))
+            detail = {k: v for k, (_, v) in shown.items()} or {name: _name_of(value)}
+            self._events.append(Event(self.t, LIVE_FIELDS[name], detail))
+        self._changed()
         if "surface" in changed or "surface_model" in changed:
-            self._set_surfaces(new.surface, new.surface_model)
-        if "friction" in changed:
-            self.set_friction(new.friction)
-        if "joint_friction" in changed:
-            self.set_joint_friction(new.joint_friction)
-        if "perturbation" in changed:
-            self.set_perturbation(new.perturbation)
-        if "sensors" in changed:
-            self.set_sensors(new.sensors)
+            self.world_version += 1
+            self.world = replace(
+                self.world, version=self.world_version, surface=new.surface,
+                surface_model=new.surface_model,
+            )  # fmt: skip
         return False
 
     def change(self, settings: dict[str, object]) -> bool:
@@ -423,17 +327,9 @@ def _check_controller(name: str) -> str:
     return name
 
 
-def _numbers(obj: object) -> dict[str, float]:
-    """The numeric parameters of a frozen friction model, for the event log."""
-    out: dict[str, float] = {}
-    for key, value in vars(obj).items():
-        if key == "state_size":  # bookkeeping, not a parameter
-            continue
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            out[key] = float(value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], int | float):
-            out[key] = float(value[0])
-    return out
+def _name_of(value: object) -> object:
+    """A field's value as an event shows it when no flat setting names it (a surface: its name)."""
+    return getattr(value, "name", type(value).__name__)
 
 
-__all__ = ["LiveRun", "LoopFailed", "World", "last_change", "make_surface", "surface_choice"]
+__all__ = ["LiveRun", "LoopFailed", "World", "last_change"]

@@ -31,7 +31,6 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictStr
 
-from app.lab.live import surface_choice
 from app.lab.snapshot import Snapshot
 from app.runs.bundle import (
     MAX_ARCHIVE_BYTES,
@@ -50,7 +49,7 @@ from app.runs.store import RunBusy, RunRecord, RunStore, StoreError, check_name,
 from app.web.costly import BytesCache, RenderGate
 from sim.control.controller import CONTROLLER_NAMES, GainError
 from sim.experiments import OVERRIDE_NAMES, PRESETS, Preset, PresetError, with_overrides
-from sim.spec import SETTINGS
+from sim.spec import SETTINGS, surface_choice
 
 #: Every setting of the run model with its unit and rule, for the API's documentation.
 SETTINGS_DOC = "; ".join(
