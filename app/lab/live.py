@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from sim.control.controller import CONTROLLER_NAMES, Gains
 from sim.engine.limits import DivergenceError
-from sim.engine.loop import Engine, events_of
+from sim.engine.loop import LIVE_FIELDS, Engine, events_of
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
 from sim.model.robot import A465
@@ -42,16 +42,12 @@ MAX_LIVE_SAMPLES = 100_000
 PATH_POINTS = 400
 #: Length [m] of the force arrow at the largest desired force of the run.
 ARROW_LENGTH_AT_MAX_FORCE = 0.15
-#: The fields of the settings a live run changes at the next sample (the others: a new run),
-#: each with the kind of the event that logs its change (app.runs.import_schema's kinds).
-LIVE_FIELDS = {
+#: The kind of the event that logs a live change of a field of the settings (the engine's
+#: LIVE_FIELDS; app.runs.import_schema's kinds): the gains, the controller's surface model, or
+#: the plant (the true surface, friction, perturbation, sensors, contact, integration).
+EVENT_KIND = {name: "plant" for name in LIVE_FIELDS} | {
     "gains": "gains",
-    "surface": "plant",
     "surface_model": "surface_model",
-    "friction": "plant",
-    "joint_friction": "plant",
-    "perturbation": "plant",
-    "sensors": "plant",
 }
 
 
@@ -261,15 +257,15 @@ class LiveRun:
 
     # --- the one entry of the run model (sim.spec): a whole new settings object -------------
     def apply(self, new: RunSettings) -> bool:
-        """Put `new` in force: at the next sample when only LIVE_FIELDS changed (each logged in
-        the timeline at this sample), else as a new run at t = 0; True if the run restarted.
+        """Put `new` in force: at the next sample when only the engine's LIVE_FIELDS changed
+        (each logged at this sample), else as a new run at t = 0; True if the run restarted.
 
         Raises PresetError / GainError / ValueError (nothing changes) for settings the engine
         refuses."""
         changed = field_diff(self.preset, new)
         if not changed:
             return False
-        if restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
+        if restarts(self.preset, new) or not set(changed) <= set(EVENT_KIND):
             detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
             self._controller = new.controller
@@ -282,7 +278,7 @@ class LiveRun:
         for name, value in changed.items():  # one event per field, its flat settings as detail
             shown = diff(old, replace(old, **{name: value}))
             detail = {k: v for k, (_, v) in shown.items()} or {name: _name_of(value)}
-            self._events.append(Event(self.t, LIVE_FIELDS[name], detail))
+            self._events.append(Event(self.t, EVENT_KIND[name], detail))
         self._changed()
         if "surface" in changed or "surface_model" in changed:
             self.world_version += 1

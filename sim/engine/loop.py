@@ -123,6 +123,11 @@ CHUNK = 1000  # samples per compiled call in run() (progress is reported between
 DESIRED_BLOCK = 256
 #: Fields of the settings a running engine cannot change (a new run is needed).
 RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start")
+#: Fields of the settings `Engine.apply` changes between two samples (from the next one on).
+LIVE_FIELDS = (
+    "gains", "surface", "surface_model", "friction", "joint_friction", "perturbation",
+    "max_step", "alpha", "beta", "sensors", "contact",
+)  # fmt: skip
 
 
 class RestartNeeded(ValueError):
@@ -443,11 +448,7 @@ class Engine:
             a, b = getattr(old, name, None), getattr(new, name, None)
             if not (a is b or a == b):
                 raise RestartNeeded(name)
-        fields = (
-            "gains", "surface", "surface_model", "friction", "joint_friction", "perturbation",
-            "max_step", "alpha", "beta", "sensors", "contact",
-        )  # fmt: skip
-        changed = tuple(f for f in fields if getattr(old, f, None) != getattr(new, f, None))
+        changed = tuple(f for f in LIVE_FIELDS if getattr(old, f, None) != getattr(new, f, None))
         if type(new.friction) is not type(old.friction):
             self.w[:] = 0.0
             self.w[: new.friction.state_size] = new.friction.initial_state()
