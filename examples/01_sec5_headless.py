@@ -22,9 +22,7 @@ import argparse
 
 import numpy as np
 
-from sim.engine.runner import run
-from sim.experiments import get_preset
-from sim.study.metrics import run_metrics
+from sim import get_preset, run, run_metrics
 
 
 def main(argv: list[str] | None = None) -> None:

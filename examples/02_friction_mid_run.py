@@ -27,11 +27,8 @@ import math
 
 import numpy as np
 
+from sim import Engine, Recorder, Timeline, get_preset, with_overrides
 from sim.engine.limits import DivergenceError
-from sim.engine.loop import Engine
-from sim.engine.trace import Recorder
-from sim.experiments import get_preset, with_overrides
-from sim.spec import Timeline
 from sim.study.metrics import window_metrics
 
 

@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import argparse
 
-from sim.engine.runner import run
-from sim.experiments import get_preset, with_overrides
-from sim.study.metrics import run_metrics
+from sim import get_preset, run, run_metrics, with_overrides
 
 
 def main(argv: list[str] | None = None) -> None:

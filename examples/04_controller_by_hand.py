@@ -27,14 +27,11 @@ import argparse
 
 import numpy as np
 
+from sim import A465, Engine, Recorder, get_preset
 from sim.control.controller import ForceControlObserver
 from sim.engine.initial import initial_state
-from sim.engine.loop import Engine
 from sim.engine.plant import Plant, PlantConfig
 from sim.engine.runner import initial_configuration, plant_robot_for
-from sim.engine.trace import Recorder
-from sim.experiments import get_preset
-from sim.model.robot import A465
 
 
 def vec(v: np.ndarray, scale: float = 1.0) -> str:
