@@ -288,8 +288,18 @@ def _cmd_lesson(args: argparse.Namespace) -> int:
         print(f"\nlesson {lesson.number} ({lesson.id}): {lesson.title}")
         report = check_lesson(lesson)
         print(report.table())
-        verdict = "passes" if report.passed else "BROKEN: a checkpoint the scripted run misses"
+        if report.broken_negatives:
+            verdict = (
+                "BROKEN: a negative control passes without the lesson's cause (steps "
+                f"{', '.join(report.broken_negatives)})"
+            )
+        elif not report.passed:
+            verdict = "BROKEN: a checkpoint the scripted run misses"
+        else:
+            verdict = "passes, and every negative control fails"
         print(f"-> {verdict} ({report.wall_time:.1f} s)")
+        if report.without_negative:
+            print(f"   steps without a negative control: {', '.join(report.without_negative)}")
         if not report.passed:
             failed.append(lesson.id)
     if failed:

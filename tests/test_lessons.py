@@ -58,6 +58,29 @@ def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> 
     assert sum(len(s.results) for s in report.steps) >= 2
 
 
+#: The steps whose checkpoints have no negative control yet (issue 20): their checkpoints pass
+#: with the cause removed too (lesson 0's |phi| under the two-sided contact, lesson 4's ratio
+#: that holds on the exact flat plate, lesson 6's eq. (45) check without an initial error,
+#: lesson 7's friction step without friction) or compare "about the same" (lesson 6's eq46).
+#: Lesson 1 is being rewritten with the plant's parameter sets. A step leaves this list when
+#: it gets a negative control that fails; a new step never enters it.
+WITHOUT_NEGATIVE = {
+    "tour": {"look"},
+    "friction": {"exp1", "exp2", "printed"},
+    "surface": {"exp5", "knows"},
+    "quaternion": {"eq45", "eq46"},
+    "model-free": {"free_friction", "model_friction"},
+}
+
+
+def test_every_step_with_checkpoints_has_a_negative_control_or_is_listed() -> None:
+    missing = {
+        lesson.id: {s.id for s in lesson.steps if s.checkpoints and s.negative is None}
+        for lesson in LESSONS.values()
+    }
+    assert {k: v for k, v in missing.items() if v} == WITHOUT_NEGATIVE
+
+
 def test_lesson_7_without_its_model_based_steps() -> None:
     """The default suite's share of lesson 7: its model-free steps and their checkpoints."""
     lesson = LESSONS["model-free"]
@@ -318,6 +341,60 @@ def test_cli_exits_non_zero_on_a_broken_lesson(tmp_path: Path, capsys) -> None: 
     assert main(["lesson", "check", "all", "--dir", str(tmp_path)]) == 1
     captured = capsys.readouterr()
     assert "FAIL" in captured.out and "broken lessons: t" in captured.err
+
+
+# --- negative controls: a checkpoint must fail without the lesson's cause ---------------------
+#: exp2 at the printed gains: the force error after 0.5 s is well below 100 N (GOOD's check),
+#: and with K_p a million times larger the loop leaves its region within the second.
+NEGATIVE_FAILS = """
+[steps.negative]
+removed = "a sane K_p: a million times the printed one"
+[steps.negative.gains]
+Kp = 2e6
+"""
+#: k_eps acts on the orientation only: the force check passes without it as well.
+NEGATIVE_PASSES = """
+[steps.negative]
+removed = "the orientation gain (k_eps tiny), which this force check does not depend on"
+[steps.negative.gains]
+k_eps = 1e-6
+"""
+
+
+def _with_negative(block: str) -> str:
+    return GOOD.replace("+++\nBody.", block.lstrip("\n") + "+++\nBody.")
+
+
+def test_a_negative_control_merges_over_the_steps_setup(tmp_path: Path) -> None:
+    lesson = load_lesson(write(tmp_path, _with_negative(NEGATIVE_FAILS)))
+    neg = lesson.steps[0].negative
+    assert neg is not None and neg.removed.startswith("a sane K_p")
+    assert neg.setup.preset == "exp2" and neg.setup.settings().gains.Kp[0] == 2e6
+
+
+def test_a_negative_control_that_changes_nothing_is_refused(tmp_path: Path) -> None:
+    same = '[steps.negative]\nremoved = "nothing"\npreset = "exp2"\n'
+    with pytest.raises(LessonError, match=r"step 'a', key 'negative': changes nothing"):
+        load_lesson(write(tmp_path, _with_negative(same)))
+
+
+def test_a_lesson_whose_negative_control_fails_passes(tmp_path: Path) -> None:
+    report = check_lesson(load_lesson(write(tmp_path, _with_negative(NEGATIVE_FAILS))))
+    neg = report.steps[0].negative
+    assert neg is not None and neg.failed and report.passed and not report.broken_negatives
+    assert "fails, as it must" in report.table()
+
+
+def test_a_lesson_whose_negative_control_passes_is_reported_broken(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """The step's own checkpoints pass, but they pass without the cause too: broken, exit 1."""
+    write(tmp_path, _with_negative(NEGATIVE_PASSES))
+    report = check_lesson(load_lesson(tmp_path / "50-t.md"))
+    assert all(r.passed for r in report.steps[0].results)  # the step itself passes
+    assert report.broken_negatives == ["a"] and not report.passed
+    assert main(["lesson", "check", "all", "--dir", str(tmp_path)]) == 1
+    captured = capsys.readouterr()
+    assert "PASSES: BROKEN" in captured.out and "negative control passes" in captured.out
+    assert "broken lessons: t" in captured.err
 
 
 # --- the live lab measures the same ---------------------------------------------------------

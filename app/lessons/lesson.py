@@ -42,7 +42,7 @@ TEMPLATE = LESSONS_DIR / "TEMPLATE.md"
 FENCE = "+++"
 
 LESSON_KEYS = {"id", "number", "title", "section", "figures", "objectives", "steps"}
-STEP_KEYS = {"id", "title", "text", "setup", "predict", "run", "checkpoints"}
+STEP_KEYS = {"id", "title", "text", "setup", "predict", "run", "checkpoints", "negative"}
 #: A set-up's keys: the preset, every flat setting (sim.spec.SETTINGS), and the older spellings.
 SETUP_KEYS = {"preset", "gain_set", "controller_knows", *SETTINGS}
 PREDICT_KEYS = {"question", "choices", "answer", "explain"}
@@ -139,6 +139,16 @@ class Checkpoint:
 
 
 @dataclass(frozen=True)
+class Negative:
+    """A step's negative control: the same run with the lesson's cause removed (`removed` says
+    what, `setup` is the step's set-up with that change). Its checkpoints must fail: a
+    checkpoint that also passes without its cause does not test what the step teaches."""
+
+    removed: str
+    setup: Setup
+
+
+@dataclass(frozen=True)
 class Step:
     id: str
     title: str
@@ -147,6 +157,7 @@ class Step:
     predict: Predict | None = None
     run: float = 0.0  # [s] of simulated time to run (0: nothing to run)
     checkpoints: tuple[Checkpoint, ...] = ()
+    negative: Negative | None = None
 
 
 @dataclass(frozen=True)
@@ -370,8 +381,35 @@ def _step(where: _Where, table: Any, i: int, earlier: dict[str, Step]) -> Step:
     if not isinstance(raw, list):
         raise where.err("checkpoints", "needs an array of tables ([[steps.checkpoints]])")
     cps = tuple(_checkpoint(where, c, j, run, earlier) for j, c in enumerate(raw))
+    negative = _negative(where, table, setup, cps) if "negative" in table else None
     where.step = None
-    return Step(step_id, title, text, setup, predict, run, cps)
+    return Step(step_id, title, text, setup, predict, run, cps, negative)
+
+
+def _negative(
+    where: _Where, table: dict[str, Any], setup: Setup | None, cps: tuple[Checkpoint, ...]
+) -> Negative:
+    """[steps.negative]: `removed` (what of the cause is taken away) and the set-up keys that
+    change, merged over the step's own [steps.setup] (a gains table is merged gain by gain)."""
+    raw = table["negative"]
+    if not isinstance(raw, dict):
+        raise where.err("negative", "needs a table ([steps.negative])")
+    if setup is None or not cps:
+        raise where.err("negative", "only a step with a setup and checkpoints has one")
+    _unknown(where, raw, {"removed", *SETUP_KEYS}, "negative.")
+    removed = _str(where, raw, "removed")
+    merged = dict(table["setup"])
+    for key, value in raw.items():
+        if key == "removed":
+            continue
+        if key == "gains" and isinstance(value, dict) and isinstance(merged.get("gains"), dict):
+            merged["gains"] = {**merged["gains"], **value}
+        else:
+            merged[key] = value
+    negative = Negative(removed, _setup(where, merged))
+    if not diff(negative.setup.settings(), setup.settings()):
+        raise where.err("negative", "changes nothing of the step's set-up")
+    return negative
 
 
 def load_lesson(path: Path | str) -> Lesson:
@@ -476,12 +514,26 @@ def evaluate(
 
 # --- the headless check -----------------------------------------------------------------------
 @dataclass
+class NegativeReport:
+    """The step's negative control as run: it must fail (a checkpoint missed, or diverged)."""
+
+    removed: str
+    status: str  # "finished" or "diverged"
+    results: list[CheckpointResult]
+
+    @property
+    def failed(self) -> bool:
+        return not all(r.passed for r in self.results)
+
+
+@dataclass
 class StepReport:
     step: str
     ran: float  # [s] of simulated time reached
     status: str  # "finished", "diverged" or "no run"
     results: list[CheckpointResult]
     wall_time: float
+    negative: NegativeReport | None = None
 
 
 @dataclass
@@ -492,7 +544,18 @@ class LessonReport:
 
     @property
     def passed(self) -> bool:
-        return all(r.passed for s in self.steps for r in s.results)
+        """Every checkpoint met, and every negative control failed (else the lesson is broken)."""
+        return all(r.passed for s in self.steps for r in s.results) and not self.broken_negatives
+
+    @property
+    def broken_negatives(self) -> list[str]:
+        """The steps whose checkpoints also pass with the lesson's cause removed."""
+        return [s.step for s in self.steps if s.negative is not None and not s.negative.failed]
+
+    @property
+    def without_negative(self) -> list[str]:
+        """The steps with checkpoints and no negative control."""
+        return [s.step for s in self.steps if s.results and s.negative is None]
 
     def table(self) -> str:
         rows = [("step", "checkpoint", "value", "threshold", "pass")]
@@ -504,6 +567,15 @@ class LessonReport:
                     (s.step, r.checkpoint.label, f"{r.value:.4g}", r.checkpoint.threshold_text(),
                      "PASS" if r.passed else "FAIL")
                 )  # fmt: skip
+            if s.negative is not None:
+                verdict = "fails, as it must" if s.negative.failed else "PASSES: BROKEN"
+                rows.append((s.step, f"negative control, without {s.negative.removed}",
+                             f"({s.negative.status})", "must fail", verdict))  # fmt: skip
+                for r in s.negative.results:
+                    rows.append(
+                        ("", f"  {r.checkpoint.label}", f"{r.value:.4g}",
+                         r.checkpoint.threshold_text(), "pass" if r.passed else "fail")
+                    )  # fmt: skip
         widths = [max(len(row[i]) for row in rows) for i in range(5)]
         lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
@@ -567,7 +639,19 @@ def check_lesson(lesson: Lesson, progress: Callable[[str], None] | None = None) 
             raise LessonError(
                 f"{lesson.path.name}, step {step.id!r}: a checkpoint was not measured"
             )
-        reports.append(StepReport(step.id, worker.live.t, status, done, time.perf_counter() - t0))
+        ran = worker.live.t
+        negative = None
+        if step.negative is not None:  # the same step without its cause: it must fail
+            if progress is not None:
+                progress(f"{step.id} (negative control)")
+            apply_setup(worker, inbox, step.negative.setup)
+            neg_status = run_step(worker.live, step.run)
+            neg_measured = measure(worker.live, windows, neg_status == "diverged")
+            neg_done = [r for r in evaluate(step, neg_measured, results) if r is not None]
+            negative = NegativeReport(step.negative.removed, neg_status, neg_done)
+        reports.append(
+            StepReport(step.id, ran, status, done, time.perf_counter() - t0, negative)
+        )
     return LessonReport(lesson, reports, time.perf_counter() - start)
 
 
@@ -577,6 +661,8 @@ __all__ = [
     "Lesson",
     "LessonError",
     "LessonReport",
+    "Negative",
+    "NegativeReport",
     "Setup",
     "Step",
     "check_lesson",
