@@ -366,6 +366,16 @@ def test_landing_page_says_how_to_run_the_first_lesson(http: httpx.Client) -> No
         assert words in page
 
 
+def test_landing_page_says_true_things_in_both_modes(http: httpx.Client) -> None:
+    from app.web.landing import landing_page
+
+    sandbox = http.get("/").text
+    assert "Each browser tab has its own simulation" in sandbox
+    assert "slower than real time" not in sandbox  # sec5 keeps up on a free core
+    lecture = landing_page(lecture=True)
+    assert "lecture" in lecture and "own simulation" not in lecture
+
+
 def test_openapi_docs(http: httpx.Client) -> None:
     assert http.get("/docs").status_code == 200
     spec = http.get("/openapi.json").json()

@@ -19,11 +19,18 @@ ol li { margin-bottom: 0.5rem; } .note { color: #555; font-size: 0.95rem; }
 """
 
 
-def landing_page() -> str:
+def landing_page(lecture: bool = False) -> str:
+    """The page at /; `lecture`: the server shares one run (forcelab serve --lecture)."""
     rows = "\n".join(
         f"<tr><td><code>{p.name}</code></td><td>{html.escape(p.title)}</td>"
         f"<td>{html.escape(p.section)}</td><td>T = {p.T * 1e3:g} ms, {p.duration:g} s</td></tr>"
         for p in PRESETS.values()
+    )
+    sessions = (
+        "This server runs a lecture: every browser shows the one run the teacher controls; "
+        "replays and comparisons of stored runs are your own."
+        if lecture
+        else "Each browser tab has its own simulation; closing the tab ends it."
     )
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>ForceLab</title>
@@ -56,8 +63,9 @@ kept) work at any time.</li>
 <li><b>Switch to the sphere and run Section 5.</b> In <b>Surface</b> choose
 <code>sphere</code> (the run restarts on a path over the sphere of eq. 47), or load the preset
 <code>sec5</code> in <b>Run</b>: the simulation of Section 5 at T = 0.1 ms with a desired force
-going from 200 N down to 10 N. Press <b>Play</b>. At T = 0.1 ms the loop runs slower than real
-time: the real-time factor tells you by how much.</li>
+going from 200 N down to 10 N. Press <b>Play</b>. At T = 0.1 ms the loop computes 10 000
+samples per simulated second; the real-time factor in the status line says whether the server
+keeps up (1.0 when it does, below 1 when the machine is busy).</li>
 <li><b>Tune.</b> <b>Gains</b> has every gain of Section 3 as a slider over log10 of its value,
 grouped observer / position / force / orientation / integral, each with the equation it
 appears in (hover a label); the box under a slider takes an exact value (type it, press
@@ -69,8 +77,7 @@ not allow is refused with the rule, and the gain in force is kept.</li>
 <p class="note">If a run leaves the region where the paper's analysis holds (the tool leaves the
 surface, the friction is too large for a consistent contact force, the arm nears a
 singularity), the lab stops it and says why, at which time: <b>Reset</b> or <b>Play</b>
-starts it again. Camera buttons give an overview and a close-up of the contact. Each browser
-tab has its own simulation; closing the tab ends it.</p>
+starts it again. Camera buttons give an overview and a close-up of the contact. {sessions}</p>
 
 <h2>The presets</h2>
 <table><tr><th>name</th><th>what</th><th>paper</th><th>sampling</th></tr>

@@ -125,7 +125,7 @@ def create_app(
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def landing(request: Request) -> HTMLResponse:
         base = str(request.base_url).rstrip("/")
-        return HTMLResponse(landing_page().replace("{HOST}", html.escape(base)))
+        return HTMLResponse(landing_page(lecture).replace("{HOST}", html.escape(base)))
 
     return app
 
