@@ -11,10 +11,11 @@ of sim/spec.py:
     timeline = Timeline(initial).then(t_change, later)   # Change(t, the fields that changed)
     timeline.settings_at(t)                           # what was in force at t
 
-and the one engine follows that timeline: it runs up to the change, takes the new settings
-(Engine.apply: from the next sample on, no restart) and goes on. The controller is not told:
-it knows no friction model (Section 3). It prints the force and position errors before and
-after the change: the model-free controller keeps the force error small on the new surface.
+and `run_timeline` follows that timeline on the one engine: it runs up to the change, takes
+the new settings (Engine.apply: from the next sample on, no restart) and goes on. The
+controller is not told: it knows no friction model (Section 3). It prints the force and
+position errors before and after the change: the model-free controller keeps the force error
+small on the new surface.
 
 Run it:   .venv/bin/python examples/02_friction_mid_run.py                 (10 s of exp1)
           .venv/bin/python examples/02_friction_mid_run.py --duration 0.5  (a short run)
@@ -25,29 +26,8 @@ from __future__ import annotations
 import argparse
 import math
 
-import numpy as np
-
-from sim import Engine, Recorder, Timeline, get_preset, with_overrides
-from sim.engine.limits import DivergenceError
+from sim import Timeline, get_preset, run_timeline, with_overrides
 from sim.study.metrics import window_metrics
-
-
-def run_timeline(timeline: Timeline) -> tuple[dict[str, np.ndarray], bool]:
-    """Run a timeline on the one engine: each change put in force at its sample."""
-    s0 = timeline.initial
-    engine = Engine(s0, s0.controller)
-    rec = Recorder(s0.n_samples)
-    ends = [round(c.t / s0.T) for c in timeline.changes] + [s0.n_samples]
-    diverged = False
-    try:
-        for i, k_end in enumerate(ends):
-            engine.advance(k_end - engine.k, rec)
-            if i < len(timeline.changes):
-                engine.apply(timeline.settings_at(timeline.changes[i].t))
-    except DivergenceError as exc:
-        print(f"diverged: {exc}")
-        diverged = True
-    return rec.trimmed(), diverged
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -68,7 +48,10 @@ def main(argv: list[str] | None = None) -> None:
         f"at t = {t_change:g} s: {timeline.settings_at(t_change).friction.name}"
     )
 
-    data, diverged = run_timeline(timeline)
+    trace = run_timeline(timeline)  # the one engine: Engine.apply at the change's sample
+    data, diverged = trace.data, trace.status == "diverged"
+    if diverged:
+        print(f"diverged: {trace.events[-1].detail['reason']}")
     # the same span before and after the change, skipping the first tenth after t = 0
     span = min(t_change - 0.1 * args.duration, args.duration - t_change)
     windows = {"before": (t_change - span, t_change), "after": (t_change, t_change + span)}

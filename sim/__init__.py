@@ -7,6 +7,7 @@ The names a user needs, from the subpackages that own them (docs/architecture.md
     sim.run_metrics(trace)["p90_force_error"]   # the paper's measures, in N, mm, mrad
     s = sim.with_overrides(sim.get_preset("exp1"), {"mu": 0.3, "T": 0.005})
     run = sim.Timeline(s).then(2.9, sim.with_overrides(s, {"friction": "coulomb"}))
+    sim.run_timeline(run)                                    # friction from t = 2.9 s on
     engine = sim.Engine(s)                                   # the one loop, stepped by hand
     engine.advance(100, sim.Recorder(s.n_samples))
 
@@ -16,7 +17,7 @@ five experiments of Section 4 and the simulation of Section 5.
 
 from sim.control.gains import Gains
 from sim.engine.loop import Engine
-from sim.engine.runner import run
+from sim.engine.runner import run, run_timeline
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import PRESETS, get_preset, with_overrides
 from sim.model.friction import CoulombFriction, LuGreFriction, NoFriction, PaperFriction
@@ -43,5 +44,6 @@ __all__ = [
     "get_preset",
     "run",
     "run_metrics",
+    "run_timeline",
     "with_overrides",
 ]

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from sim.control.controller import CONTROLLER_NAMES, Gains
 from sim.engine.limits import DivergenceError
 from sim.engine.loop import LIVE_FIELDS, Engine, events_of
+from sim.engine.runner import change_events
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
 from sim.model.robot import A465
@@ -42,13 +43,6 @@ MAX_LIVE_SAMPLES = 100_000
 PATH_POINTS = 400
 #: Length [m] of the force arrow at the largest desired force of the run.
 ARROW_LENGTH_AT_MAX_FORCE = 0.15
-#: The kind of the event that logs a live change of a field of the settings (the engine's
-#: LIVE_FIELDS; app.runs.import_schema's kinds): the gains, the controller's surface model, or
-#: the plant (the true surface, friction, perturbation, sensors, contact, integration).
-EVENT_KIND = {name: "plant" for name in LIVE_FIELDS} | {
-    "gains": "gains",
-    "surface_model": "surface_model",
-}
 
 
 class LoopFailed(RuntimeError):
@@ -265,7 +259,7 @@ class LiveRun:
         changed = field_diff(self.preset, new)
         if not changed:
             return False
-        if restarts(self.preset, new) or not set(changed) <= set(EVENT_KIND):
+        if restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
             detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
             self._controller = new.controller
@@ -275,10 +269,7 @@ class LiveRun:
         old = self.preset
         self.engine.apply(new)  # from the next sample on (the engine checks and packs)
         self.preset = new
-        for name, value in changed.items():  # one event per field, its flat settings as detail
-            shown = diff(old, replace(old, **{name: value}))
-            detail = {k: v for k, (_, v) in shown.items()} or {name: _name_of(value)}
-            self._events.append(Event(self.t, EVENT_KIND[name], detail))
+        self._events += change_events(self.t, old, new)  # one per field, flat detail
         self._changed()
         if "surface" in changed or "surface_model" in changed:
             self.world_version += 1
@@ -321,11 +312,6 @@ def _check_controller(name: str) -> str:
             f"unknown controller {name!r}; choose one of {', '.join(CONTROLLER_NAMES)}"
         )
     return name
-
-
-def _name_of(value: object) -> object:
-    """A field's value as an event shows it when no flat setting names it (a surface: its name)."""
-    return getattr(value, "name", type(value).__name__)
 
 
 __all__ = ["LiveRun", "LoopFailed", "World", "last_change"]

@@ -123,11 +123,15 @@ CHUNK = 1000  # samples per compiled call in run() (progress is reported between
 DESIRED_BLOCK = 256
 #: Fields of the settings a running engine cannot change (a new run is needed).
 RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start")
-#: Fields of the settings `Engine.apply` changes between two samples (from the next one on).
-LIVE_FIELDS = (
-    "gains", "surface", "surface_model", "friction", "joint_friction", "perturbation",
-    "max_step", "alpha", "beta", "sensors", "contact",
-)  # fmt: skip
+#: Fields of the settings `Engine.apply` changes between two samples (from the next one on),
+#: each with the kind of the event that logs such a change: the gains, the controller's model
+#: of the surface, or the plant (the true surface, friction, sensors, contact, integration).
+LIVE_FIELDS = {
+    "gains": "gains", "surface": "plant", "surface_model": "surface_model",
+    "friction": "plant", "joint_friction": "plant", "perturbation": "plant",
+    "max_step": "plant", "alpha": "plant", "beta": "plant", "sensors": "plant",
+    "contact": "plant",
+}  # fmt: skip
 
 
 class RestartNeeded(ValueError):

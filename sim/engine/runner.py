@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -27,10 +28,18 @@ from sim.engine.limits import (
     first_saturated,
     saturation_reason,
 )
-from sim.engine.loop import CHUNK, Engine, events_of, initial_configuration, plant_robot_for
+from sim.engine.loop import (
+    CHUNK,
+    LIVE_FIELDS,
+    Engine,
+    events_of,
+    initial_configuration,
+    plant_robot_for,
+)
 from sim.engine.trace import SCALAR_COLUMNS, VECTOR_COLUMNS, Event, Recorder, Trace
 from sim.experiments import Preset, get_preset, with_overrides
 from sim.model.robot import A465
+from sim.spec import RunSettings, Timeline, diff
 
 Vector = NDArray[np.float64]
 
@@ -48,7 +57,9 @@ __all__ = [
     "first_saturated",
     "initial_configuration",
     "plant_robot_for",
+    "change_events",
     "run",
+    "run_timeline",
     "saturation_reason",
 ]
 
@@ -71,27 +82,79 @@ def run(
     if overrides:
         p = with_overrides(p, overrides)
     engine = Engine(p, controller, robot=robot, plant_robot=plant_robot)
+    settings = {"overrides": overrides, "duration": p.duration, "T": p.T}
+    return _record(engine, Timeline(p), controller, settings, progress)
+
+
+def run_timeline(
+    timeline: Timeline, progress: Callable[[int, int], None] | None = None
+) -> Trace:
+    """A run as the run model describes it, headless: the settings at t = 0, then each change
+    of the timeline in force from its sample on (Engine.apply, as in the live lab).
+
+        later = with_overrides(s, {"friction": "coulomb", "mu": 0.3})
+        trace = run_timeline(Timeline(s).then(5.0, later))
+
+    Raises RestartNeeded for a change that needs a new run (T, the path, the plant's set).
+    """
+    s = timeline.initial
+    engine = Engine(s, s.controller)
+    settings = {"timeline": timeline.to_json(), "duration": s.duration, "T": s.T}
+    return _record(engine, timeline, s.controller, settings, progress)
+
+
+def change_events(t: float, old: RunSettings, new: RunSettings) -> list[Event]:
+    """The events that log a change at t of the fields the engine changes live: one per field,
+    its kind from LIVE_FIELDS and its flat settings (sim.spec.diff) as detail."""
+    out = []
+    for name, kind in LIVE_FIELDS.items():
+        value = getattr(new, name)
+        if getattr(old, name) == value:
+            continue
+        shown = diff(old, replace(old, **{name: value}))
+        detail = {k: v for k, (_, v) in shown.items()} or {
+            name: getattr(value, "name", type(value).__name__)
+        }
+        out.append(Event(t, kind, detail))
+    return out
+
+
+def _record(
+    engine: Engine,
+    timeline: Timeline,
+    controller: str,
+    settings: dict[str, Any],
+    progress: Callable[[int, int], None] | None,
+) -> Trace:
+    """Run the engine to the end of the run, each change of the timeline at its sample."""
+    p = timeline.initial
     n = p.n_samples
     rec = Recorder(n)
+    stops = [(min(n, int(round(c.t / p.T))), c.t) for c in timeline.changes]
     start = time.perf_counter()
     status = "finished"
-    diverged: list[Event] = []
+    logged: list[Event] = []
     try:
-        while engine.k < n:
-            engine.advance(min(CHUNK, n - engine.k), rec)
-            if progress is not None:
-                progress(engine.k, n)
+        for k_stop, t in [*stops, (n, None)]:
+            while engine.k < k_stop:
+                engine.advance(min(CHUNK, k_stop - engine.k), rec)
+                if progress is not None:
+                    progress(engine.k, n)
+            if t is not None and engine.k < n:
+                new = timeline.settings_at(t)
+                logged += change_events(engine.t, engine.settings, new)
+                engine.apply(new)
     except DivergenceError as exc:
         status = "diverged"
-        diverged.append(Event(exc.t, "diverged", {"reason": exc.reason}))
+        logged.append(Event(exc.t, "diverged", {"reason": exc.reason}))
     wall = time.perf_counter() - start
     return Trace(
         preset=p.name,
         controller=controller,
         T=p.T,
         data=rec.trimmed(),
-        events=events_of(engine) + diverged,
-        settings={"overrides": overrides, "duration": p.duration, "T": p.T},
+        events=sorted(events_of(engine) + logged, key=lambda e: e.t),
+        settings=settings,
         wall_time=wall,
         status=status,
     )
