@@ -142,7 +142,7 @@ def _build() -> dict[str, Preset]:
             section="Section 4.4, Figs. 14-17",
             **section4,
             task=_plane_task(),
-            surface=concave,  # the plant: 3 mm deep dish (lab's choice)
+            surface=concave,  # the plant: a 10 mm deep dish (lab's choice, EXP5_SAG)
             surface_model=concave.flat_model,  # the controller believes it is flat
             friction=polished_rolling(),
             tool="tool_ball",

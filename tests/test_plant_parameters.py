@@ -241,3 +241,28 @@ def test_circle_extremes_at_6_and_9_s() -> None:
     # the velocity at B (t = 4 s) is mostly horizontal: the paper's y error jumps there
     _, dp = task.position(4.0)
     assert abs(dp @ t2) / np.linalg.norm(dp) == pytest.approx(math.cos(math.pi / 6), abs=1e-9)
+
+
+def test_exp5_dish_shows_in_print_and_its_circle_runs_at_one_depth() -> None:
+    """Experiment 5's plate (sim.model.surfaces.EXP5_SAG): its bow is 2 % of the plate, and the
+    circle, centred where the dish touches the flat model, runs at one offset from it: while it
+    circles the tool is carried in no direction the flat model does not know (docs/
+    plant_parameters.md, "What the claims do"), whereas from A to B the offset changes."""
+    p5 = get_preset("exp5")
+    plate, flat, task = p5.surface, p5.surface_model, p5.task
+    assert plate.sag / (2 * plate.half_size) == pytest.approx(0.02, rel=1e-12)
+
+    def offset(t: float) -> float:
+        """phi of the true plate at the desired point, which lies on the flat model [m]."""
+        p = task.position(t)[0]
+        assert abs(flat.phi(p)) < 1e-12
+        return plate.phi(p)
+
+    circle = np.array([offset(t) for t in np.arange(4.0, 10.0, 0.05)])
+    line = np.array([offset(t) for t in np.arange(0.0, 4.0, 0.05)])
+    # phi of a sphere of radius R (scaled as eq. 47) at a point of its tangent plane at distance
+    # r from the point of contact: ((R^2 + r^2) - R^2) / 2R = r^2 / 2R, the same all around
+    r, R = task.radius, plate.radius
+    np.testing.assert_allclose(circle, r**2 / (2 * R), rtol=1e-9)
+    # from A to B (0.155 m to 0.06 m from the centre) the mismatch changes by millimetres
+    assert line[0] - line[-1] > 2e-3

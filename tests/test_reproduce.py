@@ -238,6 +238,63 @@ def test_a_claim_needing_more_time_than_the_quick_runs_is_not_evaluated(
     assert CLAIMS["S4-8"].judge(runs[LAB]).verdict == NOT_EVALUATED  # window 5.5 to 6.5 s
 
 
+def test_s4_13_sphere_observer_against_figs_5_and_8(runs: dict[str, ColumnRuns]) -> None:
+    """S4-13 compares Fig. 12 with Figs. 5 and 8: exp4's observer error against the range of
+    exp1's and exp3's, 0.5 x the smaller to 2 x the larger (recomputed); scaled just outside
+    that range on either side it differs."""
+    rr = runs[LAB]
+    z = {n: _pct90(np.linalg.norm(rr[n].data["z"][_mask(rr[n]), :3], axis=1))
+         for n in ("exp4", "exp1", "exp3")}  # fmt: skip
+    lo, hi = min(z["exp1"], z["exp3"]), max(z["exp1"], z["exp3"])
+    r = CLAIMS["S4-13"].judge(rr)
+    assert r.values["exp4"] == pytest.approx(z["exp4"], rel=1e-12)
+    assert r.verdict == (HOLDS if 0.5 * lo <= z["exp4"] <= 2.0 * hi else DIFFERS)
+    for target, expect in ((0.51 * lo, HOLDS), (0.49 * lo, DIFFERS), (1.99 * hi, HOLDS),
+                           (2.01 * hi, DIFFERS)):  # fmt: skip
+        traces = {**rr.traces, "exp4": _scaled(rr["exp4"], "z", target / z["exp4"])}
+        assert CLAIMS["S4-13"].judge(ColumnRuns(LAB, traces, {}, quick=True)).verdict == expect
+
+
+def _bump(t: np.ndarray, centre: float, width: float = 0.3) -> np.ndarray:
+    return np.exp(-(((t - centre) / width) ** 2))
+
+
+def test_s4_3_reads_the_elements_of_dx_not_their_norm() -> None:
+    """S4-3 on the full plane runs (default settings): the window maxima of the largest
+    position element of Δx, recomputed; then on made-up errors: an element that peaks at
+    6.3 s and 9.2 s holds; an error turning with a circle whose y element peaks 1.5 s away
+    from 6 s and 9 s (its largest element at the windows' edges) differs."""
+    rr = ColumnRuns("default", {n: run(n) for n in ("exp1", "exp2")})
+    r = CLAIMS["S4-3"].judge(rr)
+    ok = True
+    for n in ("exp1", "exp2"):
+        t, dx = rr[n].data["t"], rr[n].data["dx"]
+        for tc in (6.0, 9.0):
+            m = (t >= tc - 0.75 - 1e-12) & (t <= tc + 0.75 + 1e-12)
+            tp = t[m][np.argmax(np.abs(dx[m, :3]).max(axis=1))]
+            assert r.values[f"{n}_{tc:g}"] == pytest.approx(tp, abs=1e-12)
+            ok &= bool(t[m][0] + 0.05 < tp < t[m][-1] - 0.05)
+    assert r.verdict == (HOLDS if ok else DIFFERS)
+
+    def made_up(dx_of_t: object) -> ColumnRuns:
+        out = {}
+        for n in ("exp1", "exp2"):
+            d = dict(rr[n].data)
+            d["dx"] = np.zeros_like(d["dx"])
+            d["dx"][:, :3] = dx_of_t(d["t"])  # type: ignore[operator]
+            out[n] = replace(rr[n], data=d)
+        return ColumnRuns("made-up", out)
+
+    w = 2 * math.pi / 6.0  # once around in 6 s, along y at 4.5 s, 7.5 s and 10.5 s
+    peaks = made_up(lambda t: np.stack([0 * t, 1e-3 * (_bump(t, 6.3) + _bump(t, 9.2)), 0 * t], 1))
+    turning = made_up(
+        lambda t: 1e-3 * np.stack([0.5 * np.cos(w * (t - 3.0)), np.sin(w * (t - 3.0)),
+                                   0.5 * np.cos(w * (t - 3.0))], 1)  # fmt: skip
+    )
+    assert CLAIMS["S4-3"].judge(peaks).verdict == HOLDS
+    assert CLAIMS["S4-3"].judge(turning).verdict == DIFFERS
+
+
 # --- the plausible plant (issue 15): the printed Section 4.1 gains run on it --------------------
 def test_printed_section4_gains_run_on_the_plausible_plant(plan: Plan) -> None:
     """exp1..exp5 with the printed gains on the plausible plant (docs/plant_parameters.md):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from sim.model.surfaces import (
+    EXP5_SAG,
     CurvedPlate,
     Plane,
     Sphere,
@@ -264,7 +265,7 @@ def _sagitta(R: float, d: float) -> float:
 @pytest.mark.parametrize("plate", [concave_slope(), convex_slope()], ids=["concave", "convex"])
 def test_curved_plate_differs_from_flat_model_by_the_sag(plate: CurvedPlate) -> None:
     """Off-centre the true plate leaves the flat model by d^2 / (2R), R = half^2 / (2 sag)."""
-    sag, half = 0.003, 0.25  # the presets' values
+    sag, half = EXP5_SAG, 0.25  # the presets' values
     R = half**2 / (2 * sag)  # geometry of a cap whose rim is `sag` off the plane
     assert plate.radius == pytest.approx(R, rel=1e-15)
     flat = plate.flat_model
@@ -281,7 +282,7 @@ def test_curved_plate_differs_from_flat_model_by_the_sag(plate: CurvedPlate) -> 
     f = centre + D_OFF_CENTRE * t1
     assert flat.phi(f) == pytest.approx(0.0, abs=1e-15)
     expected = D_OFF_CENTRE**2 / (2 * R)  # |f - c|^2 = R^2 + d^2 exactly
-    assert expected == pytest.approx(0.00192, rel=1e-12)  # of the order of the 3 mm sag
+    assert expected == pytest.approx(0.64 * sag, rel=1e-12)  # (0.2 / 0.25)^2 of the rim's sag
     phi_true = plate.phi(f)
     assert abs(phi_true) == pytest.approx(expected, rel=1e-9)
     # concave: the rim rises towards the tool, the centre is the deepest point, so the flat

@@ -264,7 +264,7 @@ class CurvedPlate(Surface):
 
     point: tuple[float, float, float]
     normal_vector: tuple[float, float, float]
-    sag: float = 0.003  # [m] depth of the dish at its rim relative to the flat plane
+    sag: float = 0.01  # [m] depth of the dish at its rim relative to the flat plane (EXP5_SAG)
     half_size: float = 0.25  # [m]
     name: str = "curved_plate"
     _sphere: Sphere = field(init=False, repr=False, compare=False)
@@ -345,11 +345,21 @@ def paper_sphere() -> Sphere:
     return Sphere(center=(0.6, 0.0, 0.55), radius=0.2, side="outside", name="sphere")
 
 
-def concave_slope(sag: float = 0.003) -> CurvedPlate:
-    """Experiment 5: the 45-degree plate made slightly concave (Fig. 14); this lab's sag: 3 mm."""
+#: [m] Experiment 5's dish: how deep the middle of the 0.5 m plate lies below its rim (lab's
+#: choice; Section 4.4 gives no number). The paper calls the plate "slightly concave" and shows
+#: the concavity in a photograph (Fig. 14, whose subject it is), so the bow must show in print:
+#: with the plate about 3 cm wide in a half-column photograph, 3 mm of bow (the lab's value until
+#: issue 15) is 0.2 mm on paper, one halftone dot at 150 lines per inch, which no photograph shows;
+#: 10 mm (2 % of the plate) is 0.6 mm, several dots. Still slight: radius of curvature 3.1 m, six
+#: plate widths; the rim tilted 4.6 degrees. docs/simulation.md, "Experiment 5's plate".
+EXP5_SAG = 0.01
+
+
+def concave_slope(sag: float = EXP5_SAG) -> CurvedPlate:
+    """Experiment 5: the 45-degree plate made slightly concave (Fig. 14), EXP5_SAG deep."""
     return CurvedPlate(SLOPE_POINT, SLOPE_NORMAL, sag=sag, half_size=0.25, name="concave_slope")
 
 
-def convex_slope(sag: float = 0.003) -> CurvedPlate:
+def convex_slope(sag: float = EXP5_SAG) -> CurvedPlate:
     """The convex counterpart the paper mentions (Section 4.4) and omits for lack of room."""
     return CurvedPlate(SLOPE_POINT, SLOPE_NORMAL, sag=-sag, half_size=0.25, name="convex_slope")

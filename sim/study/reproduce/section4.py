@@ -133,13 +133,22 @@ def y_error_grows_after_4_s(runs: ColumnRuns) -> Measured:
     paper="On the other hand, keeping the orientation constant makes the desired joint angles to "
     "change rather abruptly, which causes increment in the errors at t = 6 s and 9 s, when "
     "the extremes of the circle are being done.",
-    reading="|dp| has a local maximum within 0.75 s of t = 6 s and of t = 9 s (the largest "
-    "|dp| in [5.25 s, 6.75 s] and in [8.25 s, 9.75 s] lies inside the window), both runs",
+    reading="the largest position element max(|dx1|, |dx2|, |dx3|) has a local maximum within "
+    "0.75 s of t = 6 s and of t = 9 s (its largest value in [5.25 s, 6.75 s] and in "
+    "[8.25 s, 9.75 s] lies inside the window), both runs",
     runs=PLANE,
     until=10.0,
 )
 def error_peaks_at_6_and_9_s(runs: ColumnRuns) -> Measured:
-    """A peak counts when the window's largest |dp| is not at its edge (50 ms margin)."""
+    """A peak counts when the window's largest error is not at its edge (50 ms margin).
+
+    The errors are the elements of Δx, as Fig. 4 plots them and as the paragraph reads them
+    ("for the x- and z-axes", "regarding the y-axis"), not their norm |dp|, which the paper
+    never plots: on a circle run at constant speed the tracking error is a vector turning with
+    the circle, whose norm changes little along it and need not peak where an element does,
+    while the elements rise and fall with the direction of the motion. (Reading until issue 15:
+    the largest |dp|.)
+    """
     vals, parts, ok = {}, [], True
     for n in PLANE:
         t = runs[n]
@@ -151,7 +160,8 @@ def error_peaks_at_6_and_9_s(runs: ColumnRuns) -> Measured:
                 found.append("n/a")
                 continue
             tt = t.data["t"][m]
-            tp = float(tt[int(np.argmax(position_error(t)[m]))])
+            element = np.max(np.abs(t.data["dx"][m, :3]), axis=1)  # the largest of Fig. 4's
+            tp = float(tt[int(np.argmax(element))])
             inside = tt[0] + 0.05 < tp < tt[-1] - 0.05
             ok &= inside
             vals[f"{n}_{tc:g}"] = tp
@@ -355,22 +365,33 @@ def sphere_tracks_better(runs: ColumnRuns) -> Measured:
     "4.3",
     "Fig. 12 vs Figs. 5, 8",
     paper="By comparing with Figs. 5 and 8, it can be seen that these are similar to other cases.",
-    reading="90th percentile of |z_p|, exp4 / exp1 between 0.5 and 2",
-    runs=("exp4", "exp1"),
+    reading="90th percentile of |z_p|: exp4 between 0.5 x the smaller and 2 x the larger of "
+    "exp1 (Fig. 5) and exp3 (Fig. 8)",
+    runs=("exp4", "exp1", "exp3"),
 )
 def sphere_observer_similar(runs: ColumnRuns) -> Measured:
-    e4, e1 = runs["exp4"], runs["exp1"]
+    """The sentence compares Fig. 12 with Figs. 5 and 8, the observer errors of Experiments 1-2
+    and of the slow Experiment 3, which differ between themselves (S4-10: Fig. 8's improved):
+    "similar to other cases" is similar to that range. (Reading until issue 15: exp4 / exp1
+    alone, between 0.5 and 2, which left Fig. 8 out of the sentence.)"""
+    e4, e1, e3 = runs["exp4"], runs["exp1"], runs["exp3"]
     a = p90(position_error(e4, "z")[healthy(e4)])
     b = p90(position_error(e1, "z")[healthy(e1)])
-    r = ratio(a, b)
-    text = f"exp4 {length_text(a)}, exp1 {length_text(b)}, ratio {number_text(r)}"
+    c = p90(position_error(e3, "z")[healthy(e3)])
+    lo, hi = min(b, c), max(b, c)
+    text = (
+        f"exp4 {length_text(a)}, exp1 {length_text(b)}, exp3 {length_text(c)}, "
+        f"ratio to exp1 {number_text(ratio(a, b))}, to exp3 {number_text(ratio(a, c))}"
+    )
+    ok = 0.5 * lo <= a <= 2.0 * hi
     return Measured(
-        0.5 <= r <= 2.0,
+        ok,
         text,
-        {"exp4": a, "exp1": b, "ratio": r},
+        {"exp4": a, "exp1": b, "exp3": c, "ratio": ratio(a, b), "ratio_exp3": ratio(a, c)},
         "similar",
-        f"not similar: on the sphere it is {number_text(r)} x that on the plane"
-        + (" (smaller)" if r < 0.5 else ""),
+        f"not similar: on the sphere it is {number_text(ratio(a, lo if a < lo else hi))} x the "
+        + ("smaller" if a < lo else "larger")
+        + " of exp1's and exp3's",
     )
 
 
