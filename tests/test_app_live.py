@@ -424,9 +424,17 @@ def test_live_changes_land_at_their_sample_whatever_the_chunks(preset: str) -> N
     live.change({"xi2": 0.002})
     live.advance(30)
     live.apply(replace(live.preset, friction=CoulombFriction(mu=0.1, v_smooth=1e-3)))
-    # exp5 (the dish believed flat) on a convex plate leaves it by 1.3 mm at 0.38 s with the
-    # printed gains: its switch is to the plane
-    live.change({"surface": "convex plate" if preset == "exp2" else "plane"})
+    # A switch of the true surface must leave the tool close enough to the new one for the
+    # plant to settle on it within the limits' 1 mm of |phi|: exp2's is to a 3 mm convex plate
+    # (near A, 0.155 m from the centre, 1.2 mm off the plane; a plate of Experiment 5's depth,
+    # 10 mm, lies 3.8 mm off, and the run stops); exp5's (on the 10 mm dish believed flat) tells
+    # the controller the true surface instead, which moves no surface.
+    change = (
+        {"surface": "convex plate", "sag": -0.003}
+        if preset == "exp2"
+        else {"surface_model": "true"}
+    )
+    live.change(change)
     live.advance(40)
     assert live.k == 77 and live.t == pytest.approx(77 * live.T)
 

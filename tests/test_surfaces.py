@@ -295,10 +295,11 @@ def test_curved_plate_differs_from_flat_model_by_the_sag(plate: CurvedPlate) -> 
     on_plate = centre + D_OFF_CENTRE * t1 + (-s if concave else s) * n
     assert plate.phi(on_plate) == pytest.approx(0.0, abs=1e-12)
     assert flat.phi(on_plate) == pytest.approx(-s if concave else s, abs=1e-12)
-    assert s == pytest.approx(expected, rel=1e-3)
+    # sagitta R - sqrt(R^2 - d^2) = d^2 / 2R (1 + d^2 / 4R^2 + O(d^4 / R^4))
+    assert s == pytest.approx(expected * (1 + D_OFF_CENTRE**2 / (4 * R**2)), rel=1e-5)
 
     # at the rim the plate is (to first order) exactly `sag` off the plane
-    assert _sagitta(R, half) == pytest.approx(sag, rel=1e-3)
+    assert _sagitta(R, half) == pytest.approx(sag * (1 + half**2 / (4 * R**2)), rel=1e-5)
     assert abs(plate.phi(centre + half * t1)) == pytest.approx(sag, rel=1e-12)
 
     # and the normals differ there by the angle d / R
