@@ -191,9 +191,13 @@ def test_section4_runs_start_at_rest_with_the_desired_force(name: str) -> None:
     assert tr.status == "finished"
     assert abs(d["lambda"][0] - d["lambda_d"][0]) < 1e-6, d["lambda"][0]
     assert np.abs(d["q"][1] - d["q"][0]).max() < 1e-6
-    # sigma(0) makes the first output V_hold; exp5 then reacts to its initial error (the tool
-    # on the dish, 0p_d on the flat model), a few 10 mV
-    atol = 0.05 if name == "exp5" else 1e-6
+    # sigma(0) makes the first output V_hold; exp5 then reacts to its initial error, the tool on
+    # the dish and 0p_d on the flat model (3.8 mm at A on the 10 mm dish): the first reaction
+    # stays under 30 mV per mm of that mismatch (until issue 15: 0.05 V for the 3 mm dish's
+    # 1.15 mm; measured 0.09 V for 3.8 mm)
+    p5 = get_preset("exp5")
+    mismatch = abs(p5.surface.phi(p5.task.position(0.0)[0]))  # [m]
+    atol = 30.0 * mismatch if name == "exp5" else 1e-6
     np.testing.assert_allclose(d["V"][1], d["V"][0], atol=atol)
 
 
