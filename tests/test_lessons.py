@@ -62,11 +62,11 @@ def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> 
 #: with the cause removed too (lesson 0's |phi| under the two-sided contact, lesson 4's ratio
 #: that holds on the exact flat plate, lesson 6's eq. (45) check without an initial error,
 #: lesson 7's friction step without friction) or compare "about the same" (lesson 6's eq46).
-#: Lesson 1 is being rewritten with the plant's parameter sets. A step leaves this list when
-#: it gets a negative control that fails; a new step never enters it.
+#: A step leaves this list when it gets a negative control that fails; a new step never enters
+#: it.
 WITHOUT_NEGATIVE = {
     "tour": {"look"},
-    "friction": {"exp1", "exp2", "printed"},
+    "friction": {"exp1", "exp2"},
     "surface": {"exp5", "knows"},
     "quaternion": {"eq45", "eq46"},
     "model-free": {"free_friction", "model_friction"},
