@@ -411,3 +411,42 @@ def test_the_import_route_stops_reading_at_the_size_limit(
         r = client.post("/api/imports", content=archive, headers=zipped)
         assert r.status_code == 201, r.text
         assert client.delete(f"/api/runs/{r.json()['id']}").status_code == 204
+
+
+def test_a_live_run_restarted_by_a_change_of_settings_imports(tmp_path: Path) -> None:
+    """A live change that restarts the run (here the plant's parameter set) logs a `settings`
+    event; the run's bundle imports back with that event (the schema knows every kind)."""
+    from app.lab.live import LiveRun
+
+    live = LiveRun("exp1")
+    live.advance(20)
+    assert live.change({"plant": "printed" if live.settings.plant != "printed" else "plausible"})
+    live.advance(30)
+    assert [e.kind for e in live.events] == ["settings"]
+    store = RunStore(tmp_path)
+    rid = RunExecutor(store).save_live(live.trace(), name="restarted once")
+    deadline = time.monotonic() + 60
+    while (rec := store.get(rid)) is not None and rec.status != "done":
+        assert time.monotonic() < deadline and rec.status != "failed", rec
+        time.sleep(0.05)
+    assert rec is not None
+    back = import_bundle(store, io.BytesIO(bundle_file(store, rec).read_bytes()))
+    assert [e["kind"] for e in back.events or []] == [e["kind"] for e in rec.events or []]
+    assert "settings" in [e["kind"] for e in back.events or []]
+
+
+def test_every_kind_an_emitter_can_log_is_one_the_schema_takes() -> None:
+    """One set of kinds (sim.engine.trace.EVENT_KINDS): Event refuses others, the import
+    schema reads the same set, and the plant's and the session's kinds are in it."""
+    from typing import get_args, get_type_hints
+
+    from app.runs import import_schema
+    from sim.engine.plant import PlantEvent
+    from sim.engine.trace import EVENT_KINDS
+    from sim.spec import TIMELINE_MARKS
+
+    assert import_schema.EVENT_KINDS is EVENT_KINDS
+    assert TIMELINE_MARKS <= EVENT_KINDS
+    assert set(get_args(get_type_hints(PlantEvent)["kind"])) <= EVENT_KINDS
+    with pytest.raises(ValueError, match="not one of EVENT_KINDS"):
+        Event(0.0, "settings_changed", {})

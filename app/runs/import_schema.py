@@ -14,7 +14,8 @@ imported run can make a page, a figure or the lab's panel slow, huge or broken:
   its `timeline` (the run model, sim.spec.Timeline) is checked by Timeline.from_json in
   app.runs.bundle, bounded here by the size and depth of run.json;
 * `events` at most MAX_EVENTS, each {t, kind, detail}: t finite and >= 0, kind one of
-  EVENT_KINDS, detail an object of at most MAX_DETAIL scalars (or lists of at most 6 numbers);
+  sim.engine.trace.EVENT_KINDS (the set the run's emitters are held to), detail an object of
+  at most MAX_DETAIL scalars (or lists of at most 6 numbers);
 * trace.npz: at most MAX_SAMPLES samples (the live lab's cap, app.lab.live.MAX_LIVE_SAMPLES), `t`
   finite and strictly increasing, T finite and positive.
 
@@ -30,6 +31,8 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from sim.engine.trace import EVENT_KINDS
 
 #: Largest run.json [bytes]: 2000 events of a few fields are about 300 kB.
 MAX_RUN_JSON = 1024 * 1024
@@ -48,28 +51,6 @@ MIN_TIME = 946_684_800.0
 MAX_TIME = 4_102_444_800.0
 INT64 = 2**63
 
-#: Every kind of event a ForceLab run records (sim.engine.runner, sim.engine.plant,
-#: app.lab.live, app.lab.worker). A kind outside this set is refused.
-EVENT_KINDS = frozenset(
-    {
-        "load",
-        "reset",
-        "gains",
-        "gain_set",
-        "plant",
-        "surface",
-        "surface_model",
-        "controller",
-        "sampling_time",
-        "lift_off",
-        "touch_down",
-        "diverged",
-        "finished",
-        "failed",
-        "play",
-        "pause",
-    }
-)
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]{0,63}$")
 
 

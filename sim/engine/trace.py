@@ -65,13 +65,38 @@ O_ZDOT, O_V, O_Q, O_FF = OUT["zdot"][0], OUT["V"][0], OUT["q"][0], OUT["f_f"][0]
 O_DR, O_RN, O_RD = OUT["dR"][0], OUT["Rn"][0], OUT["Rd"][0]
 
 
+#: Every kind of event a run records, by who records it. Event refuses any other kind, and the
+#: import schema (app.runs.import_schema) reads this set: what a run can log, a bundle can carry.
+EVENT_KINDS = frozenset(
+    {
+        # the engine (sim.engine.loop, sim.engine.plant, sim.engine.runner)
+        "lift_off", "touch_down", "diverged",
+        # a live run's set-up at t = 0 (app.lab.live): loaded, reset, or restarted by a change
+        "load", "reset", "gain_set", "controller", "sampling_time", "surface", "settings",
+        # a live run's changes at the next sample (app.lab.live)
+        "gains", "plant", "surface_model",
+        # the session's marks (app.lab.worker; sim.spec.TIMELINE_MARKS)
+        "play", "pause", "finished", "failed",
+    }
+)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Event:
-    """Something that happened at a sample: a gain change, a friction step, a lift-off, ..."""
+    """Something that happened at a sample: a gain change, a friction step, a lift-off, ...
+
+    kind is one of EVENT_KINDS (ValueError otherwise)."""
 
     t: float
     kind: str
     detail: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in EVENT_KINDS:
+            raise ValueError(
+                f"event kind {self.kind!r} is not one of EVENT_KINDS: "
+                + ", ".join(sorted(EVENT_KINDS))
+            )
 
 
 @dataclass
