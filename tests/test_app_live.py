@@ -596,11 +596,11 @@ def test_a_comparison_overlays_b_on_a_s_time_and_takes_the_difference(tmp_path: 
     frame = cmp.frame(0.3)
     assert frame.t == pytest.approx(a.t[rp.nearest_index(a.t, 0.3)])
     expected = A465().link_poses(a.data["q"][frame.index])
-    assert frame.link_poses["link6"] == pytest.approx(expected["link6"])
+    assert frame.pose.link_poses["link6"] == pytest.approx(expected["link6"])
     assert frame.ghost_poses is not None
     kb = rp.nearest_index(b.t, 0.3)
     assert frame.ghost_poses["link6"] == pytest.approx(A465().link_poses(b.data["q"][kb])["link6"])
-    assert frame.stick is not None and set(np.unique(frame.stick)) <= {0, 1}
+    assert frame.pose.stick is not None and set(np.unique(frame.pose.stick)) <= {0, 1}
     assert rp.Comparison(a).frame(0.3).ghost_poses is None
 
 

@@ -319,22 +319,30 @@ class PlotData:
 
 
 @dataclass(frozen=True)
+class Pose:
+    """What the scene draws of a run at one sample, live (app.ui.scene from a Snapshot) or
+    replayed (Frame.pose)."""
+
+    link_poses: dict[str, Vector]  # 4x4 pose of each link in frame 0
+    p: Vector  # tool position [m]
+    R_n: Vector  # tool orientation (frame n in frame 0)
+    R_d: Vector  # desired orientation
+    normal: Vector  # unit surface normal at p
+    lam: float  # lambda, eq. (52) [N]
+    lam_d: float  # lambda_d [N]
+    f_f: Vector  # contact friction force [N]
+    mu: float | None  # friction coefficient (None: no cone)
+    trail: Vector  # (n, 3) tool positions up to this sample (decimated)
+    stick: NDArray | None  # per trail point: 1 stick, 0 slip, -1 no cone (None: no cone at all)
+
+
+@dataclass(frozen=True)
 class Frame:
     """The replay at one time: what the scene draws."""
 
     t: float
     index: int  # sample of a
-    link_poses: dict[str, Vector]
-    p: Vector
-    R_n: Vector
-    R_d: Vector
-    normal: Vector
-    lam: float
-    lam_d: float
-    f_f: Vector
-    mu: float | None
-    trail: Vector  # (n, 3) a's tool positions up to t (decimated)
-    stick: NDArray | None  # per trail point: 1 stick, 0 slip, -1 no cone (None: no cone at all)
+    pose: Pose  # run a at that sample
     orientation: OrientationError
     ghost_poses: dict[str, Vector] | None  # b's arm at t (None without b or outside b's span)
     ghost_tool: str | None
@@ -431,17 +439,19 @@ class Comparison:
         return Frame(
             t=float(a.t[k]),
             index=k,
-            link_poses=self.robot.link_poses(q),
-            p=p,
-            R_n=R_n,
-            R_d=R_d,
-            normal=grad / max(float(np.linalg.norm(grad)), 1e-12),
-            lam=float(d["lambda"][k]),
-            lam_d=float(d["lambda_d"][k]),
-            f_f=d["f_f"][k],
-            mu=a.mu_at(float(a.t[k])),
-            trail=d["p"][trail_idx],
-            stick=None if self._stick is None else self._stick[trail_idx],
+            pose=Pose(
+                link_poses=self.robot.link_poses(q),
+                p=p,
+                R_n=R_n,
+                R_d=R_d,
+                normal=grad / max(float(np.linalg.norm(grad)), 1e-12),
+                lam=float(d["lambda"][k]),
+                lam_d=float(d["lambda_d"][k]),
+                f_f=d["f_f"][k],
+                mu=a.mu_at(float(a.t[k])),
+                trail=d["p"][trail_idx],
+                stick=None if self._stick is None else self._stick[trail_idx],
+            ),
             orientation=orientation_error(d["dR"][k]),
             ghost_poses=ghost,
             ghost_tool=ghost_tool,

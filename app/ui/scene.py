@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from app.lab.live import World
 from app.lab.snapshot import MAX_POINTS, Snapshot
-from app.runs.replay import Frame, OrientationError, orientation_error
+from app.runs.replay import Frame, OrientationError, Pose, orientation_error
 from sim.model.robot import LINK_NAMES, URDF_PATH
 from sim.model.surfaces import Surface
 
@@ -124,22 +124,30 @@ def _segments(points: Vector, count: int) -> NDArray[np.float32]:
     return out
 
 
-@dataclass(frozen=True)
-class Pose:
-    """What one frame draws, live (from a Snapshot) or replayed (from a replay Frame)."""
+def add_arrow(
+    scene: viser.SceneApi,
+    name: str,
+    color: tuple[int, int, int],
+    shaft_radius: float,
+    head_radius: float,
+    head_length: float,
+) -> viser.ArrowsHandle:
+    """One arrow of the scene (sizes in m); its points are set each frame."""
+    return scene.add_arrows(
+        name,
+        np.zeros((1, 2, 3)),
+        color,
+        shaft_radius=shaft_radius,
+        head_radius=head_radius,
+        head_length=head_length,
+    )
 
-    world: World
-    link_poses: dict[str, Vector]
-    p: Vector
-    R_n: Vector
-    R_d: Vector
-    normal: Vector
-    lam: float
-    lam_d: float
-    f_f: Vector
-    mu: float | None
-    trail: Vector
-    stick: NDArray | None
+
+def hide(*handles: viser.SceneNodeHandle | None) -> None:
+    """Hide the handles made so far (an overlay turned off), sending only what changes."""
+    for h in handles:
+        if h is not None and h.visible:
+            h.visible = False
 
 
 def unit_cone(sides: int = CONE_SIDES) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
@@ -216,22 +224,8 @@ class LabScene:
             "/tool/R_d", axes_length=1.4 * FRAME_AXES, axes_radius=0.0018, origin_radius=0.004
         )
         self.R_n_label = scene.add_label("/tool/R_n/label", "R_n", position=(0.0, 0.0, FRAME_AXES))
-        self.force = scene.add_arrows(
-            "/force/measured",
-            np.zeros((1, 2, 3)),
-            COLOR_FORCE,
-            shaft_radius=0.005,
-            head_radius=0.012,
-            head_length=0.025,
-        )
-        self.force_d = scene.add_arrows(
-            "/force/desired",
-            np.zeros((1, 2, 3)),
-            COLOR_FORCE_DESIRED,
-            shaft_radius=0.003,
-            head_radius=0.008,
-            head_length=0.018,
-        )
+        self.force = add_arrow(scene, "/force/measured", COLOR_FORCE, 0.005, 0.012, 0.025)
+        self.force_d = add_arrow(scene, "/force/desired", COLOR_FORCE_DESIRED, 0.003, 0.008, 0.018)
         self.force_label = scene.add_label(
             "/force/label", "", font_screen_scale=0.9, anchor="bottom-left"
         )
@@ -300,8 +294,8 @@ class LabScene:
         """Move everything to the snapshot's state (call from the publisher thread)."""
         w = snap.window
         self.draw(
+            snap.world,
             Pose(
-                world=snap.world,
                 link_poses=snap.link_poses,
                 p=snap.p,
                 R_n=snap.R_n,
@@ -313,40 +307,29 @@ class LabScene:
                 mu=snap.mu,
                 trail=w.trail,
                 stick=w.stick,
-            )
+            ),
         )
         self.last = snap
 
     def show_frame(self, world: World, frame: Frame) -> None:
         """A replay frame: run a's arm at the replay time, run b's as a ghost (replay thread)."""
         self.draw(
-            Pose(
-                world=world,
-                link_poses=frame.link_poses,
-                p=frame.p,
-                R_n=frame.R_n,
-                R_d=frame.R_d,
-                normal=frame.normal,
-                lam=frame.lam,
-                lam_d=frame.lam_d,
-                f_f=frame.f_f,
-                mu=frame.mu,
-                trail=frame.trail,
-                stick=frame.stick,
-            ),
+            world,
+            frame.pose,
             ghost=frame.ghost_poses,
             ghost_tool=frame.ghost_tool,
         )
 
     def draw(
         self,
+        world: World,
         pose: Pose,
         ghost: dict[str, Vector] | None = None,
         ghost_tool: str | None = None,
     ) -> None:
         with self.client.atomic():
-            if pose.world.version != self.world_version:
-                self._show_world(pose.world)
+            if world.version != self.world_version:
+                self._show_world(world)
             for name, m in pose.link_poses.items():
                 frame = self.frames.get(name)
                 if frame is not None:
@@ -358,7 +341,7 @@ class LabScene:
             self.R_d.wxyz = wxyz(pose.R_d)
             n = pose.normal
             side = pose.R_d[:, 0] * DESIRED_OFFSET
-            scale = pose.world.force_scale
+            scale = world.force_scale
             arrow = self._arrow_length(pose.lam, scale)
             arrow_d = self._arrow_length(pose.lam_d, scale)
             # The tool presses along +n with lambda > 0: the arrow ends at the contact point.
@@ -367,7 +350,7 @@ class LabScene:
             self.force_label.position = pose.p - n * max(arrow, arrow_d, 0.0)
             self.force_label.text = f"λ = {pose.lam:.1f} N (λ_d = {pose.lam_d:.1f} N)"
             self.trail.points = _segments(pose.trail, TRAIL_SEGMENTS)
-            self._show_contact(pose, arrow)
+            self._show_contact(pose, arrow, scale)
             self._show_orientation(pose)
             self.show_ghost(ghost, ghost_tool)
 
@@ -379,23 +362,16 @@ class LabScene:
         if orientation is not None:
             self.orientation_overlay = orientation
 
-    def _show_contact(self, pose: Pose, arrow: float) -> None:
+    def _show_contact(self, pose: Pose, arrow: float, scale: float) -> None:
         """Tangential (friction) arrow, friction cone, stick/slip trail; hidden when off."""
         if not self.contact_overlay:
-            for h in (self.tangential, self.cone, self.contact_label):
-                if h is not None and h.visible:
-                    h.visible = False
+            hide(self.tangential, self.cone, self.contact_label)
             self._show_stick_slip(None, None)
             return
         scene = self.client.scene
         if self.tangential is None:
-            self.tangential = scene.add_arrows(
-                "/force/tangential",
-                np.zeros((1, 2, 3)),
-                COLOR_FRICTION,
-                shaft_radius=0.004,
-                head_radius=0.010,
-                head_length=0.02,
+            self.tangential = add_arrow(
+                scene, "/force/tangential", COLOR_FRICTION, 0.004, 0.010, 0.02
             )
             self.contact_label = scene.add_label(
                 "/force/tangential_label", "", font_screen_scale=0.8, anchor="top-left"
@@ -405,7 +381,6 @@ class LabScene:
             )
         assert self.tangential is not None and self.cone is not None
         assert self.contact_label is not None
-        scale = pose.world.force_scale
         f_t = np.asarray(pose.f_f, dtype=float)
         if not np.all(np.isfinite(f_t)):
             f_t = np.zeros(3)
@@ -459,18 +434,11 @@ class LabScene:
     def _show_orientation(self, pose: Pose) -> None:
         """The orientation error as an axis-angle arrow at the tool (from dR = R_d^T R_n)."""
         if not self.orientation_overlay:
-            for h in (self.orient_arrow, self.orient_label):
-                if h is not None and h.visible:
-                    h.visible = False
+            hide(self.orient_arrow, self.orient_label)
             return
         if self.orient_arrow is None:
-            self.orient_arrow = self.client.scene.add_arrows(
-                "/tool/orientation_error",
-                np.zeros((1, 2, 3)),
-                COLOR_ORIENT,
-                shaft_radius=0.003,
-                head_radius=0.008,
-                head_length=0.016,
+            self.orient_arrow = add_arrow(
+                self.client.scene, "/tool/orientation_error", COLOR_ORIENT, 0.003, 0.008, 0.016
             )
             self.orient_label = self.client.scene.add_label(
                 "/tool/orientation_label", "", font_screen_scale=0.8, anchor="bottom-left"
