@@ -29,7 +29,7 @@ from app.lab.snapshot import Snapshot, SnapshotSlot
 from app.lab.worker import Worker
 from app.lessons.lesson import CheckpointResult, Lesson, LessonError, Step, evaluate, load_lessons
 from app.lessons.progress import Progress, ProgressStore, clean_name
-from app.ui.panel import set_value
+from app.ui.panel import bind, set_value
 from app.ui.text import md_body, md_text
 from sim.study.metrics import METRICS
 
@@ -174,10 +174,7 @@ class LessonPanel:
             with self._lock:
                 action()
 
-        if isinstance(handle, viser.GuiButtonHandle):
-            handle.on_click(callback)
-        else:
-            handle.on_update(callback)
+        bind(handle, callback)
 
     def _connect(self) -> None:
         self._on(self.choose, self._chosen)

@@ -100,6 +100,15 @@ def set_value(handle: Any, value: object) -> None:
     handle.value = value
 
 
+def bind(handle: Any, callback: Callable[[viser.GuiEvent], Any]) -> None:
+    """Call `callback` (sync or async) on the browser's input: a button's click, another
+    control's update."""
+    if isinstance(handle, viser.GuiButtonHandle):
+        handle.on_click(callback)
+    else:
+        handle.on_update(callback)
+
+
 def fmt_gain(value: object) -> str:
     """A gain as the text box shows it: one number, or six if the entries differ."""
     if isinstance(value, tuple):
@@ -520,10 +529,7 @@ class LabPanel:
                 return
             action()
 
-        if isinstance(handle, viser.GuiButtonHandle):
-            handle.on_click(callback)
-        else:
-            handle.on_update(callback)
+        bind(handle, callback)
 
     def _connect(self) -> None:
         post = self.inbox.post
@@ -1022,10 +1028,7 @@ class ReplayPanel:
             log.debug("replay gui %s", getattr(handle, "label", "?"))
             action()
 
-        if isinstance(handle, viser.GuiButtonHandle):
-            handle.on_click(callback)
-        else:
-            handle.on_update(callback)
+        bind(handle, callback)
 
     def _connect(self) -> None:
         self._on(self.refresh, self.refresh_list)
