@@ -21,6 +21,7 @@ blow-up, not the controller the paper analyses.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -115,6 +116,26 @@ def orientation_error(trace: Trace, key: str = "dx") -> Vector:
     return np.linalg.norm(trace.data[key][:, 3:], axis=1)
 
 
+def observer_error(trace: Trace) -> Vector:
+    """|z_1..3| [m], the norm of the position part of the observer's error z (eq. 13)."""
+    return position_error(trace, "z")
+
+
+def p90_of(
+    trace: Trace, error: Callable[[Trace], Vector], t0: float = 0.0, t1: float = math.inf
+) -> float:
+    """p90 of error(trace) over the healthy samples with t0 <= t <= t1 [s]: "for most of the
+    time" on one run."""
+    return p90(error(trace)[healthy(trace, t0, t1)])
+
+
+def per_run(
+    runs: Mapping[str, Trace], names: Iterable[str], measure: Callable[[Trace], float]
+) -> dict[str, float]:
+    """{name: measure(run)} for the named runs, in their order."""
+    return {n: measure(runs[n]) for n in names}
+
+
 def z_derivative(trace: Trace) -> Vector:
     """d z / dt [m/s, rad/s] by central differences of the recorded z (one-sided at the ends)."""
     z = trace.data["z"]
@@ -145,6 +166,11 @@ def number_text(v: float | None, unit: str = "", digits: int = 3) -> str:
         if s in ("", "-"):
             s = "0"
     return f"{s} {unit}".strip()
+
+
+def listing(values: Mapping[str, float], text: Callable[[float], str]) -> str:
+    """Each run's value written down: "exp1 0.342 mm, exp2 0.401 mm"."""
+    return ", ".join(f"{n} {text(v)}" for n, v in values.items())
 
 
 def length_text(v_m: float) -> str:

@@ -34,7 +34,16 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from sim.study.measure import divergence_reason, divergence_time, duration_of
+from sim.study.measure import (
+    Vector,
+    divergence_reason,
+    divergence_time,
+    duration_of,
+    listing,
+    number_text,
+    p90_of,
+    ratio,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from sim.engine.runner import Trace
@@ -168,6 +177,33 @@ def claim(
     return make
 
 
+# --- the shapes the claim functions share -------------------------------------------------------
+def all_within(
+    values: Mapping[str, float],
+    bound: float,
+    text: Callable[[float], str],
+    why_ok: str,
+    why_not: str,
+) -> Measured:
+    """Every run's value at most `bound` ("under 2 mm, both runs"), each written with `text`."""
+    ok = all(v <= bound for v in values.values())
+    return Measured(ok, listing(values, text), dict(values), why_ok, why_not)
+
+
+def compared(
+    runs: ColumnRuns,
+    a: str,
+    b: str,
+    error: Callable[[Trace], Vector],
+    text: Callable[[float], str],
+) -> tuple[dict[str, float], str]:
+    """p90 of error over the healthy samples of runs a and b and their ratio a / b: the values
+    {a, b, "ratio"} and "a 0.5 mm, b 0.4 mm, ratio 1.25"."""
+    va, vb = p90_of(runs[a], error), p90_of(runs[b], error)
+    r = ratio(va, vb)
+    return {a: va, b: vb, "ratio": r}, f"{listing({a: va, b: vb}, text)}, ratio {number_text(r)}"
+
+
 __all__ = [
     "DIFFERS",
     "HOLDS",
@@ -178,5 +214,7 @@ __all__ = [
     "ClaimResult",
     "ColumnRuns",
     "Measured",
+    "all_within",
     "claim",
+    "compared",
 ]

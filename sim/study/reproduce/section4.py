@@ -29,14 +29,18 @@ from sim.study.measure import (
     force_text,
     healthy,
     length_text,
+    listing,
     number_text,
+    observer_error,
     orientation_error,
     p90,
+    p90_of,
+    per_run,
     position_error,
     ratio,
     status_text,
 )
-from sim.study.reproduce.claim import Claim, ColumnRuns, Measured, claim
+from sim.study.reproduce.claim import Claim, ColumnRuns, Measured, all_within, claim, compared
 from sim.study.reproduce.plan import DEEP_DISH_SAG
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -85,12 +89,11 @@ def five_experiments_run(runs: ColumnRuns) -> Measured:
     runs=PLANE,
 )
 def position_under_2_mm(runs: ColumnRuns) -> Measured:
-    vals = {}
-    for n in PLANE:
-        t = runs[n]
-        m = healthy(t)
-        vals[f"{n}_x"] = p90(t.data["dx"][m, 0])
-        vals[f"{n}_z"] = p90(t.data["dx"][m, 2])
+    vals = {
+        f"{n}_{axis}": p90(runs[n].data["dx"][healthy(runs[n]), i])
+        for n in PLANE
+        for axis, i in (("x", 0), ("z", 2))
+    }
     text = ", ".join(
         f"{n} x {length_text(vals[f'{n}_x'])}, z {length_text(vals[f'{n}_z'])}" for n in PLANE
     )
@@ -110,11 +113,11 @@ def position_under_2_mm(runs: ColumnRuns) -> Measured:
     until=5.0,
 )
 def y_error_grows_after_4_s(runs: ColumnRuns) -> Measured:
-    vals = {}
-    for n in PLANE:
-        t = runs[n]
-        vals[f"{n}_before"] = p90(t.data["dx"][healthy(t, 0.0, 4.0), 1])
-        vals[f"{n}_after"] = p90(t.data["dx"][healthy(t, 4.0), 1])
+    vals = {
+        f"{n}_{when}": p90(runs[n].data["dx"][healthy(runs[n], t0, t1), 1])
+        for n in PLANE
+        for when, t0, t1 in (("before", 0.0, 4.0), ("after", 4.0, math.inf))
+    }
     text = ", ".join(
         f"{n}: {length_text(vals[f'{n}_before'])} before, {length_text(vals[f'{n}_after'])} after"
         for n in PLANE
@@ -172,9 +175,7 @@ def error_peaks_at_6_and_9_s(runs: ColumnRuns) -> Measured:
 )
 def orientation_about_0_1_rad(runs: ColumnRuns) -> Measured:
     vals = {n: amax(runs[n].data["dx"][healthy(runs[n]), 3:]) for n in PLANE}
-    text = ", ".join(f"{n} {angle_text(v)}" for n, v in vals.items())
-    ok = all(v <= 0.15 for v in vals.values())
-    return Measured(ok, text, vals, "at most about 0.1 rad", "larger than about 0.1 rad")
+    return all_within(vals, 0.15, angle_text, "at most about 0.1 rad", "larger than about 0.1 rad")
 
 
 @claim(
@@ -187,17 +188,13 @@ def orientation_about_0_1_rad(runs: ColumnRuns) -> Measured:
     runs=PLANE,
 )
 def observer_works_with_and_without_friction(runs: ColumnRuns) -> Measured:
-    vals = {n: p90(position_error(runs[n], "z")[healthy(runs[n])]) for n in PLANE}
-    r = ratio(vals["exp1"], vals["exp2"])
-    text = (
-        f"exp1 {length_text(vals['exp1'])}, exp2 {length_text(vals['exp2'])}, "
-        f"ratio {number_text(r)}"
-    )
-    small = all(v <= 2 * MM for v in vals.values())
+    vals, text = compared(runs, "exp1", "exp2", observer_error, length_text)
+    r = vals["ratio"]
+    small = all(vals[n] <= 2 * MM for n in PLANE)
     return Measured(
         small and 0.5 <= r <= 2.0,
         text,
-        {**vals, "ratio": r},
+        vals,
         "small and similar",
         "not small (> 2 mm)" if not small else f"not similar (ratio {number_text(r)})",
     )
@@ -212,15 +209,12 @@ def observer_works_with_and_without_friction(runs: ColumnRuns) -> Measured:
     runs=PLANE,
 )
 def force_within_10_N(runs: ColumnRuns) -> Measured:
-    vals = {n: p90(force_error(runs[n])[healthy(runs[n])]) for n in PLANE}
-    text = ", ".join(f"{n} {force_text(v)}" for n, v in vals.items())
-    ok = all(v <= 10.0 for v in vals.values())
-    return Measured(ok, text, vals, "within ±10 N", "outside ±10 N")
+    vals = per_run(runs, PLANE, lambda tr: p90_of(tr, force_error))
+    return all_within(vals, 10.0, force_text, "within ±10 N", "outside ±10 N")
 
 
 def _force_ratio_exp1_exp2(runs: ColumnRuns) -> tuple[float, float, float]:
-    f1 = p90(force_error(runs["exp1"])[healthy(runs["exp1"])])
-    f2 = p90(force_error(runs["exp2"])[healthy(runs["exp2"])])
+    f1, f2 = p90_of(runs["exp1"], force_error), p90_of(runs["exp2"], force_error)
     return f1, f2, ratio(f1, f2)
 
 
@@ -274,14 +268,12 @@ def window_within_10_N(runs: ColumnRuns) -> Measured:
     runs=("exp3", "exp1"),
 )
 def slower_tracks_slightly_better(runs: ColumnRuns) -> Measured:
-    e3, e1 = runs["exp3"], runs["exp1"]
-    a, b = p90(position_error(e3)[healthy(e3)]), p90(position_error(e1)[healthy(e1)])
-    r = ratio(a, b)
-    text = f"exp3 {length_text(a)}, exp1 {length_text(b)}, ratio {number_text(r)}"
+    vals, text = compared(runs, "exp3", "exp1", position_error, length_text)
+    r = vals["ratio"]
     return Measured(
         r <= 1.0,
         text,
-        {"exp3": a, "exp1": b, "ratio": r},
+        vals,
         "better" + (" (by far more than 'slightly')" if r < 0.5 else ""),
         "not better",
     )
@@ -297,11 +289,9 @@ def slower_tracks_slightly_better(runs: ColumnRuns) -> Measured:
     runs=("exp3", "exp1"),
 )
 def slower_observer_improves(runs: ColumnRuns) -> Measured:
-    e3, e1 = runs["exp3"], runs["exp1"]
-    a = p90(position_error(e3, "z")[healthy(e3)])
-    b = p90(position_error(e1, "z")[healthy(e1)])
-    text = f"exp3 {length_text(a)}, exp1 {length_text(b)}"
-    return Measured(a < b, text, {"exp3": a, "exp1": b}, "improved", "not improved")
+    vals = per_run(runs, ("exp3", "exp1"), lambda tr: p90_of(tr, observer_error))
+    ok = vals["exp3"] < vals["exp1"]
+    return Measured(ok, listing(vals, length_text), vals, "improved", "not improved")
 
 
 @claim(
@@ -316,9 +306,8 @@ def slower_observer_improves(runs: ColumnRuns) -> Measured:
     runs=("exp3", "exp1"),
 )
 def slower_force_much_better(runs: ColumnRuns) -> Measured:
-    e3, e1 = runs["exp3"], runs["exp1"]
-    a, b = p90(force_error(e3)[healthy(e3)]), p90(force_error(e1)[healthy(e1)])
-    text = f"exp3 {force_text(a)}, exp1 {force_text(b)}"
+    vals = per_run(runs, ("exp3", "exp1"), lambda tr: p90_of(tr, force_error))
+    a, b = vals["exp3"], vals["exp1"]
     if a < b:
         why_not = f"better by a factor {number_text(ratio(a, b))} only"
         if "exp2" in runs and 0.5 <= _force_ratio_exp1_exp2(runs)[2] <= 2.0:
@@ -328,7 +317,7 @@ def slower_force_much_better(runs: ColumnRuns) -> Measured:
             )
     else:
         why_not = "not better"
-    return Measured(a <= 0.5 * b, text, {"exp3": a, "exp1": b}, "much better", why_not)
+    return Measured(a <= 0.5 * b, listing(vals, force_text), vals, "much better", why_not)
 
 
 @claim(
@@ -340,14 +329,9 @@ def slower_force_much_better(runs: ColumnRuns) -> Measured:
     runs=("exp4", "exp1", "exp2"),
 )
 def sphere_tracks_better(runs: ColumnRuns) -> Measured:
-    e4 = runs["exp4"]
-    a = p90(position_error(e4)[healthy(e4)])
-    b1 = p90(position_error(runs["exp1"])[healthy(runs["exp1"])])
-    b2 = p90(position_error(runs["exp2"])[healthy(runs["exp2"])])
-    text = f"exp4 {length_text(a)}, exp1 {length_text(b1)}, exp2 {length_text(b2)}"
-    return Measured(
-        a < min(b1, b2), text, {"exp4": a, "exp1": b1, "exp2": b2}, "smaller", "not smaller"
-    )
+    vals = per_run(runs, ("exp4", "exp1", "exp2"), lambda tr: p90_of(tr, position_error))
+    ok = vals["exp4"] < min(vals["exp1"], vals["exp2"])
+    return Measured(ok, listing(vals, length_text), vals, "smaller", "not smaller")
 
 
 @claim(
@@ -359,15 +343,12 @@ def sphere_tracks_better(runs: ColumnRuns) -> Measured:
     runs=("exp4", "exp1"),
 )
 def sphere_observer_similar(runs: ColumnRuns) -> Measured:
-    e4, e1 = runs["exp4"], runs["exp1"]
-    a = p90(position_error(e4, "z")[healthy(e4)])
-    b = p90(position_error(e1, "z")[healthy(e1)])
-    r = ratio(a, b)
-    text = f"exp4 {length_text(a)}, exp1 {length_text(b)}, ratio {number_text(r)}"
+    vals, text = compared(runs, "exp4", "exp1", observer_error, length_text)
+    r = vals["ratio"]
     return Measured(
         0.5 <= r <= 2.0,
         text,
-        {"exp4": a, "exp1": b, "ratio": r},
+        vals,
         "similar",
         f"not similar: on the sphere it is {number_text(r)} x that on the plane"
         + (" (smaller)" if r < 0.5 else ""),
@@ -384,14 +365,13 @@ def sphere_observer_similar(runs: ColumnRuns) -> Measured:
     runs=("exp4",),
 )
 def sphere_force_within_5_N(runs: ColumnRuns) -> Measured:
-    e4 = runs["exp4"]
-    a = p90(force_error(e4)[healthy(e4)])
-    return Measured(a <= 5.0, f"exp4 {force_text(a)}", {"exp4": a}, "within ±5 N", "outside ±5 N")
+    vals = per_run(runs, ("exp4",), lambda tr: p90_of(tr, force_error))
+    return all_within(vals, 5.0, force_text, "within ±5 N", "outside ±5 N")
 
 
 def force_p90(tr: Trace, t0: float, t1: float = math.inf) -> float:
     """The 90th percentile of |Δλ| [N] over t0 <= t <= t1."""
-    return p90(force_error(tr)[healthy(tr, t0, t1)])
+    return p90_of(tr, force_error, t0, t1)
 
 
 def dish_departure(runs: ColumnRuns) -> float:
@@ -426,8 +406,8 @@ def concave_position_worse_orientation_better(runs: ColumnRuns) -> Measured:
     """exp5_deep (full mode): the same on a far deeper dish, to see whether the pattern appears
     when the mismatch is larger; it only explains, it never changes the verdict."""
     e5, e2 = runs["exp5"], runs["exp2"]
-    a, b = p90(position_error(e5)[healthy(e5)]), p90(position_error(e2)[healthy(e2)])
-    oa, ob = p90(orientation_error(e5)[healthy(e5)]), p90(orientation_error(e2)[healthy(e2)])
+    a, b = p90_of(e5, position_error), p90_of(e2, position_error)
+    oa, ob = p90_of(e5, orientation_error), p90_of(e2, orientation_error)
     r = ratio(a, b)
     vals = {"pos_exp5": a, "pos_exp2": b, "ori_exp5": oa, "ori_exp2": ob, "ratio": r}
     text = (
@@ -438,8 +418,7 @@ def concave_position_worse_orientation_better(runs: ColumnRuns) -> Measured:
     why_not = "not the paper's pattern" + _dish_note(runs)
     deep = runs.get("exp5_deep")
     if deep is not None:
-        da = p90(position_error(deep)[healthy(deep)])
-        do = p90(orientation_error(deep)[healthy(deep)])
+        da, do = p90_of(deep, position_error), p90_of(deep, orientation_error)
         vals.update({"pos_deep": da, "ori_deep": do})
         text += (
             f"; on a {DEEP_DISH_SAG / MM:g} mm deep dish: position {length_text(da)} "

@@ -12,12 +12,15 @@ In the quick reproduction sec5 runs 1 s only; the measurements then start at 0.5
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sim.experiments import get_preset
 from sim.study.measure import (
     MM,
+    Vector,
     amax,
     angle_text,
     desired_speed_max,
@@ -35,6 +38,9 @@ from sim.study.measure import (
 )
 from sim.study.reproduce.claim import Claim, ColumnRuns, Measured, claim
 
+if TYPE_CHECKING:  # pragma: no cover
+    from sim.engine.runner import Trace
+
 ZERO_POSITION = 0.5 * MM  # [m] "zero at the experiments' scale": a quarter of Section 4's 2 mm
 ZERO_ANGLE = 0.01  # [rad] a tenth of Section 4's "about 0.1 rad"
 SETTLE, QUICK_SETTLE = 1.0, 0.5  # [s] the measurements of S5-1, 2, 5, 6 start here
@@ -50,6 +56,38 @@ def _after(runs: ColumnRuns) -> tuple[np.ndarray, str]:
     return healthy(s5, settle), note
 
 
+def _zero_at_experiment_scale(runs: ColumnRuns, key: str, p_name: str, o_name: str) -> Measured:
+    """After the settling time, max of the position part of `key` (dx or z) <= ZERO_POSITION
+    and of its orientation part <= ZERO_ANGLE (S5-1, S5-2)."""
+    s5 = runs["sec5"]
+    after, note = _after(runs)
+    a, o = amax(position_error(s5, key)[after]), amax(s5.data[key][after, 3:])
+    return Measured(
+        a <= ZERO_POSITION and o <= ZERO_ANGLE,
+        f"max {p_name} {length_text(a)}, max {o_name} {angle_text(o)}{note}",
+        {"position": a, "orientation": o},
+        "zero at the experiments' scale",
+        "visible at the experiments' scale",
+    )
+
+
+def _speed_within_share(
+    runs: ColumnRuns,
+    key: str,
+    speed: Callable[[Trace], Vector],
+    text: Callable[[float, float], str],
+    why_not: str = "not within 5 % of the speed",
+) -> Measured:
+    """After the settling time, p90 of |speed| <= SPEED_SHARE of the largest desired speed
+    (S5-5, S5-6, S5-6b); text(p90, largest speed) says what was measured."""
+    s5 = runs["sec5"]
+    after, note = _after(runs)
+    vmax = desired_speed_max(s5)
+    a = p90(speed(s5)[after])
+    ok = a <= SPEED_SHARE * vmax
+    return Measured(ok, text(a, vmax) + note, {key: a, "vmax": vmax}, "very good", why_not)
+
+
 @claim(
     "S5-1",
     "5",
@@ -61,16 +99,7 @@ def _after(runs: ColumnRuns) -> tuple[np.ndarray, str]:
     runs=("sec5",),
 )
 def tracking_zero_at_experiment_scale(runs: ColumnRuns) -> Measured:
-    s5 = runs["sec5"]
-    after, note = _after(runs)
-    a, o = amax(position_error(s5)[after]), amax(s5.data["dx"][after, 3:])
-    return Measured(
-        a <= ZERO_POSITION and o <= ZERO_ANGLE,
-        f"max |dp| {length_text(a)}, max |dx4..6| {angle_text(o)}{note}",
-        {"position": a, "orientation": o},
-        "zero at the experiments' scale",
-        "visible at the experiments' scale",
-    )
+    return _zero_at_experiment_scale(runs, "dx", "|dp|", "|dx4..6|")
 
 
 @claim(
@@ -83,16 +112,7 @@ def tracking_zero_at_experiment_scale(runs: ColumnRuns) -> Measured:
     runs=("sec5",),
 )
 def observer_zero_at_experiment_scale(runs: ColumnRuns) -> Measured:
-    s5 = runs["sec5"]
-    after, note = _after(runs)
-    a, o = amax(position_error(s5, "z")[after]), amax(s5.data["z"][after, 3:])
-    return Measured(
-        a <= ZERO_POSITION and o <= ZERO_ANGLE,
-        f"max |z_p| {length_text(a)}, max |z4..6| {angle_text(o)}{note}",
-        {"position": a, "orientation": o},
-        "zero at the experiments' scale",
-        "visible at the experiments' scale",
-    )
+    return _zero_at_experiment_scale(runs, "z", "|z_p|", "|z4..6|")
 
 
 def time_below(t: np.ndarray, err: np.ndarray, bound: float) -> float:
@@ -166,16 +186,11 @@ _VELOCITY_SENTENCE = (
     runs=("sec5",),
 )
 def velocity_tracking_very_good(runs: ColumnRuns) -> Measured:
-    s5 = runs["sec5"]
-    after, note = _after(runs)
-    vmax = desired_speed_max(s5)
-    a = p90(position_error(s5, "dxdot")[after])
-    return Measured(
-        a <= SPEED_SHARE * vmax,
-        f"|d p_dot| {speed_text(a)} (largest desired speed {speed_text(vmax)}){note}",
-        {"dxdot": a, "vmax": vmax},
-        "very good",
-        "not within 5 % of the speed",
+    return _speed_within_share(
+        runs,
+        "dxdot",
+        lambda s5: position_error(s5, "dxdot"),
+        lambda a, vmax: f"|d p_dot| {speed_text(a)} (largest desired speed {speed_text(vmax)})",
     )
 
 
@@ -189,16 +204,11 @@ def velocity_tracking_very_good(runs: ColumnRuns) -> Measured:
     runs=("sec5",),
 )
 def velocity_observation_very_good(runs: ColumnRuns) -> Measured:
-    s5 = runs["sec5"]
-    after, note = _after(runs)
-    vmax = desired_speed_max(s5)
-    a = p90(np.linalg.norm(z_derivative(s5)[after, :3], axis=1))
-    return Measured(
-        a <= SPEED_SHARE * vmax,
-        f"|d z_p / dt| {speed_text(a)} (difference quotient of z){note}",
-        {"dz_dt": a, "vmax": vmax},
-        "very good",
-        "not within 5 % of the speed",
+    return _speed_within_share(
+        runs,
+        "dz_dt",
+        lambda s5: np.linalg.norm(z_derivative(s5)[:, :3], axis=1),
+        lambda a, vmax: f"|d z_p / dt| {speed_text(a)} (difference quotient of z)",
     )
 
 
@@ -213,16 +223,14 @@ def velocity_observation_very_good(runs: ColumnRuns) -> Measured:
     runs=("sec5",),
 )
 def velocity_estimate_very_good(runs: ColumnRuns) -> Measured:
-    s5 = runs["sec5"]
-    after, note = _after(runs)
-    vmax = desired_speed_max(s5)
-    b = p90(position_error(s5, "zdot")[after])
-    return Measured(
-        b <= SPEED_SHARE * vmax,
-        f"|x_dot_p - x_hat_dot_p| {speed_text(b)} = {number_text(100 * b / vmax, '%')} of "
-        f"{speed_text(vmax)}{note}",
-        {"zdot": b, "vmax": vmax},
-        "very good",
+    return _speed_within_share(
+        runs,
+        "zdot",
+        lambda s5: position_error(s5, "zdot"),
+        lambda b, vmax: (
+            f"|x_dot_p - x_hat_dot_p| {speed_text(b)} = "
+            f"{number_text(100 * b / vmax, '%')} of {speed_text(vmax)}"
+        ),
         "on the sphere x_hat dot of eq. (24) is not the derivative of x_hat of eq. (23): "
         "d/dt x_hat = Q_x x_hat_dot + Qdot_x int(x_hat_dot) + d/dt (P_x x), and Q_x turns with "
         "the normal; z itself stays at the experiments' zero (row S5-2), and on the plane both "
