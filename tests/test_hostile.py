@@ -786,3 +786,39 @@ def test_the_served_lab_holds_hostile_input_and_carries_identity(
                 assert len(teacher.get("/api/live").json()) == 1  # no loop for the second
             finally:
                 second.close()
+
+
+def test_an_oversized_websocket_message_closes_that_socket_only(tmp_path: Path) -> None:
+    """uvicorn's ws_max_size is app.web.limits.MAX_WS_MESSAGE (not its 16 MiB default): a
+    message over it closes that socket (1009, message too big); another lab socket goes on."""
+    import httpx
+    import msgspec
+    import viser
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    from app.web.limits import MAX_WS_MESSAGE
+    from tests.serving import server_process
+    from tests.test_app_api import CAMERA
+
+    with server_process(tmp_path) as (url, _), httpx.Client(base_url=url, timeout=60) as page:
+        assert page.get("/api/health").status_code == 200
+        ws_url = url.replace("http://", "ws://") + "/lab"
+        cookie = "; ".join(f"{k}={v}" for k, v in page.cookies.items())
+        headers = {"Cookie": cookie, "Origin": url}
+        protocol = f"viser-v{viser.__version__}"
+
+        def open_socket() -> Any:
+            return connect(
+                ws_url, subprotocols=[protocol], max_size=None, additional_headers=headers
+            )  # type: ignore[list-item]
+
+        with open_socket() as good, open_socket() as bad:
+            assert good.recv(timeout=30) and bad.recv(timeout=30)
+            bad.send(b"\0" * (MAX_WS_MESSAGE + 1))
+            with pytest.raises(ConnectionClosed) as closed:
+                while True:
+                    bad.recv(timeout=30)
+            assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009
+            good.send(msgspec.msgpack.encode(CAMERA))  # a legitimate message still goes through
+            assert good.recv(timeout=30)

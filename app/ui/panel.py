@@ -38,7 +38,7 @@ from app.runs.replay import (
     run_label,
 )
 from app.ui.scene import LabScene
-from app.ui.text import md_body, md_text
+from app.ui.text import md_body, md_text, plain_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
@@ -83,6 +83,11 @@ FRICTION_MODELS = tuple(CONTACT_FRICTION_PRESETS)
 #: The settings of the Sensors folder: every entry of sim.spec.SETTINGS in the group "sensors"
 #: (a new sensor setting in the table is a new box here).
 SENSOR_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "sensors")
+#: The choices of the Plant folder: every choice of sim.spec.SETTINGS in the group "plant" (the
+#: parameter set, how the run starts, the contact); each restarts the run at t = 0.
+PLANT_CHOICES = tuple(
+    name for name, s in SETTINGS.items() if s.group == "plant" and s.kind == "choice"
+)
 PLOT_HEIGHT = 170
 #: uPlot scales: x is seconds, not a date; both axes follow the data. (A fixed-tuple x range,
 #: even (None, None), makes viser 1.1.1 pin the x axis to the first data: the window would not
@@ -92,7 +97,8 @@ T_SERIES: Any = {"label": "t [s]"}
 
 
 def _series(label: str, color: str, **extra: Any) -> Any:
-    return {"label": label, "stroke": color, **extra}
+    """A uPlot series; its label (run ids, names) made inert, as uPlot's legend may read HTML."""
+    return {"label": plain_text(label), "stroke": color, **extra}
 
 
 def set_value(handle: Any, value: object) -> None:
@@ -259,6 +265,12 @@ def setting_number(gui: Any, name: str, initial: float) -> Any:
     return gui.add_number(s.form_label, initial, **kwargs)
 
 
+def setting_choice(gui: Any, name: str, initial: str) -> Any:
+    """A dropdown for a choice of sim.spec.SETTINGS: its label, choices and hint."""
+    s = SETTINGS[name]
+    return gui.add_dropdown(s.form_label, s.choices, initial_value=initial, hint=s.hint)
+
+
 def settings_change(before: Preset, asked: dict[str, Any]) -> dict[str, Any]:
     """What of a form's settings differs from those in force (validated by sim: PresetError,
     GainError), as one flat change; {} when nothing would change."""
@@ -418,6 +430,12 @@ class LabPanel:
             )
             self.sensor_msg = gui.add_markdown("")
 
+        with gui.add_folder("Plant"):
+            start = PRESETS["exp1"]
+            self.plant_choice = {
+                name: setting_choice(gui, name, SETTINGS[name].get(start)) for name in PLANT_CHOICES
+            }
+
         self.gain_slider: dict[str, viser.GuiSliderHandle[float]] = {}
         self.gain_text: dict[str, viser.GuiTextHandle] = {}
         self.gain_msg: dict[str, viser.GuiMarkdownHandle] = {}
@@ -498,7 +516,7 @@ class LabPanel:
             self.reset, self.speed, self.T, self.save, self.surface, self.knows, self.f_model,
             self.f_mu, self.f_b, self.f_cb, self.j_visc, self.j_coul, self.p_amp, self.p_freq,
             self.f_apply, *self.gain_slider.values(), *self.gain_text.values(),
-            *self.sensor_box.values(), self.sensor_apply,
+            *self.sensor_box.values(), self.sensor_apply, *self.plant_choice.values(),
         ]  # fmt: skip
         self._connect()
         self.refresh_gate()
@@ -560,6 +578,8 @@ class LabPanel:
         self._on(self.f_apply, self._friction_submitted)
         self._on_submit(self.friction_form, self._friction_submitted)
         self._on(self.sensor_apply, self._sensors_submitted)
+        for name, box in self.plant_choice.items():
+            self._on(box, lambda n=name, b=box: self._change({n: b.value}))  # type: ignore[misc]
         self._on_submit(self.sensor_form, self._sensors_submitted)
         for name in self.gain_slider:
             self._on(self.gain_slider[name], lambda n=name: self._gain_slider_moved(n))  # type: ignore[misc]
@@ -817,6 +837,8 @@ class LabPanel:
         ):
             self._show_joint(p)
         self._show_sensors(p)
+        for name, box in self.plant_choice.items():
+            set_value(box, SETTINGS[name].get(p))
         # notes about an earlier refusal speak of settings no longer in force: not kept
         for md in (self.friction_msg, self.surface_msg, self.sensor_msg):
             if md.content.startswith("⚠"):
@@ -841,7 +863,7 @@ class LabPanel:
             self.status,
             (
                 f"**{snap.base_preset}** · {snap.controller} · {surface_choice(p.surface)}"
-                f" · **{snap.status}**  \n"
+                f" · {p.plant} plant · **{snap.status}**  \n"
                 f"t = **{snap.t:.3f} s** of {p.duration:g} s · T = {p.T * 1e3:g} ms"
                 f"  \nreal-time factor **{rate}** (asked {speed})"
             ),
@@ -1069,6 +1091,8 @@ class ReplayPanel:
     def refresh_list(self) -> None:
         """The stored runs, newest first (finished ones; a run still saving shows as such)."""
         records = self.store.list(limit=50) if self.store is not None else []
+        # Options are text to viser (React renders them, no HTML): the name as it is
+        # (tests/browser/test_plant_browser.py shows it inert).
         self.runs = {run_label(r): r.id for r in records}
         labels = tuple(self.runs) or (NO_RUNS,)
         current = self.run.value

@@ -11,6 +11,7 @@ from a file; `>` stays (block quotes), `&` stays (an entity shows one character)
 
 from __future__ import annotations
 
+import html
 import string
 
 _PUNCT = set(string.punctuation) - {"&", "<", ">"}
@@ -36,9 +37,20 @@ def md_text(value: object, limit: int = 200) -> str:
     return "".join(out)
 
 
+def plain_text(value: object, limit: int = 200) -> str:
+    """`value` for a uPlot legend label (which the legend may set as HTML): one line, at most
+    `limit` characters, `&`, `<` and `>` as entities (no tag can start), unprintable
+    characters replaced."""
+    text = " ".join(str(value).encode("utf-8", "replace").decode("utf-8").split())
+    if len(text) > limit:
+        text = text[:limit] + "…"
+    text = "".join(c if c.isprintable() else "\ufffd" for c in text)
+    return html.escape(text, quote=False)
+
+
 def md_body(value: str) -> str:
     """A lesson's Markdown with raw HTML neutralised (tags shown as text, never rendered)."""
     return value.replace("<", "&lt;")
 
 
-__all__ = ["md_body", "md_text"]
+__all__ = ["md_body", "md_text", "plain_text"]

@@ -28,6 +28,11 @@ ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
 #: Largest request body [bytes]; a POST /api/runs is under 1 kB.
 MAX_BODY_BYTES = 64 * 1024
+#: Largest websocket message a browser may send to the lab [bytes] (uvicorn's ws_max_size; its
+#: default is 16 MiB). The lab's client sends GUI updates and camera moves: the largest in
+#: tests/browser/test_plant_browser.py was 223 bytes (app.web.relay logs each socket's largest);
+#: a typed name or gain is at most a few hundred. A larger message closes that socket (1009).
+MAX_WS_MESSAGE = 64 * 1024
 #: Sustained HTTP requests per second per client address, and the burst allowed above it.
 RATE_PER_S = 20.0
 BURST = 60.0

@@ -121,13 +121,18 @@ def make_router(viser_port: int, prefix: str = "/lab", doorman: Doorman | None =
             return
         await ws.accept(subprotocol=up.subprotocol)
 
+        largest = 0  # [bytes] the largest message of this client (app.web.limits.MAX_WS_MESSAGE)
+
         async def browser_to_viser() -> None:
+            nonlocal largest
             while True:
                 msg = await ws.receive()
                 if msg["type"] == "websocket.disconnect":
                     return
                 data = msg.get("bytes")
-                await up.send(data if data is not None else msg.get("text") or "")
+                payload = data if data is not None else msg.get("text") or ""
+                largest = max(largest, len(payload))
+                await up.send(payload)
 
         async def viser_to_browser() -> None:
             async for data in up:
@@ -151,6 +156,7 @@ def make_router(viser_port: int, prefix: str = "/lab", doorman: Doorman | None =
                 ):
                     log.debug("lab relay ended: %r", error)
         finally:
+            log.debug("lab relay closed: largest message from the browser %d bytes", largest)
             if doorman is not None:
                 doorman.forget_ticket(ticket)
             await up.close()

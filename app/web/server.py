@@ -28,7 +28,7 @@ from app.runs.store import DEFAULT_DATA_DIR, RunStore
 from app.web import api, errors, relay
 from app.web.guard import GuardMiddleware, GuardSettings, load_secret
 from app.web.landing import landing_page
-from app.web.limits import LIMIT_RESPONSES, RATE_PER_S, LimitsMiddleware
+from app.web.limits import LIMIT_RESPONSES, MAX_WS_MESSAGE, RATE_PER_S, LimitsMiddleware
 
 #: Statuses any route may answer from app.web.guard (for the OpenAPI spec).
 GUARD_RESPONSES: dict[int | str, dict[str, Any]] = {
@@ -191,5 +191,6 @@ def serve(
         app,
         log_level="warning",
         ws_per_message_deflate=False,  # the relayed viser stream is not worth compressing
+        ws_max_size=MAX_WS_MESSAGE,  # what a lab client legitimately sends, not 16 MiB
     )
     uvicorn.Server(config).run(sockets=[sock])
