@@ -86,6 +86,11 @@ def _build() -> dict[str, Preset]:
         "lab_gains": Gains.section4_lab(),
         "plant": "plausible",  # docs/plant_parameters.md: the printed gains hold on it
         "start": "rest",  # in contact, at rest, lambda = lambda_d (sim.engine.initial)
+        # The experiments pressed a tool on a real plate: a one-sided contact (lambda >= 0, the
+        # tool may lift off). Section 5's simulation is the paper's model, the bilateral
+        # constraint of eq. (52). With their own settings the two give the same runs (lambda
+        # stays above 15 N); a student's change can make the tool lift off only here.
+        "contact": "unilateral",
     }
     plane = slope_45()
     sphere = paper_sphere()
