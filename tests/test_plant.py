@@ -289,6 +289,19 @@ def test_unilateral_contact_lifts_off_and_touches_down(robot: A465, q_slope: np.
     assert s.in_contact and s.lam == pytest.approx(LAM_DES, rel=1e-3) and abs(s.phi) < 1e-8
 
 
+def test_unilateral_contact_never_pulls_at_a_sample() -> None:
+    """exp4 with ref. [10]'s observer makes the tool chatter on the sphere (lift-offs and
+    touch-downs every few ms): on a one-sided contact no sample records a pulling lambda.
+    A tool that reaches phi = 0 while eq. (52) would pull (lambda < 0) leaves by itself and
+    stays free; touching down there, as the plant did before, recorded -84 N at t = 1.67 s."""
+    from sim.engine.runner import run
+
+    trace = run("exp4", controller="ref10", contact="unilateral")
+    kinds = [e.kind for e in trace.events]
+    assert kinds.count("lift_off") >= 3 and "touch_down" in kinds  # it really chatters
+    assert trace.data["lambda"].min() >= 0.0
+
+
 # --- numerical convergence of the RK4 integration ---------------------------------------------
 def _press_and_slide(robot: A465, q0: np.ndarray, T: float, max_step: float) -> np.ndarray:
     """0.2 s of pressing (10 N) while pushing a 2 Hz, 150 N tangential force; V from samples."""

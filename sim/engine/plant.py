@@ -294,7 +294,8 @@ def plant_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh):
     the final state's evaluation (p, v, omega, f_f, ...), what the next sample measures.
     nsub = 0: only that evaluation (the plant's initial state). fresh: B already holds the
     V-free evaluation of this very state (the last call's final state). Unilateral contact:
-    lift-off when lambda would pull, touch-down when phi reaches 0, checked at every step,
+    lift-off when lambda would pull, touch-down when phi reaches 0 and the contact would press
+    (at phi >= 0 a pulling lambda means the tool leaves by itself), checked at every step,
     each logged as a row [t, kind (1 lift-off, 2 touch-down), lambda, phi] of events.
     Returns False on a ContactError, with info = [t, lambda pressing, lambda pulling].
     """
@@ -331,8 +332,12 @@ def plant_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh):
                 kind = 1.0
                 ps[3] = 0.0
             elif not active and B.ev[1] >= 0.0:
-                kind = 2.0
-                ps[3] = 1.0
+                evaluate_input(V, P, B, True)  # would the contact press (eq. 52)?
+                if B.ev[0] >= 0.0 and B.ev[3] == 0.0:
+                    kind = 2.0
+                    ps[3] = 1.0
+                else:  # it would pull: the tool leaves the material by itself, stays free
+                    evaluate_input(V, P, B, False)
             if kind != 0.0:
                 m = int(ps[4])
                 if m < events.shape[0]:
