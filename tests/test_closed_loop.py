@@ -199,21 +199,28 @@ def _orientation_decay(k_eps: float, theta0: float = 0.1) -> tuple[np.ndarray, n
     return rec.data["t"], rec.data["orient_err"]
 
 
-def test_an_initial_orientation_error_decays_as_eq_45_predicts() -> None:
-    """With omega_n = omega_a of eq. (44), the quaternion (eta, eps) of dR = R_d^T R_n obeys
-    eps_dot = -1/2 k_eps eta eps, eta_dot = 1/2 k_eps |eps|^2 (eq. 45): the angle theta of dR
-    follows tan(theta / 4) = tan(theta0 / 4) exp(-k_eps t / 2), a rate of k_eps / 2.
+@pytest.mark.parametrize("theta0", [0.1, 0.3])
+def test_an_initial_orientation_error_decays_as_eq_45_predicts(theta0: float) -> None:
+    """The closed loop of eq. (45), Delta omega_n = -k_eps 0R_d eps, solved by hand.
 
-    Measured on sec5 from theta0 = 0.1 rad: rates 1.05 (k_eps = 2.5) and 1.08 (k_eps = 5)
-    times k_eps / 2 (the inner loop's tracking of omega_a lags by up to 3 mrad of phi_o,
-    Delta x, and catches up); the rate scales with k_eps (eq. 44) and theta(t) stays within
-    20 % of the law over the second.
+    With dR = 0R_d^T 0R_n and its unit quaternion (eta, eps) (Remark 3.2), the relative angular
+    velocity in the desired frame is 0R_d^T Delta omega_n = -k_eps eps, and the quaternion
+    propagation gives eps_dot = 1/2 (eta I + S(eps)) (-k_eps eps) = -1/2 k_eps eta eps (S(eps)
+    eps = 0): eps keeps its axis u. With eps = sin(theta/2) u, eta = cos(theta/2), that is
+    theta_dot = -k_eps sin(theta/2), whose solution is
+        tan(theta / 4) = tan(theta0 / 4) exp(-k_eps t / 2),
+    a rate of k_eps / 2 for tan(theta/4) (for small theta, |eps| ~ theta/2 decays alike).
+
+    Measured on sec5 over 1 s: rates 1.05 (theta0 = 0.1) and 1.04 (0.3) times k_eps / 2 at
+    k_eps = 2.5, 1.08 and 1.06 at k_eps = 5 (the inner loop tracks omega_a of eq. 44 with a
+    lag: up to 3 mrad of phi_o); theta(t) stays within 14 % of the law. A doubled k_eps gives
+    2.1 times the rate: it fails by 100 %, not by a few percent.
     """
     rates = {}
     for k_eps in (2.5, 5.0):
-        t, theta = _orientation_decay(k_eps)
-        assert theta[0] == pytest.approx(0.1, abs=1e-9)
-        law = 4.0 * np.arctan(np.tan(0.1 / 4) * np.exp(-k_eps * t / 2))
+        t, theta = _orientation_decay(k_eps, theta0)
+        assert theta[0] == pytest.approx(theta0, abs=1e-9)
+        law = 4.0 * np.arctan(np.tan(theta0 / 4) * np.exp(-k_eps * t / 2))
         assert np.all(np.abs(theta / law - 1.0) < 0.2), np.max(np.abs(theta / law - 1.0))
         fit = t > 0.1
         rates[k_eps] = -np.polyfit(t[fit], np.log(np.tan(theta[fit] / 4)), 1)[0]

@@ -416,6 +416,53 @@ def test_lugre_sliding_start_keeps_the_constraint() -> None:
     assert worst < 1e-9
 
 
+def test_lugre_bristle_state_follows_its_ode_in_the_plant(robot: A465) -> None:
+    """A slow slide from rest of the bristles (w = 0, dw/dt != 0 throughout): at every sample
+    the plant's friction force and its bristle state w obey ref. [8] written out here,
+
+        dw/dt = v_t - sigma0 |v_t| w_t / g(|v_t|),  g = mu_c + (mu_s - mu_c) exp(-(|v_t|/v_s)^2)
+        f_f   = |lambda| (sigma0 w_t + sigma1 exp(-(|v_t|/v_d)^2) dw_t/dt) + sigma2 v_t,
+
+    and w(t_k+1) - w(t_k) is the trapezoid of that dw/dt over the sample, from the plant's v_t
+    at the two ends (measured: within 1.1e-4 of the increment; the trapezoid misses the
+    curvature of v_t(t) in the first samples, where the motors' fast modes settle). Sliding at
+    0.5 mm/s and slowing (below v_d = 1 mm/s), the damping term is a sizeable part of the force:
+    dropping it, or a slip in the integration of w, fails here."""
+    model = LuGreFriction(sigma2=0.3)
+    s = slope_45()
+    F = tangent_frame(s.n)
+    q0 = robot.ik(np.array(s.point), F, Q_INIT_SLOPE)
+    J = robot.jacobian(q0)
+    V = (J.T @ np.r_[20.0 * s.n, 0, 0, 0] + robot.gravity(q0)) / robot.motors.torque_per_volt
+    dq0 = np.linalg.solve(J, np.r_[5e-4 * (F[:, 0] + F[:, 1]) / np.sqrt(2), 0, 0, 0])
+    plant = Plant(robot, PlantConfig(surface=s, friction=model), q0, dq0)
+    n = s.n / np.linalg.norm(s.n)
+
+    def ode(v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
+        vt, wt = v - (v @ n) * n, w - (w @ n) * n
+        sp = float(np.linalg.norm(vt))
+        g = model.mu_c + (model.mu_s - model.mu_c) * math.exp(-((sp / model.v_s) ** 2))
+        return vt - model.sigma0 * sp * wt / g, model.sigma1 * math.exp(-((sp / model.v_d) ** 2))
+
+    T = 1e-4
+    st = instant(plant, V)
+    w, (dw, _) = plant.w, ode(st.pdot, plant.w)
+    np.testing.assert_array_equal(w, 0.0)
+    damping_share = []
+    for _ in range(100):  # 10 ms
+        st = plant.step(V, T)
+        w_next = plant.w
+        dw_next, s1 = ode(st.pdot, w_next)
+        vt = st.pdot - (st.pdot @ n) * n
+        expected = abs(st.lam) * (model.sigma0 * w_next + s1 * dw_next) + model.sigma2 * vt
+        np.testing.assert_allclose(st.f_f, expected, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(w_next - w, T / 2 * (dw + dw_next), rtol=1e-3, atol=1e-14)
+        damping_share.append(abs(st.lam) * s1 * np.linalg.norm(dw_next) / np.linalg.norm(expected))
+        w, dw = w_next, dw_next
+    assert 1e-4 < np.linalg.norm(st.pdot) < 5e-4  # still sliding, slowly (measured 0.27 mm/s)
+    assert min(damping_share) > 0.3, min(damping_share)  # measured: 0.99 falling to 0.42
+
+
 def test_rk4_at_the_presets_step_is_within_its_stated_accuracy(
     robot: A465, q_slope: np.ndarray
 ) -> None:
