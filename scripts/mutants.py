@@ -264,9 +264,18 @@ def baseline(mutations: Sequence[Mutation], src: Path = ROOT) -> Outcome:
     return out
 
 
-def _short(node: str) -> str:
-    file, _, name = node.partition("::")
-    return f"`{Path(file).name}::{name}`"
+def _caught_by(failed: Sequence[str], ran: Sequence[str]) -> str:
+    """The failed tests by function, with how many of its parameter sets failed."""
+    by: dict[str, list[str]] = {}
+    for node in failed:
+        by.setdefault(node.split("[")[0], []).append(node)
+    cells = []
+    for func, nodes in by.items():
+        file, _, name = func.partition("::")
+        of = sum(1 for r in ran if r.split("[")[0] == func)
+        count = f" ({len(nodes)} of {of})" if of > 1 or "[" in nodes[0] else ""
+        cells.append(f"`{Path(file).name}::{name}`{count}")
+    return "<br>".join(cells)
 
 
 def report(base: Outcome, rows: Sequence[tuple[Mutation, Outcome]], total: float) -> str:
@@ -289,7 +298,7 @@ def report(base: Outcome, rows: Sequence[tuple[Mutation, Outcome]], total: float
         if out.timed_out:
             caught = "**timeout**"
         elif out.failed:
-            caught = "<br>".join(_short(t) for t in out.failed)
+            caught = _caught_by(out.failed, (*out.failed, *out.passed))
         else:
             caught = "**not caught**"
         lines.append(
@@ -314,8 +323,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for m in chosen:
         out = run_mutation(m)
         state = "TIMEOUT" if out.timed_out else ("caught" if out.failed else "NOT CAUGHT")
-        print(f"{m.key} {m.slip} [{m.equation}]: {state} by {list(out.failed)} "
-              f"({out.seconds:.0f} s)", flush=True)  # fmt: skip
+        by = _caught_by(out.failed, (*out.failed, *out.passed)).replace("<br>", ", ")
+        print(f"{m.key} {m.slip} [{m.equation}]: {state} {by} ({out.seconds:.0f} s)", flush=True)
         rows.append((m, out))
     total = time.perf_counter() - start
     args.out.parent.mkdir(parents=True, exist_ok=True)
