@@ -123,6 +123,15 @@ CHUNK = 1000  # samples per compiled call in run() (progress is reported between
 DESIRED_BLOCK = 256
 #: Fields of the settings a running engine cannot change (a new run is needed).
 RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start")
+#: Fields of the settings `Engine.apply` changes between two samples (from the next one on),
+#: each with the kind of the event that logs such a change: the gains, the controller's model
+#: of the surface, or the plant (the true surface, friction, sensors, contact, integration).
+LIVE_FIELDS = {
+    "gains": "gains", "surface": "plant", "surface_model": "surface_model",
+    "friction": "plant", "joint_friction": "plant", "perturbation": "plant",
+    "max_step": "plant", "alpha": "plant", "beta": "plant", "sensors": "plant",
+    "contact": "plant",
+}  # fmt: skip
 
 
 class RestartNeeded(ValueError):
@@ -443,11 +452,7 @@ class Engine:
             a, b = getattr(old, name, None), getattr(new, name, None)
             if not (a is b or a == b):
                 raise RestartNeeded(name)
-        fields = (
-            "gains", "surface", "surface_model", "friction", "joint_friction", "perturbation",
-            "max_step", "alpha", "beta", "sensors", "contact",
-        )  # fmt: skip
-        changed = tuple(f for f in fields if getattr(old, f, None) != getattr(new, f, None))
+        changed = tuple(f for f in LIVE_FIELDS if getattr(old, f, None) != getattr(new, f, None))
         if type(new.friction) is not type(old.friction):
             self.w[:] = 0.0
             self.w[: new.friction.state_size] = new.friction.initial_state()
