@@ -139,6 +139,9 @@ class RunSettings:
     #: The controller never sees it.
     plant: str = "printed"
     start: str = "zero"  # how the run starts (START_MODES, sim.engine.initial)
+    #: [rad] the tool turned by this angle about the surface normal at t = 0: an initial
+    #: orientation error for eq. (45) to remove (0: the desired orientation).
+    orientation_error0: float = 0.0
 
     def __post_init__(self) -> None:
         for setting in SETTINGS.values():
@@ -473,6 +476,9 @@ def _settings() -> dict[str, Setting]:
           "lambda_d, sigma(0) set so the first input holds it; zero: V = 0, integrals zero)",
           "plant", *_field("start"), "sigma of eq. (31), V of eq. (40)", choices=START_MODES,
           restart=True),
+        S("orientation_error0", "number", "rad", "the tool turned about the surface normal at "
+          "t = 0 (an initial orientation error)", "plant", *_field("orientation_error0"),
+          "eq. (45)", lo=-1.0, hi=1.0, restart=True, label="initial orientation error"),
         S("contact", "choice", "", "bilateral (the tool never lifts off) or unilateral",
           "plant", *_field("contact"), "eq. (52)", choices=CONTACT_MODES, restart=True),
         S("surface", "choice", "", "the true surface", "surface",

@@ -226,3 +226,23 @@ def test_an_initial_orientation_error_decays_as_eq_45_predicts(theta0: float) ->
         rates[k_eps] = -np.polyfit(t[fit], np.log(np.tan(theta[fit] / 4)), 1)[0]
         assert rates[k_eps] == pytest.approx(k_eps / 2, rel=0.12), (k_eps, rates[k_eps])
     assert rates[5.0] / rates[2.5] == pytest.approx(2.0, rel=0.05)
+
+
+def test_the_initial_orientation_error_setting_turns_the_tool_about_the_normal() -> None:
+    """orientation_error0 = 0.3: the run starts with an error angle of 0.3 rad, the tool tip on
+    the path start; the metric orientation_decay_rate then reads eq. (45)'s k_eps / 2 (2.5 /s
+    with Section 5's k_eps = 5, measured 2.51) and a hundredfold smaller k_eps gives a
+    hundredfold smaller rate."""
+    from sim.engine.runner import run
+    from sim.study.metrics import window_metrics
+
+    plain = run("sec5", duration=0.01)
+    turned = run("sec5", duration=1.0, orientation_error0=0.3)
+    assert turned.data["orient_err"][0] == pytest.approx(0.3, abs=1e-9)
+    assert plain.data["orient_err"][0] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(turned.data["p"][0], plain.data["p"][0], atol=1e-9)
+    rate = window_metrics(turned.data, 0.0, 1.0, False)["orientation_decay_rate"]
+    assert rate == pytest.approx(2.5, rel=0.1)
+    slow = run("sec5", duration=1.0, orientation_error0=0.3, k_eps=0.05)
+    slow_rate = window_metrics(slow.data, 0.0, 1.0, False)["orientation_decay_rate"]
+    assert slow_rate == pytest.approx(0.025, rel=0.2)

@@ -21,10 +21,11 @@ The settings object is read by field only: T, gains, task, surface, surface_mode
 joint_friction, perturbation, max_step, alpha, beta, q_guess, n_samples, sensors (ideal if
 absent) and contact ("bilateral" if absent; "unilateral" lets the tool lift off, eq. 52).
 `apply` takes a whole new settings object and applies what changed from the next sample on;
-T, the task, q_guess, plant and start need a restart (RestartNeeded), and so does the
-controller (an argument of the engine, not a setting). A run starts as sim.engine.initial says
-for settings.start: "rest" holds V_hold from before the first sample and starts the
-controller's integral at sigma(0), so that lambda(0) = lambda_d(0) at rest; "zero" holds V = 0.
+T, the task, q_guess, plant, start and orientation_error0 need a restart (RestartNeeded), and
+so does the controller (an argument of the engine, not a setting). A run starts as
+sim.engine.initial says for settings.start: "rest" holds V_hold from before the first sample
+and starts the controller's integral at sigma(0), so that lambda(0) = lambda_d(0) at rest;
+"zero" holds V = 0.
 """
 
 from __future__ import annotations
@@ -122,7 +123,7 @@ CHUNK = 1000  # samples per compiled call in run() (progress is reported between
 #: Samples of desired values computed at once for the short calls of the live lab.
 DESIRED_BLOCK = 256
 #: Fields of the settings a running engine cannot change (a new run is needed).
-RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start")
+RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start", "orientation_error0")
 #: Fields of the settings `Engine.apply` changes between two samples (from the next one on),
 #: each with the kind of the event that logs such a change: the gains, the controller's model
 #: of the surface, or the plant (the true surface, friction, sensors, contact, integration).
@@ -263,10 +264,23 @@ def plant_robot_for(settings: Any, robot: A465) -> A465:
 
 
 def initial_configuration(settings: Any, robot: A465) -> Vector:
-    """q(0) with the tool on the path start, at the desired orientation (zero initial error)."""
+    """q(0) with the tool on the path start, at the desired orientation turned by the setting
+    orientation_error0 about the surface normal there (0: no initial orientation error; the
+    tool tip stays where it is, on the surface)."""
     d0 = settings.task(0.0)
     p0 = settings.surface.project(d0.p)  # on the true surface (exp5: the dish)
-    return robot.ik(p0, d0.R, np.asarray(settings.q_guess))
+    R0 = d0.R
+    theta0 = float(getattr(settings, "orientation_error0", 0.0))
+    if theta0 != 0.0:
+        R0 = _rotation(settings.surface.normal(p0), theta0) @ d0.R
+    return robot.ik(p0, R0, np.asarray(settings.q_guess))
+
+
+def _rotation(axis: Vector, angle: float) -> Vector:
+    """The rotation by angle [rad] about the unit vector axis (Rodrigues' formula)."""
+    u = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
 def check_controller(name: str) -> str:

@@ -46,6 +46,8 @@ METRICS: dict[str, tuple[str, str]] = {
     "rms_orientation_error": ("mrad", "RMS of the orientation error angle of dR_n"),
     "max_orientation_error": ("mrad", "largest orientation error angle of dR_n"),
     "p90_orientation_error": ("mrad", "90th percentile of the orientation error angle"),
+    "orientation_decay_rate": ("1/s", "the rate r of tan(θ/4) ∝ exp(−r t) fitted to the "
+                               "orientation error angle θ: eq. (45) gives r = k_ε/2"),
     "rms_observer_error": ("mm", "RMS of |z_1..3|, the observer error of eq. (13)"),
     "p90_observer_error": ("mm", "90th percentile of |z_1..3|"),
     "max_abs_phi": ("mm", "largest |φ(x)|: how far the tool is off the surface, eq. (5)"),
@@ -122,6 +124,7 @@ def window_metrics(
         "rms_orientation_error": _rms(orient),
         "max_orientation_error": _max(orient),
         "p90_orientation_error": _p90(orient),
+        "orientation_decay_rate": _decay_rate(t[sel], orient * 1e-3),
         "rms_observer_error": _rms(obs),
         "p90_observer_error": _p90(obs),
         "max_abs_phi": _max(phi),
@@ -130,6 +133,18 @@ def window_metrics(
         "reached": float(t[sel][-1]) if dlam.size else math.nan,
         "samples": float(np.count_nonzero(sel)),
     }
+
+
+def _decay_rate(t: Vector, theta: Vector) -> float:
+    """-slope of log tan(theta / 4) against t (least squares) over the samples where theta is
+    above 1e-4 rad (below, the tracking error's own residue masks the decay); NaN with fewer
+    than 3 such samples. Eq. (45) with eq. (44): d eps/dt = -(k_eps/2) eta eps, so
+    d theta/dt = -k_eps sin(theta/2) and tan(theta/4) = tan(theta0/4) exp(-k_eps t / 2)."""
+    keep = theta > 1e-4
+    if np.count_nonzero(keep) < 3:
+        return math.nan
+    slope = np.polyfit(t[keep], np.log(np.tan(theta[keep] / 4.0)), 1)[0]
+    return float(-slope)
 
 
 def run_metrics(trace: Any, settle_time: float | None = None) -> dict[str, float]:
