@@ -39,7 +39,7 @@ SLOW = {"model-free"}
 
 
 def test_the_issue_lessons_exist_in_order() -> None:
-    assert [lesson.number for lesson in LESSONS.values()] == list(range(8))
+    assert [lesson.number for lesson in LESSONS.values()] == list(range(9))
     for lesson in LESSONS.values():
         assert lesson.section and lesson.objectives and lesson.body.strip()
         assert lesson.figures or lesson.number == 7  # lesson 7 reproduces a claim, not a figure

@@ -40,6 +40,8 @@ from app.lessons.lesson import LESSONS_DIR, load_lesson  # noqa: E402
 from tests.serving import TEACHER_HEADERS, running_server  # noqa: E402
 
 LESSON_1 = "1 · Friction does not matter: Experiments 1 and 2"
+#: How many steps lesson 1 has (read from its file, as the panel counts them).
+N_STEPS = len(load_lesson(LESSONS_DIR / "01-friction.md").steps)
 STUDENT = "Ada L"
 #: The checkpoints of lesson 1's first step, as the lesson file states them (lessons are data:
 #: the test reads them, so a reworded lesson does not need a new test).
@@ -111,7 +113,8 @@ def test_lesson_1_from_set_up_to_green(lesson_server: tuple[str, Path]) -> None:
             page = new_page(browser)
             page.goto(f"{server}/lab/")
             open_lesson(page, api, STUDENT)
-            page.get_by_text("Step 1 of 3: Experiment 1").wait_for(timeout=ACTION_TIMEOUT_MS)
+            first = page.get_by_text(f"Step 1 of {N_STEPS}: Experiment 1")
+            first.wait_for(timeout=ACTION_TIMEOUT_MS)
 
             # Change the lab away from the step first: the panel must say it is not set up.
             page.get_by_label("Preset", exact=True).click()
@@ -176,14 +179,14 @@ def test_lesson_1_from_set_up_to_green(lesson_server: tuple[str, Path]) -> None:
             # Next saves the step; after a reload the same name brings it back.
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_role("button", name="Next").click()
-            page.get_by_text("Step 2 of 3").wait_for(timeout=ACTION_TIMEOUT_MS)
+            page.get_by_text(f"Step 2 of {N_STEPS}").wait_for(timeout=ACTION_TIMEOUT_MS)
             wait_until("step 2 saved", lambda: progress_rows(data)[0][2] == 1, 15.0)
             page.reload()
             open_lesson(page, api, STUDENT)
-            page.get_by_text("Step 2 of 3").wait_for(timeout=ACTION_TIMEOUT_MS)
+            page.get_by_text(f"Step 2 of {N_STEPS}").wait_for(timeout=ACTION_TIMEOUT_MS)
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_role("button", name="Back").click()
-            page.get_by_text("Step 1 of 3").wait_for(timeout=ACTION_TIMEOUT_MS)
+            page.get_by_text(f"Step 1 of {N_STEPS}").wait_for(timeout=ACTION_TIMEOUT_MS)
             text = wait_until(
                 "step 1's checkpoints met", lambda: (t := checks_text(page)).count("✓") == 3 and t
             )
