@@ -44,6 +44,7 @@ from sim.model.friction import (
     NoFriction,
     PaperFriction,
     Perturbation,
+    StribeckFriction,
 )
 from sim.model.robot import PLANT_NAMES
 from sim.model.surfaces import (
@@ -273,6 +274,7 @@ FRICTION_FIELDS: dict[type, dict[str, str]] = {
     LuGreFriction: {"mu": "mu_c", "mu_s": "mu_s", "sigma0": "sigma0", "sigma1": "sigma1",
                     "v_s": "v_s"},
     PaperFriction: {"b": "b", "cb": "cb"},
+    StribeckFriction: {"mu": "mu_c", "mu_s": "mu_s", "v_s": "v_s", "v_smooth": "v_smooth"},
 }  # fmt: skip
 
 

@@ -300,3 +300,63 @@ def test_perturbation_formula_and_bounds() -> None:
     assert np.all(np.abs(rate) <= bound + 1e-9)
     assert np.abs(rate).max(axis=0) == pytest.approx(bound, rel=1e-4)
     assert Perturbation().is_zero and not pert.is_zero
+
+
+# --- a model added by the recipe of docs/architecture.md: Stribeck -----------------------------
+def test_stribeck_follows_its_curve_written_out() -> None:
+    """f_f = |lambda| g(|v_t|) tanh(|v_t| / v_smooth) v_t/|v_t| + viscous v_t with
+    g = mu_c + (mu_s - mu_c) exp(-(|v_t|/v_s)^2), the normal velocity left out."""
+    import math
+
+    from sim.model.friction import StribeckFriction
+
+    f = StribeckFriction(mu_c=0.3, mu_s=0.5, v_s=0.01, v_smooth=1e-3, viscous=2.0)
+    n = np.array([0.0, 0.0, 1.0])
+    for speed in (1e-4, 1e-3, 0.005, 0.01, 0.05, 0.3):
+        v = np.array([0.6 * speed, 0.8 * speed, 0.7])  # +0.7 m/s along the normal: ignored
+        a, b = f.coefficients(v, n, np.zeros(0))
+        vt = np.array([0.6 * speed, 0.8 * speed, 0.0])
+        g = 0.3 + 0.2 * math.exp(-((speed / 0.01) ** 2))
+        np.testing.assert_allclose(b, g * math.tanh(speed / 1e-3) * vt / speed, rtol=1e-12)
+        np.testing.assert_allclose(a, 2.0 * vt, rtol=1e-12)
+    assert f.coefficients(np.zeros(3), n, np.zeros(0))[1].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_stribeck_is_lugres_steady_state() -> None:
+    """LuGre sliding steadily (dw/dt = 0: w = g(v) v_t / (sigma0 |v_t|)) gives the Stribeck
+    coefficient g(v): the two models agree where LuGre's bristles have settled."""
+    from sim.model.friction import StribeckFriction
+
+    lugre = LuGreFriction(mu_c=0.3, mu_s=0.5, v_s=0.01, sigma0=2000.0, sigma1=0.0)
+    stribeck = StribeckFriction(mu_c=0.3, mu_s=0.5, v_s=0.01, v_smooth=1e-9)
+    n = np.array([0.0, 0.0, 1.0])
+    for speed in (0.002, 0.01, 0.05):
+        v = np.array([speed, 0.0, 0.0])
+        g = 0.3 + 0.2 * np.exp(-((speed / 0.01) ** 2))
+        w = np.array([g / 2000.0, 0.0, 0.0])  # the fixed point of dw = v - sigma0 |v| w / g
+        np.testing.assert_allclose(lugre.state_derivative(v, n, w), 0.0, atol=1e-12)
+        np.testing.assert_allclose(
+            lugre.coefficients(v, n, w)[1], stribeck.coefficients(v, n, np.zeros(0))[1],
+            rtol=1e-6, atol=1e-12,
+        )  # fmt: skip
+
+
+def test_stribeck_reaches_every_reader_through_the_run_model() -> None:
+    """By the recipe (friction.py and one entry of sim.spec.FRICTION_FIELDS): a --set name, a
+    JSON round trip, the live lab's friction form, and a closed-loop run."""
+    from app.ui.panel import friction_overrides
+    from sim.engine.runner import run
+    from sim.experiments import get_preset, with_overrides
+    from sim.model.friction import StribeckFriction
+    from sim.spec import from_json, to_json, values
+
+    s = with_overrides(get_preset("exp2"), {"friction": "stribeck", "mu": 0.2, "v_s": 0.02})
+    assert s.friction == StribeckFriction(mu_c=0.2, v_s=0.02)
+    assert values(s)["mu"] == 0.2 and from_json(to_json(s)) == s
+    form = friction_overrides("stribeck", 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    assert with_overrides(s, form).friction.mu_c == 0.25  # type: ignore[attr-defined]
+    trace = run(s, duration=2.0)
+    assert trace.status == "finished"
+    ff = np.linalg.norm(trace.data["f_f"][50:], axis=1)
+    lam = trace.data["lambda"][50:]
+    assert np.all(ff <= 0.61 * lam + 1e-9) and ff.mean() > 0.1 * 0.2 * lam.mean()

@@ -41,7 +41,7 @@ MU_STEEL_ALUMINIUM_STATIC = 0.61
 
 
 #: Model kinds of FrictionParams.kind (one kernel branch each).
-F_NONE, F_PAPER, F_COULOMB, F_LUGRE = 0, 1, 2, 3
+F_NONE, F_PAPER, F_COULOMB, F_LUGRE, F_STRIBECK = 0, 1, 2, 3, 4
 
 
 class PaperParams(NamedTuple):
@@ -65,6 +65,14 @@ class LuGreParams(NamedTuple):
     v_d: float  # [m/s]
 
 
+class StribeckParams(NamedTuple):
+    mu_c: float
+    mu_s: float
+    v_s: float  # [m/s]
+    v_smooth: float  # [m/s]
+    viscous: float  # [N s/m]
+
+
 class FrictionParams(NamedTuple):
     """A contact friction model as the kernel reads it: its kind and its parameters by name
     (the parts of the other kinds hold their defaults and are not read)."""
@@ -73,6 +81,7 @@ class FrictionParams(NamedTuple):
     paper: PaperParams
     coulomb: CoulombParams
     lugre: LuGreParams
+    stribeck: StribeckParams
 
 
 def _params(kind: int, **part: NamedTuple) -> FrictionParams:
@@ -80,6 +89,7 @@ def _params(kind: int, **part: NamedTuple) -> FrictionParams:
         "paper": PaperParams(np.zeros(3), np.zeros(3)),
         "coulomb": CoulombParams(0.0, 0.0, 0.0),
         "lugre": LuGreParams(0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        "stribeck": StribeckParams(0.0, 0.0, 1.0, 0.0, 0.0),
     }
     base.update(part)
     return FrictionParams(kind, **base)  # type: ignore[arg-type]
@@ -114,6 +124,16 @@ def contact_friction(fp, v, n, w, a, b, dw):
                 d0, d1, d2 = d0 * th, d1 * th, d2 * th
             a[0], a[1], a[2] = c.viscous * vt0, c.viscous * vt1, c.viscous * vt2
             b[0], b[1], b[2] = c.mu * d0, c.mu * d1, c.mu * d2
+        return
+    if fp.kind == F_STRIBECK:  # |lambda| g(|v_t|) tanh(|v_t| / v_smooth) v_t / |v_t| + viscous v_t
+        st = fp.stribeck
+        if speed != 0.0:
+            x = speed / st.v_s
+            g = st.mu_c + (st.mu_s - st.mu_c) * math.exp(-(x * x))
+            th = math.tanh(speed / st.v_smooth) if st.v_smooth > 0.0 else 1.0
+            c = g * th / speed
+            a[0], a[1], a[2] = st.viscous * vt0, st.viscous * vt1, st.viscous * vt2
+            b[0], b[1], b[2] = c * vt0, c * vt1, c * vt2
         return
     if fp.kind == F_LUGRE:  # dw = v_t - sigma0 |v_t| w_t / g, f_f = |lambda| (...) + sigma2 v_t
         g = fp.lugre
@@ -257,6 +277,33 @@ class LuGreFriction(ContactFriction):
 
 
 @dataclass(frozen=True)
+class StribeckFriction(ContactFriction):
+    """Coulomb friction with the Stribeck effect, static (no bristle state): LuGre's steady state.
+
+        f_f = |lambda| g(|v_t|) tanh(|v_t| / v_smooth) v_t / |v_t| + viscous v_t,
+        g(v) = mu_c + (mu_s - mu_c) exp(-(v / v_s)^2)
+
+    The coefficient falls from mu_s when sliding starts to mu_c at speeds well above v_s: the
+    negative slope that makes stick-slip. `v_smooth` > 0 regularises the direction at rest
+    (no stiction is held: a static model has no pre-sliding displacement, LuGre has).
+    """
+
+    mu_c: float = MU_STEEL_ALUMINIUM_KINETIC
+    mu_s: float = MU_STEEL_ALUMINIUM_STATIC
+    v_s: float = 0.01  # Stribeck velocity [m/s]
+    v_smooth: float = 1e-3  # [m/s]
+    viscous: float = 0.0  # [N s/m]
+    name: str = "stribeck"
+
+    def params(self) -> FrictionParams:
+        st = StribeckParams(
+            float(self.mu_c), float(self.mu_s), float(self.v_s), float(self.v_smooth),
+            float(self.viscous),
+        )  # fmt: skip
+        return _params(F_STRIBECK, stribeck=st)
+
+
+@dataclass(frozen=True)
 class JointFriction:
     """Extra friction at the joints: viscous [N m s/rad] and Coulomb [N m] per joint.
 
@@ -367,6 +414,7 @@ CONTACT_FRICTION_PRESETS = {
     "coulomb": CoulombFriction,
     "coulomb_smooth": lambda: CoulombFriction(v_smooth=1e-3, name="coulomb_smooth"),
     "lugre": LuGreFriction,
+    "stribeck": StribeckFriction,
     "polished_rolling": polished_rolling,
     "unpolished_finger": unpolished_finger,
 }
