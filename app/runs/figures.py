@@ -152,6 +152,38 @@ class Other:
     label: str
 
 
+#: Most points a line of a figure is drawn with: above, each of ENVELOPE_BUCKETS equal runs of
+#: samples is drawn by its first, lowest, highest and last sample (an 800 px wide figure shows
+#: the same line; sec5's 80 000 samples drew in 2 s a figure, now a tenth of that).
+ENVELOPE_BUCKETS = 1000
+
+
+def envelope(
+    t: np.ndarray, y: np.ndarray, buckets: int = ENVELOPE_BUCKETS
+) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of (t, y) that draw the same line at a figure's resolution: every sample for
+    a short line, else the first, lowest, highest and last of each run of samples (a NaN, a gap
+    in the line, counts as lowest and highest of its run, so gaps stay)."""
+    n = len(y)
+    if n <= 4 * buckets:
+        return t, y
+    k = n // buckets
+    m = buckets * k
+    rows = np.asarray(y[:m]).reshape(buckets, k)
+    start = np.arange(buckets) * k
+    keep = np.concatenate(
+        [
+            start,
+            start + np.argmin(rows, axis=1),
+            start + np.argmax(rows, axis=1),
+            start + k - 1,
+            np.arange(m, n),
+        ]
+    )
+    idx = np.unique(keep)
+    return t[idx], y[idx]
+
+
 def aligned(t_a: np.ndarray, t_b: np.ndarray, y_b: np.ndarray) -> np.ndarray:
     """y_b interpolated onto the times t_a (NaN outside t_b's range)."""
     return np.interp(t_a, t_b, y_b, left=np.nan, right=np.nan)
@@ -216,13 +248,12 @@ def draw(
             y = s.values(arrays)
             if diff and other is not None:
                 yb = aligned(t, np.asarray(other.arrays["t"]), s.values(other.arrays))
-                (line,) = ax.plot(t, y - yb, color=s.color, label=f"{s.label}: a - b")
+                (line,) = ax.plot(*envelope(t, y - yb), color=s.color, label=f"{s.label}: a - b")
                 line.set_gid(f"diff-{s.key}")
                 continue
             two = other is not None
             (line,) = ax.plot(
-                t,
-                y,
+                *envelope(t, y),
                 s.style if not two else "-",
                 color=s.color,
                 lw=1.4,
@@ -231,8 +262,7 @@ def draw(
             line.set_gid(f"a-{s.key}")
             if other is not None:
                 (line_b,) = ax.plot(
-                    other.arrays["t"],
-                    s.values(other.arrays),
+                    *envelope(np.asarray(other.arrays["t"]), s.values(other.arrays)),
                     color=s.color,
                     ls=(0, (4, 2)),
                     lw=1.2,
@@ -255,6 +285,41 @@ def draw(
         axes[0].set_title(spec.title)
 
 
+def render_formats(
+    name: str,
+    arrays: Arrays,
+    events: Sequence[dict[str, Any]],
+    title: str,
+    fmts: Sequence[Format] = ("png", "svg"),
+    other: Other | None = None,
+    diff: bool = False,
+    label: str = "a",
+) -> dict[Format, bytes]:
+    """Figure `name` (a key of FIGURES), of one run or two, in each of `fmts`: drawn once, laid
+    out once (the constrained layout of the first format is kept for the others: half the
+    cost of rendering each format on its own)."""
+    for fmt in fmts:
+        if fmt not in ("png", "svg"):
+            raise ValueError(f"figures are png or svg, not {fmt!r}")
+    fig = Figure(figsize=(8.0, 5.5), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    if other is not None:
+        other = Other(other.arrays, other.events, plain(other.label))
+    draw(fig, FIGURES[name], arrays, events, other, diff, plain(label))
+    fig.suptitle(plain(title, 400), fontsize=10)
+    out: dict[Format, bytes] = {}
+    for fmt in fmts:
+        buf = io.BytesIO()
+        if fmt == "svg":
+            FigureCanvasSVG(fig)
+        else:
+            FigureCanvasAgg(fig)
+        fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
+        out[fmt] = buf.getvalue()
+        fig.set_layout_engine("none")  # laid out by the first savefig: keep those positions
+    return out
+
+
 def render(
     name: str,
     arrays: Arrays,
@@ -266,17 +331,4 @@ def render(
     label: str = "a",
 ) -> bytes:
     """The PNG or SVG bytes of figure `name` (a key of FIGURES), of one run or two."""
-    fig = Figure(figsize=(8.0, 5.5), dpi=100, layout="constrained")
-    if fmt == "svg":
-        FigureCanvasSVG(fig)
-    elif fmt == "png":
-        FigureCanvasAgg(fig)
-    else:
-        raise ValueError(f"figures are png or svg, not {fmt!r}")
-    if other is not None:
-        other = Other(other.arrays, other.events, plain(other.label))
-    draw(fig, FIGURES[name], arrays, events, other, diff, plain(label))
-    fig.suptitle(plain(title, 400), fontsize=10)
-    buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
-    return buf.getvalue()
+    return render_formats(name, arrays, events, title, (fmt,), other, diff, label)[fmt]
