@@ -6,6 +6,7 @@ forcelab reproduce --out DIR   reproduce Sections 4 and 5: every preset, figures
 forcelab sweep --out DIR       the sampling-time study (T = 10 ms .. 0.1 ms) alone
 forcelab serve                 the live lab in the browser
 forcelab export RUN_ID --out F a stored run as one offline HTML page (--compare RUN_ID2)
+forcelab csv BUNDLE --out F    the trace of a bundle.zip as CSV (made from its trace.npz)
 """
 
 from __future__ import annotations
@@ -258,6 +259,33 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_csv(args: argparse.Namespace) -> int:
+    """A bundle's trace as CSV, offline: read (and checked) as an import reads it, written by
+    the same Trace.to_csv as the server's GET /api/runs/{id}/trace.csv."""
+    from app.runs.bundle import BundleError, read_bundle
+    from app.runs.store import write_atomic
+    from sim.engine.trace import Trace
+
+    source = Path(args.bundle)
+    if not source.is_file():
+        print(f"forcelab csv: no file {source}", file=sys.stderr)
+        return 2
+    try:
+        bundle = read_bundle(source)
+    except BundleError as exc:
+        print(f"forcelab csv: {source} is not a ForceLab bundle: {exc}", file=sys.stderr)
+        return 2
+    arrays = bundle.arrays
+    data = {k: v for k, v in arrays.items() if k != "T"}
+    rec = bundle.record
+    trace = Trace(rec.preset, rec.controller, float(arrays["T"]), data, [], {})
+    out = Path(args.out)
+    write_atomic(out, trace.to_csv)
+    out.chmod(0o644)
+    print(f"wrote {out} ({len(trace)} samples, {out.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
 # --- forcelab lesson: list the lessons, check them headless (app/lessons/lesson.py) ---------------
 def _cmd_lesson(args: argparse.Namespace) -> int:
     from app.lessons.lesson import LessonError, check_lesson, find_lesson, load_lessons
@@ -423,6 +451,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--data-dir", default=None, help="the run store (default $FORCELAB_DATA_DIR or ./data)"
     )
     p_export.set_defaults(func=_cmd_export)
+    p_csv = sub.add_parser(
+        "csv", help="the trace of a bundle.zip as CSV, one row per sample (from its trace.npz)"
+    )
+    p_csv.add_argument(
+        "bundle", metavar="BUNDLE", help="a bundle.zip (GET /api/runs/{id}/bundle.zip)"
+    )
+    p_csv.add_argument("--out", required=True, help="the CSV file to write")
+    p_csv.set_defaults(func=_cmd_csv)
     p_lesson = sub.add_parser(
         "lesson", help="the guided lessons: list them, or check that their checkpoints are met"
     )

@@ -18,6 +18,7 @@ from typing import Any, get_args
 
 import httpx
 import msgspec
+import numpy as np
 import pytest
 from websockets.sync.client import connect
 
@@ -209,16 +210,18 @@ def test_the_bundle_is_the_whole_run(http: httpx.Client, short_run: dict[str, An
     rid = short_run["id"]
     http.patch(f"/api/runs/{rid}", json={"name": "bundled"})
     with zipfile.ZipFile(io.BytesIO(get_bundle(http, rid))) as zf:
-        assert set(zf.namelist()) == set(MEMBERS)
+        assert set(zf.namelist()) == set(MEMBERS) - {"trace.csv"}  # the CSV: its own route
         doc = json.loads(zf.read("run.json"))
-        csv = zf.read("trace.csv").decode()
+        with np.load(io.BytesIO(zf.read("trace.npz"))) as npz:
+            t = npz["t"]
     info = http.get(f"/api/runs/{rid}").json()
     assert doc["name"] == "bundled"
     assert doc["settings"] == {**info["set"], "timeline": info["timeline"]}
     assert info["timeline"]["initial"]["name"] == "exp1"  # the run model's settings at t = 0
     assert doc["events"] == info["events"]
     assert doc["code_version"] == info["code_version"]
-    assert csv == http.get(f"/api/runs/{rid}/trace.csv").text
+    rows = http.get(f"/api/runs/{rid}/trace.csv").text.strip().splitlines()[1:]
+    assert [float(r.split(",")[0]) for r in rows] == [float(f"{x:.10g}") for x in t]
 
 
 def test_the_replay_page_is_self_contained(http: httpx.Client, short_run: dict[str, Any]) -> None:

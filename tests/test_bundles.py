@@ -71,7 +71,52 @@ def members_of(archive: bytes) -> dict[str, bytes]:
 
 # --- the archive -------------------------------------------------------------------------------
 def test_a_bundle_holds_every_member(archive: bytes) -> None:
-    assert set(members_of(archive)) == set(MEMBERS)
+    assert set(members_of(archive)) == set(MEMBERS) - {"trace.csv"}  # CSV: older bundles only
+
+
+def test_the_trace_is_a_compressed_npz_stored_as_it_is(archive: bytes) -> None:
+    """trace.npz is deflated inside (np.load reads it), not deflated a second time outside; the
+    README says where the CSV comes from."""
+    with zipfile.ZipFile(io.BytesIO(archive)) as zf:
+        assert zf.getinfo("trace.npz").compress_type == zipfile.ZIP_STORED
+        inner = zipfile.ZipFile(io.BytesIO(zf.read("trace.npz")))
+        readme = zf.read("README.txt").decode()
+    assert {i.compress_type for i in inner.infolist()} == {zipfile.ZIP_DEFLATED}
+    assert sum(i.compress_size for i in inner.infolist()) < sum(
+        i.file_size for i in inner.infolist()
+    )
+    assert "forcelab csv" in readme and "/trace.csv" in readme and "np.load" in readme
+
+
+def test_an_older_stores_uncompressed_trace_is_bundled_compressed(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    rec = store_run(store, "exp1", {"duration": 0.1})
+    arrays = store.load_arrays(rec.id)
+    with zipfile.ZipFile(store.trace_npz(rec.id)) as zf:  # this store writes it compressed
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_DEFLATED}
+    with open(store.trace_npz(rec.id), "wb") as fh:  # as a store before FORMAT 2 wrote it
+        np.savez(fh, **arrays)
+    with zipfile.ZipFile(bundle_file(store, rec)) as zf:
+        inner = zipfile.ZipFile(io.BytesIO(zf.read("trace.npz")))
+        assert {i.compress_type for i in inner.infolist()} == {zipfile.ZIP_DEFLATED}
+    got = read_bundle(bundle_file(store, rec))
+    for key in arrays:
+        np.testing.assert_array_equal(got.arrays[key], arrays[key])
+
+
+def test_forcelab_csv_writes_the_stores_csv_from_a_bundle(
+    stored: tuple[RunStore, RunRecord, RunRecord], archive: bytes, tmp_path: Path
+) -> None:
+    from app.cli import main
+
+    store, a, _ = stored
+    zipped = tmp_path / "run.zip"
+    zipped.write_bytes(archive)
+    out = tmp_path / "trace.csv"
+    assert main(["csv", str(zipped), "--out", str(out)]) == 0
+    assert out.read_bytes() == store.trace_csv(a.id).read_bytes()
+    (tmp_path / "bad.zip").write_bytes(b"not a zip")
+    assert main(["csv", str(tmp_path / "bad.zip"), "--out", str(out)]) == 2
 
 
 def test_run_json_has_every_field_of_the_record(
@@ -114,6 +159,24 @@ def test_a_bundle_reads_back_to_the_same_record_and_arrays(
     assert got.record.to_json() == a.to_json()
     arrays = store.load_arrays(a.id)
     assert set(got.arrays) == set(arrays)
+    for key in arrays:
+        np.testing.assert_array_equal(got.arrays[key], arrays[key])
+
+
+def test_an_older_bundle_with_its_csv_is_still_read(
+    stored: tuple[RunStore, RunRecord, RunRecord],
+) -> None:
+    """FORMAT 1: trace.csv beside an uncompressed trace.npz, the whole archive deflated."""
+    store, a, _ = stored
+    old = zip_of(
+        {
+            "run.json": json.dumps(json_safe(a.to_json())).encode(),
+            "trace.csv": store.trace_csv(a.id).read_bytes(),
+            "trace.npz": store.trace_npz(a.id).read_bytes(),
+        }
+    )
+    got = read_bundle(io.BytesIO(old))
+    arrays = store.load_arrays(a.id)
     for key in arrays:
         np.testing.assert_array_equal(got.arrays[key], arrays[key])
 
@@ -209,6 +272,35 @@ def test_import_refuses_too_large_archives_and_contents(
     refused(store, archive, "unpack to more")
 
 
+def test_import_refuses_an_npz_whose_arrays_unpack_too_large(
+    stored: tuple[RunStore, RunRecord, RunRecord],
+    archive: bytes,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The sizes trace.npz's members declare are bounded before one is decompressed: a real
+    array followed by 80 MB of zeros (80 kB compressed; numpy alone would read the array and
+    never look at the rest) is refused, and so is a real trace under a lower limit."""
+    store, _, _ = stored
+    members = members_of(archive)
+    with np.load(io.BytesIO(members["trace.npz"])) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as inner:
+        for key, value in arrays.items():
+            with inner.open(f"{key}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, value)
+                if key == "q":
+                    for _ in range(80):
+                        fh.write(bytes(1 << 20))
+    padded = buf.getvalue()
+    assert len(padded) < len(members["trace.npz"]) + 200_000  # a small file ...
+    refused(store, zip_of({**members, "trace.npz": padded}), "unpack to")
+    unpacked = sum(v.nbytes for v in arrays.values())
+    monkeypatch.setattr(bundle_module, "MAX_NPZ_BYTES", unpacked - 1)
+    assert len(members["trace.npz"]) < unpacked - 1  # compressed: the outer check passes
+    refused(store, archive, "unpack to")
+
+
 def test_import_refuses_what_is_not_a_zip(stored: tuple[RunStore, RunRecord, RunRecord]) -> None:
     refused(stored[0], b"PK\x03\x04 not really a zip", "not a zip")
 
@@ -249,7 +341,7 @@ def test_import_refuses_a_bundle_of_the_wrong_shape(
     change(members, doc, arrays)
     if members["run.json"] != b"{not json":
         members["run.json"] = json.dumps(doc).encode()
-    if members["trace.csv"] != b"a,b\n1,2\n":
+    if members.get("trace.csv") != b"a,b\n1,2\n":  # an older bundle's CSV of other columns
         members["trace.npz"] = npz_bytes(arrays)
     refused(store, zip_of(members), words)
 
@@ -411,3 +503,55 @@ def test_the_import_route_stops_reading_at_the_size_limit(
         r = client.post("/api/imports", content=archive, headers=zipped)
         assert r.status_code == 201, r.text
         assert client.delete(f"/api/runs/{r.json()['id']}").status_code == 204
+
+
+def test_the_envelope_of_a_long_line_keeps_every_extreme() -> None:
+    """figures.envelope: a short line is drawn whole; a long one by few samples that hold the
+    first, last, lowest and highest sample of every run of samples (so the drawn line spans
+    the same band at every pixel column), gaps (NaN) kept."""
+    from app.runs.figures import ENVELOPE_BUCKETS, envelope
+
+    rng = np.random.default_rng(7)
+    t = np.arange(80_003) * 1e-4
+    y = np.cumsum(rng.standard_normal(len(t)))
+    y[40_000] = np.nan
+    te, ye = envelope(t, y)
+    assert len(te) <= 4 * ENVELOPE_BUCKETS + len(t) % ENVELOPE_BUCKETS
+    assert te[0] == t[0] and te[-1] == t[-1] and np.all(np.diff(te) > 0)
+    np.testing.assert_array_equal(ye, y[np.searchsorted(t, te)])  # samples, not made-up points
+    assert np.nanmin(ye) == np.nanmin(y) and np.nanmax(ye) == np.nanmax(y)
+    assert np.isnan(ye).any()
+    k = len(t) // ENVELOPE_BUCKETS
+    for b in rng.integers(0, ENVELOPE_BUCKETS, 20):
+        run = y[b * k : (b + 1) * k]
+        inside = ye[(te >= t[b * k]) & (te <= t[(b + 1) * k - 1])]
+        if not np.isnan(run).any():
+            assert inside.min() == run.min() and inside.max() == run.max()
+    short = np.arange(100.0)
+    assert envelope(short, short)[1] is short
+
+
+@pytest.mark.slow
+def test_a_sec5_bundle_is_light_and_quick(tmp_path: Path) -> None:
+    """Issue 17, item 9: sec5 as printed (80 000 samples at T = 0.1 ms) bundled the first time
+    (figures not yet made) in at most 5 s of CPU time (process time: the machine is shared),
+    with no CSV inside; its arrays come back exactly. Size: the exact float64 arrays deflate
+    to about 40 MB (docs/performance.md: no lossless coder tried got them below 17 MB); the
+    bound holds the archive to its trace.npz plus 2 MB of figures and page."""
+    store = RunStore(tmp_path)
+    rec = store_run(store, "sec5", {})
+    start = time.process_time()
+    path = bundle_file(store, rec)
+    cpu = time.process_time() - start
+    size = path.stat().st_size
+    with zipfile.ZipFile(path) as zf:
+        npz = zf.getinfo("trace.npz").compress_size
+        assert "trace.csv" not in zf.namelist()
+    print(f"sec5 bundle: {size / 1e6:.1f} MB (trace.npz {npz / 1e6:.1f} MB), {cpu:.2f} s CPU")
+    assert cpu <= 5.0
+    assert size <= npz + 2_000_000
+    got = read_bundle(path)
+    arrays = store.load_arrays(rec.id)
+    assert len(arrays["t"]) == 80_000
+    for key in arrays:
+        np.testing.assert_array_equal(got.arrays[key], arrays[key])

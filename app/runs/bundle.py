@@ -1,20 +1,28 @@
-"""A run as one archive: run.json, the trace (CSV and NPZ), its figures and its offline replay.
+"""A run as one archive: run.json, the trace's arrays, its figures and its offline replay.
 
     forcelab-<id>.zip
+        README.txt             what each member is and how to read it (README_TEXT)
         run.json               every field of the record (app.runs.store.RunRecord.to_json)
-        trace.csv              one row per sample (sim.engine.runner.Trace.to_csv)
-        trace.npz              the same arrays (numpy, no pickles)
+        trace.npz              the trace: every column of sim.engine.runner at every sample, float64
+                               exactly as stored (a compressed numpy archive, no pickles; np.load)
         figures/<name>.png     each figure of app.runs.figures.FIGURES
         figures/<name>.svg
         replay.html            the run played without a server (app.runs.export)
 
+The arrays are the primary trace, full-rate and exact. The CSV is not in the archive (FORMAT 2):
+it is the same arrays as text, from GET /api/runs/{id}/trace.csv (the store writes it when the
+run is stored) or offline from the archive by `forcelab csv forcelab-<id>.zip --out trace.csv`.
+sec5 as printed (80 000 samples of 80 columns) was 74 MB with its 91 MB CSV inside; it is 40 MB
+now, the size of its exact arrays deflated (docs/performance.md).
+
 `read_bundle` takes such an archive back, strictly: a size limit on the archive and on what it
-unpacks to, only the member names above (so no name from an archive ever becomes a path: the
-importer writes its own fixed file names), run.json of the right shape for a known preset and
-controller, and trace.npz with every column of sim.engine.runner at one length. `import_bundle`
-stores
-it as a new run: a new id (ids are this store's), source "import", every other field as the
-archive has it.
+unpacks to (the arrays inside trace.npz too, by the sizes their members declare, before any is
+decompressed), only the member names above (so no name from an archive ever becomes a path:
+the importer writes its own fixed file names), run.json of the right shape for a known preset
+and controller, and trace.npz with every column of sim.engine.runner at one length. Archives of
+FORMAT 1 (trace.csv beside an uncompressed trace.npz) are read too: their CSV's header is
+checked, its rows are not read. `import_bundle` stores it as a new run: a new id (ids are this
+store's), source "import", every other field as the archive has it.
 """
 
 from __future__ import annotations
@@ -32,7 +40,7 @@ import numpy as np
 
 from app.runs import import_schema as schema
 from app.runs.export import replay_html
-from app.runs.figures import FIGURES, Format, render
+from app.runs.figures import FIGURES, Format, render_formats
 from app.runs.store import (
     RunRecord,
     RunStore,
@@ -42,27 +50,32 @@ from app.runs.store import (
     json_safe,
     run_label,
     write_atomic,
+    write_npz,
 )
 from sim.control.controller import CONTROLLER_NAMES
 from sim.engine.runner import SCALAR_COLUMNS, VECTOR_COLUMNS
 from sim.experiments import PRESETS
 from sim.spec import PresetError, Timeline
 
-#: Bump when the archive's layout changes (part of every cached bundle's key).
-FORMAT = 1
-#: Largest archive accepted by an import [bytes] (sec5 as printed is about 70 MB).
+#: Bump when the archive's layout changes (part of every cached bundle's key). 2: no trace.csv,
+#: trace.npz compressed, README.txt.
+FORMAT = 2
+#: Largest archive accepted by an import [bytes] (sec5 as printed: 74 MB in FORMAT 1, with CSV).
 MAX_ARCHIVE_BYTES = 256 * 1024 * 1024
 #: Largest total size its members may unpack to [bytes].
 MAX_UNPACKED_BYTES = 1024 * 1024 * 1024
-#: Largest trace.npz member [bytes]: MAX_SAMPLES samples of every column, plus the zip's headers.
+#: Largest trace.npz [bytes], and largest total its arrays may unpack to: MAX_SAMPLES samples of
+#: every column, plus the zip's headers.
 MAX_NPZ_BYTES = (
     schema.MAX_SAMPLES
     * (1 + len(SCALAR_COLUMNS) + sum(len(c) for c in VECTOR_COLUMNS.values()))
     * 8
     + 1024 * 1024
 )
-REQUIRED = ("run.json", "trace.csv", "trace.npz")
+REQUIRED = ("run.json", "trace.npz")
 OPTIONAL = (
+    "README.txt",
+    "trace.csv",  # bundles of FORMAT 1
     *(f"figures/{n}.{fmt}" for n in FIGURES for fmt in ("png", "svg")),
     "replay.html",
 )
@@ -88,16 +101,29 @@ class BundleError(ValueError):
 
 
 # --- figures of a stored run ------------------------------------------------------------------
-def figure_file(store: RunStore, rec: RunRecord, name: str, fmt: Format) -> Path:
-    """The figure of a done run, rendered on first request and kept beside its trace."""
+def figure_file(
+    store: RunStore,
+    rec: RunRecord,
+    name: str,
+    fmt: Format,
+    arrays: dict[str, np.ndarray] | None = None,
+) -> Path:
+    """The figure of a done run, rendered on first request (in both formats at once, the cost
+    of little more than one) and kept beside its trace; `arrays` if the caller has them."""
     path = store.figure_path(rec.id, name, fmt)
     if not path.exists():
-        data = render(name, store.load_arrays(rec.id), rec.events or [], figure_title(rec), fmt)
+        data = render_formats(
+            name,
+            store.load_arrays(rec.id) if arrays is None else arrays,
+            rec.events or [],
+            figure_title(rec),
+        )
+        for each, content in data.items():
 
-        def write(tmp: Path) -> None:
-            tmp.write_bytes(data)
+            def write(tmp: Path, content: bytes = content) -> None:
+                tmp.write_bytes(content)
 
-        write_atomic(path, write)
+            write_atomic(store.figure_path(rec.id, name, each), write)
     return path
 
 
@@ -110,16 +136,54 @@ def record_key(rec: RunRecord, *more: RunRecord) -> str:
     return hashlib.sha256(text).hexdigest()[:16]
 
 
+README_TEXT = """\
+A ForceLab run (bundle format {format}), run {id}.
+
+run.json      the run's record: preset, controller, settings at t = 0 and their timeline of
+              changes, events, metrics, seed, code version, name.
+trace.npz     the trace, the primary record: one row per control sample (T = {T} s), every
+              column at full rate, float64 exactly as the simulation wrote it. Read it with
+                  import numpy as np
+                  arrays = dict(np.load("trace.npz"))   # t, lambda, q (n x 6), ...
+trace.csv     not included (it was 91 MB for sec5): the same arrays as text come from
+              GET /api/runs/<id>/trace.csv on a ForceLab server, or offline from
+                  forcelab csv <this zip> --out trace.csv
+figures/      PNG and SVG figures; replay.html plays the run in a browser without a server.
+
+A ForceLab server imports this zip as a new run: POST /api/imports.
+"""
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """The arrays as a compressed .npz (app.runs.store.write_npz)."""
+    buf = io.BytesIO()
+    write_npz(buf, arrays)
+    return buf.getvalue()
+
+
+def trace_npz(store: RunStore, rec: RunRecord, arrays: dict[str, np.ndarray]) -> bytes:
+    """The run's trace.npz, compressed: the stored file as it is (runs stored since FORMAT 2),
+    else (an older store's uncompressed file) the same arrays compressed now."""
+    raw = store.trace_npz(rec.id).read_bytes()
+    with zipfile.ZipFile(io.BytesIO(raw)) as zf:
+        if all(i.compress_type == zipfile.ZIP_DEFLATED for i in zf.infolist()):
+            return raw
+    return npz_bytes(arrays)
+
+
 def write_bundle(store: RunStore, rec: RunRecord, dest: Path) -> None:
     """The archive of a done run, written to `dest` (a temporary file of write_atomic)."""
+    arrays = store.load_arrays(rec.id)
     with zipfile.ZipFile(dest, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+        T = float(arrays["T"]) if "T" in arrays else float("nan")
+        zf.writestr("README.txt", README_TEXT.format(format=FORMAT, id=rec.id, T=f"{T:g}"))
         zf.writestr("run.json", json.dumps(json_safe(rec.to_json()), indent=2) + "\n")
-        zf.write(store.trace_csv(rec.id), "trace.csv")
-        zf.write(store.trace_npz(rec.id), "trace.npz")
+        # compressed already: stored as it is (deflating it again would cost time for nothing)
+        zf.writestr("trace.npz", trace_npz(store, rec, arrays), compress_type=zipfile.ZIP_STORED)
         for name in FIGURES:
             for fmt in ("png", "svg"):
                 fmt_: Format = "png" if fmt == "png" else "svg"
-                zf.write(figure_file(store, rec, name, fmt_), f"figures/{name}.{fmt}")
+                zf.write(figure_file(store, rec, name, fmt_, arrays), f"figures/{name}.{fmt}")
         zf.writestr("replay.html", replay_html(store, rec))
 
 
@@ -209,6 +273,15 @@ def _check_npy_headers(raw: bytes) -> None:
             infos = inner.infolist()
             if len(infos) > 64:
                 raise BundleError(f"trace.npz has {len(infos)} arrays; too many")
+            # A compressed member could unpack a few kB into gigabytes: the sizes the archive
+            # declares bound what zipfile unpacks (it stops there, and a member that holds more
+            # fails its CRC), so they are checked before anything is decompressed.
+            unpacked = sum(i.file_size for i in infos)
+            if unpacked > MAX_NPZ_BYTES:
+                raise BundleError(
+                    f"trace.npz's arrays unpack to {unpacked} bytes; at most {MAX_NPZ_BYTES} "
+                    f"({schema.MAX_SAMPLES} samples)"
+                )
             for info in infos:
                 with inner.open(info) as fh:
                     version = np.lib.format.read_magic(fh)
@@ -285,7 +358,8 @@ def read_bundle(source: Path | IO[bytes]) -> Bundle:
         if strange:
             raise BundleError(
                 f"unexpected members {strange!r}; a bundle holds only "
-                f"{', '.join(REQUIRED)}, figures/<name>.png|svg and replay.html"
+                f"{', '.join(REQUIRED)}, README.txt, figures/<name>.png|svg, replay.html (and the "
+                "trace.csv of older bundles)"
             )
         if len(set(names)) != len(names):
             raise BundleError("a member appears twice")
@@ -311,14 +385,16 @@ def read_bundle(source: Path | IO[bytes]) -> Bundle:
         except (zipfile.BadZipFile, OSError, EOFError) as exc:
             raise BundleError(f"run.json: {exc}") from exc
         record = _record(doc)
+        header = None
         try:
             arrays = _arrays(zf.read("trace.npz"))
-            with zf.open("trace.csv") as fh:
-                header = fh.readline(64 * 1024).decode("utf-8", "replace").strip().split(",")
+            if "trace.csv" in names:  # an archive of FORMAT 1: only its header is read
+                with zf.open("trace.csv") as fh:
+                    header = fh.readline(64 * 1024).decode("utf-8", "replace").strip().split(",")
         except (zipfile.BadZipFile, OSError, EOFError) as exc:
             raise BundleError(f"a damaged member: {exc}") from exc
     expected = list(SCALAR_COLUMNS) + [c for cols in VECTOR_COLUMNS.values() for c in cols]
-    if header != expected:
+    if header is not None and header != expected:
         raise BundleError("trace.csv does not have the columns of sim.engine.runner's trace")
     return Bundle(record, arrays)
 

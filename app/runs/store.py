@@ -2,7 +2,8 @@
 
     DATA_DIR/forcelab.sqlite          one row per run: settings, status, metrics, events
     DATA_DIR/runs/<id>/trace.csv      one row per sample (sim.engine.runner.Trace.to_csv)
-    DATA_DIR/runs/<id>/trace.npz      the same arrays, for figures
+    DATA_DIR/runs/<id>/trace.npz      the same arrays, exact (compressed, write_npz), for figures
+                                      and bundles
     DATA_DIR/runs/<id>/<figure>.png   figures, made on first request (and <figure>.svg)
     DATA_DIR/runs/<id>/cache/         bundle.zip and replay.html, keyed by the record's hash
 
@@ -42,11 +43,12 @@ import tempfile
 import threading
 import time
 import uuid
+import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import IO, Any, Literal
 
 import numpy as np
 
@@ -298,6 +300,20 @@ def clean_leftovers(data_dir: Path) -> int:
     return freed
 
 
+#: zlib level of trace.npz: float64 samples deflate to the same size at 1 as at 6 (sec5: 51 MB
+#: to 39.6 MB both), in half the time (1.4 s).
+NPZ_LEVEL = 1
+
+
+def write_npz(fh: IO[bytes], arrays: dict[str, Any], level: int = NPZ_LEVEL) -> None:
+    """The arrays as a compressed .npz (what np.savez_compressed writes, at zlib `level`; no
+    pickles): the form a run's trace is kept in, and bundled as it is."""
+    with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for key, value in arrays.items():
+            with zf.open(f"{key}.npy", "w", force_zip64=True) as out:
+                np.lib.format.write_array(out, np.asanyarray(value), allow_pickle=False)
+
+
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     """Call write(tmp) on a temporary file beside `path`, then rename it onto `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -540,15 +556,14 @@ class RunStore:
         return path
 
     def save_trace(self, run_id: str, trace: Trace) -> None:
-        """trace.csv and trace.npz, each written atomically."""
+        """trace.csv and trace.npz (compressed), each written atomically."""
         write_atomic(self.trace_csv(run_id), trace.to_csv)
 
-        def write_npz(tmp: Path) -> None:
-            with open(tmp, "wb") as fh:  # a file object: np.savez would append '.npz' to a name
-                arrays: dict[str, Any] = {"T": np.array(trace.T), **trace.data}
-                np.savez(fh, **arrays)
+        def write_arrays(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
+                write_npz(fh, {"T": np.array(trace.T), **trace.data})
 
-        write_atomic(self.trace_npz(run_id), write_npz)
+        write_atomic(self.trace_npz(run_id), write_arrays)
 
     def discard_files(self, run_id: str) -> None:
         """Remove a run's directory (an import that failed half-way; no row points to it)."""

@@ -241,7 +241,7 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             with zipfile.ZipFile(info.value.path()) as zf:
                 members = set(zf.namelist())
                 run = json.loads(zf.read("run.json"))
-            assert {"run.json", "trace.csv", "trace.npz", "replay.html"} <= members
+            assert {"run.json", "trace.npz", "replay.html", "README.txt"} <= members
             assert run["id"] == with_f["id"] and run["events"], run
 
             # Back to live: the live plots return.
