@@ -191,9 +191,13 @@ def test_section4_runs_start_at_rest_with_the_desired_force(name: str) -> None:
     assert tr.status == "finished"
     assert abs(d["lambda"][0] - d["lambda_d"][0]) < 1e-6, d["lambda"][0]
     assert np.abs(d["q"][1] - d["q"][0]).max() < 1e-6
-    # sigma(0) makes the first output V_hold; exp5 then reacts to its initial error (the tool
-    # on the dish, 0p_d on the flat model), a few 10 mV
-    atol = 0.05 if name == "exp5" else 1e-6
+    # sigma(0) makes the first output V_hold; exp5 then reacts to its initial error, the tool on
+    # the dish and 0p_d on the flat model (3.8 mm at A on the 10 mm dish): the first reaction
+    # stays under 30 mV per mm of that mismatch (until issue 15: 0.05 V for the 3 mm dish's
+    # 1.15 mm; measured 0.09 V for 3.8 mm)
+    p5 = get_preset("exp5")
+    mismatch = abs(p5.surface.phi(p5.task.position(0.0)[0]))  # [m]
+    atol = 30.0 * mismatch if name == "exp5" else 1e-6
     np.testing.assert_allclose(d["V"][1], d["V"][0], atol=atol)
 
 
@@ -241,3 +245,28 @@ def test_circle_extremes_at_6_and_9_s() -> None:
     # the velocity at B (t = 4 s) is mostly horizontal: the paper's y error jumps there
     _, dp = task.position(4.0)
     assert abs(dp @ t2) / np.linalg.norm(dp) == pytest.approx(math.cos(math.pi / 6), abs=1e-9)
+
+
+def test_exp5_dish_shows_in_print_and_its_circle_runs_at_one_depth() -> None:
+    """Experiment 5's plate (sim.model.surfaces.EXP5_SAG): its bow is 2 % of the plate, and the
+    circle, centred where the dish touches the flat model, runs at one offset from it: while it
+    circles the tool is carried in no direction the flat model does not know (docs/
+    plant_parameters.md, "What the claims do"), whereas from A to B the offset changes."""
+    p5 = get_preset("exp5")
+    plate, flat, task = p5.surface, p5.surface_model, p5.task
+    assert plate.sag / (2 * plate.half_size) == pytest.approx(0.02, rel=1e-12)
+
+    def offset(t: float) -> float:
+        """phi of the true plate at the desired point, which lies on the flat model [m]."""
+        p = task.position(t)[0]
+        assert abs(flat.phi(p)) < 1e-12
+        return plate.phi(p)
+
+    circle = np.array([offset(t) for t in np.arange(4.0, 10.0, 0.05)])
+    line = np.array([offset(t) for t in np.arange(0.0, 4.0, 0.05)])
+    # phi of a sphere of radius R (scaled as eq. 47) at a point of its tangent plane at distance
+    # r from the point of contact: ((R^2 + r^2) - R^2) / 2R = r^2 / 2R, the same all around
+    r, R = task.radius, plate.radius
+    np.testing.assert_allclose(circle, r**2 / (2 * R), rtol=1e-9)
+    # from A to B (0.155 m to 0.06 m from the centre) the mismatch changes by millimetres
+    assert line[0] - line[-1] > 2e-3
