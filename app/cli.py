@@ -206,6 +206,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _lessons_dir(text: str) -> Path:
+    path = Path(text).expanduser()
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"--lessons: {text!r} is not a folder")
+    return path.resolve()
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from app.web.server import serve
 
@@ -219,6 +226,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         public_url=args.public_url,
         max_sessions_per_address=args.sessions_per_address,
         run_budget_s=args.run_budget,
+        lessons_dir=args.lessons,
     )
     return 0
 
@@ -437,6 +445,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="wall-clock seconds one API run may compute before it is stopped (default 900)",
+    )
+    p_serve.add_argument(
+        "--lessons",
+        metavar="DIR",
+        type=_lessons_dir,
+        default=None,
+        help="a folder of your own lessons, shown in place of the built-in lessons/ (copy one "
+        "in to keep it); read again when a file changes; a broken file is an error line of the "
+        "lesson list (check them with `forcelab lesson check --dir DIR`)",
     )
     p_serve.set_defaults(func=_cmd_serve)
     p_export = sub.add_parser(

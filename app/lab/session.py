@@ -31,6 +31,7 @@ from app.lab.messages import Inbox
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
 from app.lab.snapshot import Snapshot, SnapshotSlot
 from app.lab.worker import Worker
+from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
 from app.ui.lesson_panel import LessonPanel
 from app.ui.panel import LabPanel, ReplayPanel
@@ -267,8 +268,11 @@ class Session:
         teacher_token: str | None = None,
         attempts: Attempts | None = None,
         teacher: bool = False,
+        lesson_library: LessonLibrary | None = None,
     ) -> None:
         self.client = client
+        #: The lessons this server shows (None: the built-in lessons/; app.lessons.library).
+        self.lesson_library = lesson_library
         cid = client.client_id
         self.identity = identity
         self.address = address

@@ -31,6 +31,7 @@ from app.lab.session import (
     shared_display_hz,
 )
 from app.lab.snapshot import Snapshot
+from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
 
 log = logging.getLogger(__name__)
@@ -89,8 +90,11 @@ class Lab:
         lecture: bool = False,
         teacher_token: str | None = None,
         max_per_address: int = MAX_SESSIONS_PER_ADDRESS,
+        lessons: LessonLibrary | None = None,
     ) -> None:
         self.executor = executor
+        #: The lessons every session shows (None: the built-in lessons/).
+        self.lessons = lessons
         self.max_per_address = max_per_address
         self.teacher_token = teacher_token
         #: Wrong teacher tokens, throttled per connection and per address (session.Attempts).
@@ -190,6 +194,7 @@ class Lab:
                 teacher_token=self.teacher_token,
                 attempts=self.attempts,
                 teacher=visitor.teacher,
+                lesson_library=self.lessons,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)

@@ -27,7 +27,8 @@ import viser
 from app.lab import messages as m
 from app.lab.snapshot import Snapshot, SnapshotSlot
 from app.lab.worker import Worker
-from app.lessons.lesson import CheckpointResult, Lesson, LessonError, Step, evaluate, load_lessons
+from app.lessons.lesson import CheckpointResult, Lesson, Step, evaluate
+from app.lessons.library import Catalogue, LessonLibrary, default_library
 from app.lessons.progress import Progress, ProgressStore, clean_name
 from app.ui.panel import bind, set_value
 from app.ui.text import md_body, md_text
@@ -75,6 +76,7 @@ class LessonPanel:
         camera: Callable[[], None] | None = None,
         may_control: Callable[[], bool] | None = None,
         identity: str = "",
+        library: LessonLibrary | None = None,
     ) -> None:
         self.client = client
         #: The client's identity (app.web.guard's cookie): progress is kept under it, so a
@@ -86,12 +88,14 @@ class LessonPanel:
         self.slot = slot
         self.worker = worker
         self.store = store
-        problem = ""
-        if lessons is None:
-            try:
-                lessons = load_lessons()
-            except LessonError as exc:  # a teacher's broken file must not break the lab
-                lessons, problem = {}, f"⚠ The lessons could not be loaded: {md_text(exc, 400)}"
+        # The lessons: given (tests), or a folder's (app.lessons.library), read again when its
+        # files change; a broken file is an error line of the list, never a broken lab.
+        self.library = None if lessons is not None else (library or default_library())
+        self._catalogue: Catalogue | None = None
+        if self.library is not None:
+            self._catalogue = self.library.current()
+            lessons = self._catalogue.lessons
+        assert lessons is not None
         self.lessons = lessons
         self.camera = camera
         #: Filled by the comparison view (after the merge): called with the ids of two saved
@@ -110,6 +114,7 @@ class LessonPanel:
         self.shown: list[CheckpointResult | None] = []
         self.student = ""
         self._labels = {lesson_label(x): x.id for x in self.lessons.values()}
+        folder = f"the {self.library.directory.name}/ folder" if self.library else "the lessons"
         self._compared: set[tuple[str, str]] = set()
 
         gui = client.gui
@@ -121,9 +126,10 @@ class LessonPanel:
                 hint="your progress is saved under this name: type the same after a reload",
             )
             self.choose = gui.add_dropdown(
-                "Lesson", (NONE, *self._labels), initial_value=NONE, hint="the lessons/ folder"
+                "Lesson", self._options(), initial_value=NONE, hint=f"the lessons of {folder}"
             )
-            self.head_md = gui.add_markdown(problem or "Choose a lesson above.")
+            self.problems_md = gui.add_markdown(self._problems_text())
+            self.head_md = gui.add_markdown("Choose a lesson above.")
             self.step_md = gui.add_markdown("")
             self.predict = gui.add_dropdown(
                 "Your prediction", (NO_ANSWER,), initial_value=NO_ANSWER, visible=False
@@ -164,7 +170,50 @@ class LessonPanel:
             camera=session.scene.camera_overview,
             may_control=session.panel.may_control,
             identity=getattr(session, "identity", ""),
+            library=getattr(session, "lesson_library", None),
         )
+
+    # --- the list of lessons: the folder's, as it is now ----------------------------------------
+    def _options(self) -> tuple[str, ...]:
+        """The dropdown: the lessons, then an error line per broken file (choosing it opens
+        nothing; the message is under the list)."""
+        # a file's name as one line of plain text (the dropdown shows text, never markup)
+        names = (
+            "".join(c if c.isprintable() else "\ufffd" for c in p.file)[:80]
+            for p in self._problems()
+        )
+        broken = [f"⚠ {name}: not loaded" for name in names]
+        return (NONE, *self._labels, *broken)
+
+    def _problems(self) -> tuple[Any, ...]:
+        return () if self._catalogue is None else self._catalogue.problems
+
+    def _problems_text(self) -> str:
+        lines = [
+            f"⚠ **{md_text(p.file, 80)}**: {md_text(p.message, 400)}" for p in self._problems()
+        ]
+        return "  \n".join(lines)
+
+    def refresh_lessons(self) -> bool:
+        """Take the folder's lessons as they are now (app.lessons.library polls its files);
+        True if they changed. An open lesson stays open, as its file now says."""
+        if self.library is None:
+            return False
+        catalogue = self.library.current()
+        with self._lock:
+            if catalogue is self._catalogue:
+                return False
+            self._catalogue = catalogue
+            self.lessons = catalogue.lessons
+            self._labels = {lesson_label(x): x.id for x in self.lessons.values()}
+            self.choose.options = self._options()
+            self.problems_md.content = self._problems_text()
+            if self.lesson is not None and self.lesson.id in self.lessons:
+                self.lesson = self.lessons[self.lesson.id]
+                self.index = min(self.index, len(self.lesson.steps) - 1)
+                set_value(self.choose, lesson_label(self.lesson))
+                self._render()
+            return True
 
     # --- GUI callbacks (viser's pool): only requests from the browser -------------------------
     def _on(self, handle: Any, action: Callable[[], None]) -> None:
@@ -455,6 +504,10 @@ class LessonPanel:
             seen_alive = seen_alive or alive
             if seen_alive and not alive:  # the session has closed
                 return
+            try:
+                self.refresh_lessons()
+            except Exception:  # a closing client may refuse messages
+                log.exception("lesson list")
             snap = self.slot.wait_newer(seq, timeout=0.5)
             if snap is None:
                 continue

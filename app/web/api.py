@@ -2,6 +2,7 @@
 
     GET  /api/health
     GET  /api/presets
+    GET  /api/lessons                   the lessons the lab shows (and the files that failed)
     POST /api/runs                      {"preset": "exp1", "controller": "paper",
                                          "set": {"xi2": 0.001, "duration": 2.0}}
     GET  /api/runs?name=friction        the latest runs (whose name holds the text)
@@ -32,6 +33,7 @@ from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictStr
 
 from app.lab.snapshot import Snapshot
+from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import (
     MAX_ARCHIVE_BYTES,
     BundleError,
@@ -152,6 +154,28 @@ class PresetInfo(BaseModel):
     friction: str
     tool: str
     gains: dict[str, Any]
+
+
+class LessonInfo(BaseModel):
+    id: str
+    number: int
+    title: str
+    section: str
+    file: str = Field(description="the lesson's file name in the served folder")
+    steps: int
+
+
+class LessonProblem(BaseModel):
+    file: str
+    message: str = Field(description="why the file is not shown: the loader's message")
+
+
+class LessonList(BaseModel):
+    """The lessons the lab shows now (`forcelab serve --lessons DIR`, else lessons/)."""
+
+    folder: str = Field(description="the folder's name (not its path on the server)")
+    lessons: list[LessonInfo]
+    problems: list[LessonProblem] = Field(description="each file that could not be loaded")
 
 
 class LiveSession(BaseModel):
@@ -375,8 +399,10 @@ def make_router(
     lab: SnapshotSource | None = None,
     gate: RenderGate | None = None,
     cache: BytesCache | None = None,
+    lessons: LessonLibrary | None = None,
 ) -> APIRouter:
     router = APIRouter(prefix="/api")
+    library = lessons or default_library()
     gate = gate or RenderGate()
     cache = cache or BytesCache()
 
@@ -455,6 +481,29 @@ def make_router(
             )
             for p in PRESETS.values()
         ]
+
+    @router.get(
+        "/lessons",
+        response_model=LessonList,
+        summary="The lessons the lab shows, and each lesson file that could not be loaded",
+    )
+    def lesson_list() -> LessonList:
+        catalogue = library.current()  # read again if a file changed (app.lessons.library)
+        return LessonList(
+            folder=catalogue.directory.name,
+            lessons=[
+                LessonInfo(
+                    id=x.id,
+                    number=x.number,
+                    title=x.title,
+                    section=x.section,
+                    file=x.path.name,
+                    steps=len(x.steps),
+                )
+                for x in catalogue.lessons.values()
+            ],
+            problems=[LessonProblem(file=p.file, message=p.message) for p in catalogue.problems],
+        )
 
     @router.post(
         "/runs",

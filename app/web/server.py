@@ -22,6 +22,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 
+from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import MAX_ARCHIVE_BYTES
 from app.runs.jobs import MAX_CONCURRENT_RUNS, RUN_BUDGET_S, RunExecutor
 from app.runs.store import DEFAULT_DATA_DIR, RunStore
@@ -59,6 +60,7 @@ def create_app(
     extra_hosts: tuple[str, ...] = (),
     max_sessions_per_address: int | None = None,
     run_budget_s: float = RUN_BUDGET_S,
+    lessons_dir: Path | str | None = None,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -71,11 +73,15 @@ def create_app(
 
     lecture=True: one shared live run; only clients that enter `teacher_token` (one is made
     with secrets.token_urlsafe if None; see app.state.teacher_token) control it.
+
+    lessons_dir: the folder of lessons the lab and GET /api/lessons show, in place of the
+    built-in lessons/ (app.lessons.library: read again when its files change).
     """
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     executor = RunExecutor(store, max_concurrent=max_concurrent_runs, budget_s=run_budget_s)
+    library = LessonLibrary(Path(lessons_dir)) if lessons_dir is not None else default_library()
     the_lab = None
     if lab:
         from app.lab.viser_lab import MAX_SESSIONS_PER_ADDRESS, Lab  # viser starts a thread
@@ -85,6 +91,7 @@ def create_app(
             lecture=lecture,
             teacher_token=teacher_token,
             max_per_address=max_sessions_per_address or MAX_SESSIONS_PER_ADDRESS,
+            lessons=library,
         )
 
     @asynccontextmanager
@@ -118,7 +125,8 @@ def create_app(
     app.state.executor = executor
     app.state.lab = the_lab
     app.state.teacher_token = teacher_token if lecture else None  # for serve() to print, once
-    app.include_router(api.make_router(store, executor, the_lab))
+    app.state.lessons = library
+    app.include_router(api.make_router(store, executor, the_lab, lessons=library))
     if the_lab is not None:
         app.include_router(relay.make_router(the_lab.port, doorman=the_lab))
 
@@ -140,6 +148,7 @@ def serve(
     public_url: str | None = None,
     max_sessions_per_address: int | None = None,
     run_budget_s: float | None = None,
+    lessons_dir: Path | str | None = None,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
 
@@ -175,6 +184,7 @@ def serve(
         public_url=public_url,
         max_sessions_per_address=max_sessions_per_address,
         run_budget_s=run_budget_s if run_budget_s is not None else RUN_BUDGET_S,
+        lessons_dir=lessons_dir,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store
@@ -184,6 +194,13 @@ def serve(
         flush=True,
     )
     print(f"  runs are stored in {store.data_dir}; stop with Ctrl-C", flush=True)
+    catalogue = app.state.lessons.current()
+    print(
+        f"  lessons from {catalogue.directory}: {len(catalogue.lessons)} "
+        f"(read again when a file changes)"
+        + (f"; {len(catalogue.problems)} could not be loaded" if catalogue.problems else ""),
+        flush=True,
+    )
     if lecture:
         print("  lecture mode: one shared run; the teacher types this token in the lab", flush=True)
         print(f"  teacher token: {app.state.teacher_token}", flush=True)

@@ -31,6 +31,9 @@ class RawClient:
         self.read_gui = read_gui
         self.gui: dict[str, str] = {}  # label -> uuid of the GUI elements seen
         self.contents: list[str] = []  # markdown contents sent to this client, in order
+        #: every markdown text and every dropdown's options, as created or updated, in order
+        self.texts: list[str] = []
+        self.options: list[tuple[str, ...]] = []
         self.received_bytes = 0
         self.frames = 0
         self._stop = threading.Event()
@@ -74,6 +77,12 @@ class RawClient:
             text = updates.get("_markdown") if isinstance(updates, dict) else None  # viser's key
             if isinstance(text, str):
                 self.contents.append(text)
+            for part in (props, updates):
+                if isinstance(part, dict):
+                    if isinstance(part.get("_markdown"), str):
+                        self.texts.append(part["_markdown"])
+                    if isinstance(part.get("options"), list | tuple):
+                        self.options.append(tuple(str(o) for o in part["options"]))
 
     def uuid_of(self, label: str) -> str | None:
         return self.gui.get(label)
