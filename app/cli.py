@@ -209,7 +209,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _lessons_dir(text: str) -> Path:
     path = Path(text).expanduser()
     if not path.is_dir():
-        raise argparse.ArgumentTypeError(f"--lessons: {text!r} is not a folder")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a folder")
     return path.resolve()
 
 
