@@ -6,6 +6,7 @@ forcelab reproduce --out DIR   reproduce Sections 4 and 5: every preset, figures
 forcelab sweep --out DIR       the sampling-time study (T = 10 ms .. 0.1 ms) alone
 forcelab serve                 the live lab in the browser
 forcelab export RUN_ID --out F a stored run as one offline HTML page (--compare RUN_ID2)
+forcelab csv BUNDLE --out F    the trace of a bundle.zip as CSV (made from its trace.npz)
 """
 
 from __future__ import annotations
@@ -205,6 +206,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _lessons_dir(text: str) -> Path:
+    path = Path(text).expanduser()
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a folder")
+    return path.resolve()
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from app.web.server import serve
 
@@ -218,6 +226,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         public_url=args.public_url,
         max_sessions_per_address=args.sessions_per_address,
         run_budget_s=args.run_budget,
+        lessons_dir=args.lessons,
     )
     return 0
 
@@ -255,6 +264,33 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     write_atomic(out, write)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): open it in a browser; no server")
+    return 0
+
+
+def _cmd_csv(args: argparse.Namespace) -> int:
+    """A bundle's trace as CSV, offline: read (and checked) as an import reads it, written by
+    the same Trace.to_csv as the server's GET /api/runs/{id}/trace.csv."""
+    from app.runs.bundle import BundleError, read_bundle
+    from app.runs.store import write_atomic
+    from sim.engine.trace import Trace
+
+    source = Path(args.bundle)
+    if not source.is_file():
+        print(f"forcelab csv: no file {source}", file=sys.stderr)
+        return 2
+    try:
+        bundle = read_bundle(source)
+    except BundleError as exc:
+        print(f"forcelab csv: {source} is not a ForceLab bundle: {exc}", file=sys.stderr)
+        return 2
+    arrays = bundle.arrays
+    data = {k: v for k, v in arrays.items() if k != "T"}
+    rec = bundle.record
+    trace = Trace(rec.preset, rec.controller, float(arrays["T"]), data, [], {})
+    out = Path(args.out)
+    write_atomic(out, trace.to_csv)
+    out.chmod(0o644)
+    print(f"wrote {out} ({len(trace)} samples, {out.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 
@@ -410,6 +446,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="wall-clock seconds one API run may compute before it is stopped (default 900)",
     )
+    p_serve.add_argument(
+        "--lessons",
+        metavar="DIR",
+        type=_lessons_dir,
+        default=None,
+        help="a folder of your own lessons, shown in place of the built-in lessons/ (copy one "
+        "in to keep it); read again when a file changes; a broken file is an error line of the "
+        "lesson list (check them with `forcelab lesson check --dir DIR`)",
+    )
     p_serve.set_defaults(func=_cmd_serve)
     p_export = sub.add_parser(
         "export", help="a stored run as one self-contained HTML page that plays offline"
@@ -423,6 +468,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--data-dir", default=None, help="the run store (default $FORCELAB_DATA_DIR or ./data)"
     )
     p_export.set_defaults(func=_cmd_export)
+    p_csv = sub.add_parser(
+        "csv", help="the trace of a bundle.zip as CSV, one row per sample (from its trace.npz)"
+    )
+    p_csv.add_argument(
+        "bundle", metavar="BUNDLE", help="a bundle.zip (GET /api/runs/{id}/bundle.zip)"
+    )
+    p_csv.add_argument("--out", required=True, help="the CSV file to write")
+    p_csv.set_defaults(func=_cmd_csv)
     p_lesson = sub.add_parser(
         "lesson", help="the guided lessons: list them, or check that their checkpoints are met"
     )
