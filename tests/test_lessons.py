@@ -66,10 +66,8 @@ def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> 
 #: it.
 WITHOUT_NEGATIVE = {
     "tour": {"look"},
-    "friction": {"exp1", "exp2"},
     "surface": {"exp5", "knows"},
     "quaternion": {"eq45", "eq46"},
-    "model-free": {"free_friction", "model_friction"},
 }
 
 
@@ -90,7 +88,7 @@ def test_lesson_7_without_its_model_based_steps() -> None:
     assert len(steps) == 2
     report = check_lesson(replace(lesson, steps=steps))
     assert report.passed, report.table()
-    assert len(report.steps[1].results) == 2
+    assert len(report.steps[1].results) == 3  # friction there, tracking, force
 
 
 def test_template_loads_and_passes() -> None:
