@@ -59,14 +59,14 @@ def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> 
 
 
 #: The steps whose checkpoints have no negative control yet (issue 20): their checkpoints pass
-#: with the cause removed too (lesson 0's |phi| under the two-sided contact, lesson 4's ratio
-#: that holds on the exact flat plate, lesson 6's eq. (45) check without an initial error,
-#: lesson 7's friction step without friction) or compare "about the same" (lesson 6's eq46).
+#: with the cause removed too (lesson 0's |phi|, lesson 4's "controller knows" ratio that holds
+#: whether or not it knows, lesson 6's eq. (45) check without an initial error) or compare
+#: "about the same" (lesson 6's eq46).
 #: A step leaves this list when it gets a negative control that fails; a new step never enters
 #: it.
 WITHOUT_NEGATIVE = {
     "tour": {"look"},
-    "surface": {"exp5", "knows"},
+    "surface": {"knows"},
     "quaternion": {"eq45", "eq46"},
 }
 
