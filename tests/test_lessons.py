@@ -59,13 +59,12 @@ def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> 
 
 
 #: The steps whose checkpoints have no negative control yet (issue 20): their checkpoints pass
-#: with the cause removed too (lesson 0's |phi|, lesson 4's "controller knows" ratio that holds
+#: with the cause removed too (lesson 4's "controller knows" ratio that holds
 #: whether or not it knows, lesson 6's eq. (45) check without an initial error) or compare
 #: "about the same" (lesson 6's eq46).
 #: A step leaves this list when it gets a negative control that fails; a new step never enters
 #: it.
 WITHOUT_NEGATIVE = {
-    "tour": {"look"},
     "surface": {"knows"},
     "quaternion": {"eq45", "eq46"},
 }
