@@ -870,3 +870,15 @@ def test_a_tab_closed_while_its_session_starts_leaves_no_session(
         if client is not None:
             client.close()
         lab.stop()
+
+
+def test_a_change_before_the_first_sample_starts_the_run_from_the_new_settings() -> None:
+    """exp5's start is on its dish, 3.8 mm off the flat plane at A: switched to the plane at
+    t = 0 the run must start on the plane (a new run), not on the dish with the plane in force
+    (that left the surface by more than 1 mm at t = 0.01 s)."""
+    live = LiveRun("exp5")
+    assert live.change({"surface": "plane", "surface_model": "flat"})  # a new run at t = 0
+    assert live.timeline.initial.surface == live.settings.surface
+    assert live.advance(100) == 100 and abs(live.engine.plant_state().phi) < 1e-9
+    live.change({"k_beta": 10.0})  # after the first sample: from the next sample on
+    assert live.t == pytest.approx(1.0) and live.timeline.changes[-1].t == pytest.approx(1.0)

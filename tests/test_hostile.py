@@ -373,8 +373,10 @@ def test_a_running_run_is_cancelled_by_its_owner_and_a_budget_stops_the_rest(
     tmp_path: Path,
 ) -> None:
     store = RunStore(tmp_path)
-    executor = RunExecutor(store, max_concurrent=2, budget_s=1.0)
-    long = with_overrides(PRESETS["sec5"], {})  # 80 000 samples: minutes on this machine
+    # 80 000 samples: about a second of the engine's time on a free core, far beyond a budget
+    # of 50 ms on any machine (a budget of 1 s was met by a quiet fast machine: the run ended)
+    executor = RunExecutor(store, max_concurrent=2, budget_s=0.05)
+    long = with_overrides(PRESETS["sec5"], {})
     over = executor.submit(long, "paper", {}, owner="a")
     cancelled = executor.submit(long, "paper", {}, owner="a")
     assert executor.cancel(cancelled, delete=True)

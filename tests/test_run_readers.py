@@ -227,9 +227,9 @@ def test_the_panels_forms_come_from_the_table_and_reach_the_run(tmp_path: Path) 
         _wait(lambda: panel.f_mu.value == 0.05)
         client.click(panel.f_apply)
         _wait(lambda: session.live.settings.friction.mu_c == 0.05)  # type: ignore[attr-defined]
-        # the one engine changes the sensors at the next sample (no restart): two changes
-        changes = [c.fields.keys() for c in session.live.timeline.changes]
-        assert changes == [{"sensors"}, {"friction"}], changes
+        # before the first sample a change is the run's start (no change in its timeline)
+        assert session.live.timeline.changes == ()
+        assert session.live.timeline.initial.sensors.force_noise == 0.25
     finally:
         if client is not None:
             client.close()

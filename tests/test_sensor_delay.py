@@ -304,7 +304,8 @@ def test_the_labs_sensors_form_has_a_box_for_the_delay(tmp_path: Path) -> None:
         _wait(lambda: panel.sensor_box["sensor_delay"].value == 2)
         client.click(panel.sensor_apply)
         _wait(lambda: session.live.settings.sensors.delay == 2)
-        assert [set(c.fields) for c in session.live.timeline.changes] == [{"sensors"}]
+        # before the first sample the change is the run's start (sim.spec.Timeline.initial)
+        assert session.live.timeline.initial.sensors.delay == 2
     finally:
         if client is not None:
             client.close()

@@ -252,14 +252,17 @@ class LiveRun:
     # --- the one entry of the run model (sim.spec): a whole new settings object -------------
     def apply(self, new: RunSettings) -> bool:
         """Put `new` in force: at the next sample when only the engine's LIVE_FIELDS changed
-        (each logged at this sample), else as a new run at t = 0; True if the run restarted.
+        (each logged at this sample), else, or before the first sample, as a new run at t = 0;
+        True if the run restarted.
 
         Raises PresetError / GainError / ValueError (nothing changes) for settings the engine
         refuses."""
         changed = field_diff(self.preset, new)
         if not changed:
             return False
-        if restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
+        # Before the first sample a change is a new run: the start (q(0) on the true surface,
+        # the input that holds lambda_d) depends on the settings, e.g. exp5 switched to the plane.
+        if self.k == 0 or restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
             detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
             self._controller = new.controller

@@ -216,8 +216,10 @@ class Worker(threading.Thread):
         shown = ", ".join(
             describe(k, v) for k, (_, v) in diff(before, new).items() if k in SETTINGS
         )
+        started = live.k > 0
         if live.apply(new):
-            self._after_restart(f"{shown or 'settings'}: the run restarts at t = 0")
+            when = "the run restarts at t = 0" if started else "in force from t = 0"
+            self._after_restart(f"{shown or 'settings'}: {when}")
         else:
             self.message = f"{shown} from t = {live.t:.3f} s" if shown else ""
 
