@@ -2,10 +2,8 @@
 check`), bad lessons are refused with the file, step and key, and an unreachable checkpoint is
 reported as broken.
 
-Lesson 7 (model-free) runs the model-based baseline in the Python loop (about 20 s of wall
-time for its two 1 s runs at T = 0.1 ms): its full check is marked slow and runs with
-`-m slow` (as the browser tests' slow ones); by default its two model-free steps run, and the
-model-based steps are checked in the slow run only.
+Every lesson runs in the default suite, each step with its negative control (lesson 7's
+model-based baseline runs in the compiled engine now: its check takes about 2 s).
 """
 
 from __future__ import annotations
@@ -35,7 +33,6 @@ from sim.engine.runner import run
 from sim.study.metrics import METRICS, check_metric, window_metrics
 
 LESSONS = load_lessons()
-SLOW = {"model-free"}
 
 
 def test_the_issue_lessons_exist_in_order() -> None:
@@ -45,12 +42,8 @@ def test_the_issue_lessons_exist_in_order() -> None:
         assert lesson.figures or lesson.number == 7  # lesson 7 reproduces a claim, not a figure
 
 
-@pytest.mark.parametrize(
-    "lesson_id", [pytest.param(i, marks=pytest.mark.slow) if i in SLOW else i for i in LESSONS]
-)
-def test_lesson_check_passes(lesson_id: str, request: pytest.FixtureRequest) -> None:
-    if lesson_id in SLOW and "slow" not in (request.config.getoption("-m") or ""):
-        pytest.skip("slow (about 20 s of model-based runs): run with -m slow")
+@pytest.mark.parametrize("lesson_id", list(LESSONS))
+def test_lesson_check_passes(lesson_id: str) -> None:
     report = check_lesson(LESSONS[lesson_id])
     assert report.passed, report.table()
     ran = [s for s in report.steps if s.status != "no run"]
@@ -76,18 +69,6 @@ def test_every_step_with_checkpoints_has_a_negative_control_or_is_listed() -> No
         for lesson in LESSONS.values()
     }
     assert {k: v for k, v in missing.items() if v} == WITHOUT_NEGATIVE
-
-
-def test_lesson_7_without_its_model_based_steps() -> None:
-    """The default suite's share of lesson 7: its model-free steps and their checkpoints."""
-    lesson = LESSONS["model-free"]
-    steps = tuple(
-        s for s in lesson.steps if s.setup is None or s.setup.settings().controller != "model_based"
-    )
-    assert len(steps) == 2
-    report = check_lesson(replace(lesson, steps=steps))
-    assert report.passed, report.table()
-    assert len(report.steps[1].results) == 3  # friction there, tracking, force
 
 
 def test_template_loads_and_passes() -> None:

@@ -24,7 +24,8 @@ preset says start = "rest" (every Section 4 preset):
   starting it at its holding value is what the controller would have integrated after a hold.
 
 start = "zero" is the old start: V = 0 held and every integral zero, so the arm drops onto the
-surface at t = 0 (exp1: lambda(0) = 147 N against lambda_d = 20 N).
+surface at t = 0 (exp1: lambda(0) = 156 N on the plausible plant, 133 N on the printed one,
+against lambda_d = 20 N).
 
 Only this module and the plant read the model for the start; the controller only receives
 sigma(0) through its reset. The one engine (sim.engine.loop.Engine) holds V_hold from before the
