@@ -221,12 +221,12 @@ def test_the_panels_forms_come_from_the_table_and_reach_the_run(tmp_path: Path) 
         client.update(box, value=0.25)
         _wait(lambda: panel.sensor_box["force_noise"].value == 0.25)
         client.click(panel.sensor_apply)
-        _wait(lambda: session.live.settings.sensors.force_noise == 0.25)
+        _wait(lambda: session.live.timeline.initial.sensors.force_noise == 0.25)
         assert session.live.t == 0.0  # the run has not been played
         client.update(panel.f_mu, value=0.05)  # exp1's LuGre: mu is its mu_c
         _wait(lambda: panel.f_mu.value == 0.05)
         client.click(panel.f_apply)
-        _wait(lambda: session.live.settings.friction.mu_c == 0.05)  # type: ignore[attr-defined]
+        _wait(lambda: session.live.timeline.initial.friction.mu_c == 0.05)  # type: ignore[attr-defined]
         # before the first sample a change is the run's start (no change in its timeline)
         assert session.live.timeline.changes == ()
         assert session.live.timeline.initial.sensors.force_noise == 0.25

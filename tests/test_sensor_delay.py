@@ -303,9 +303,10 @@ def test_the_labs_sensors_form_has_a_box_for_the_delay(tmp_path: Path) -> None:
         client.update(box, value=2)
         _wait(lambda: panel.sensor_box["sensor_delay"].value == 2)
         client.click(panel.sensor_apply)
-        _wait(lambda: session.live.settings.sensors.delay == 2)
-        # before the first sample the change is the run's start (sim.spec.Timeline.initial)
-        assert session.live.timeline.initial.sensors.delay == 2
+        # before the first sample the change is the run's start (sim.spec.Timeline.initial);
+        # wait on the timeline itself: the worker builds the new run after its settings
+        _wait(lambda: session.live.timeline.initial.sensors.delay == 2)
+        assert session.live.settings.sensors.delay == 2 and session.live.timeline.changes == ()
     finally:
         if client is not None:
             client.close()
