@@ -223,6 +223,9 @@ def test_the_panels_forms_come_from_the_table_and_reach_the_run(tmp_path: Path) 
         client.click(panel.sensor_apply)
         _wait(lambda: session.live.timeline.initial.sensors.force_noise == 0.25)
         assert session.live.t == 0.0  # the run has not been played
+        # the sensors' change leaves the Friction form as it is: an edit in progress there is
+        # not overwritten by the next snapshot (it was, and this test then timed out under load)
+        assert panel._shown_world.get("friction") is not None
         client.update(panel.f_mu, value=0.05)  # exp1's LuGre: mu is its mu_c
         _wait(lambda: panel.f_mu.value == 0.05)
         client.click(panel.f_apply)

@@ -782,9 +782,10 @@ class LabPanel:
             log.debug("not posted (in force already): %r", asked)
             return
         self._posted.update(change)
-        self._shown_world.update(
-            friction=None, joint_friction=None, perturbation=None
-        )  # shown again from the next snapshot
+        if any(SETTINGS[k].group == "friction" for k in change if k in SETTINGS):
+            # the Friction form is shown again from the next snapshot; another form's change
+            # (the sensors) leaves it alone, so an edit in progress there is not overwritten
+            self._shown_world.update(friction=None, joint_friction=None, perturbation=None)
         self._change(change)
 
     # --- showing what the server has (publisher thread) --------------------------------------
