@@ -186,6 +186,14 @@ def _joint_rotation(kind, ax, qi, out):
         out[2, 2] = c + C * z * z
 
 
+def axis_rotation(axis: Vector, angle: float) -> Vector:
+    """The rotation by angle [rad] about axis (normalised here): the joint kernel's Rodrigues."""
+    u = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    out = np.empty((3, 3))
+    _joint_rotation(3, u, float(angle), out)
+    return out
+
+
 @njit(**_KERNEL)
 def _e3(a0, a1, a2, b0, b1, b2, row):
     """a . b of two 3-vectors (row: unused, the row of the 3x3 product it belongs to)."""

@@ -61,7 +61,7 @@ from sim.control.observer import (
     save_out,
 )
 from sim.engine import limits
-from sim.engine.dynamics import Chain
+from sim.engine.dynamics import Chain, axis_rotation
 from sim.engine.initial import initial_state
 from sim.engine.limits import DivergenceError
 from sim.engine.plant import (
@@ -272,15 +272,8 @@ def initial_configuration(settings: Any, robot: A465) -> Vector:
     R0 = d0.R
     theta0 = float(getattr(settings, "orientation_error0", 0.0))
     if theta0 != 0.0:
-        R0 = _rotation(settings.surface.normal(p0), theta0) @ d0.R
+        R0 = axis_rotation(settings.surface.normal(p0), theta0) @ d0.R
     return robot.ik(p0, R0, np.asarray(settings.q_guess))
-
-
-def _rotation(axis: Vector, angle: float) -> Vector:
-    """The rotation by angle [rad] about the unit vector axis (Rodrigues' formula)."""
-    u = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
 def check_controller(name: str) -> str:
