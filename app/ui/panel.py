@@ -853,10 +853,11 @@ class LabPanel:
 
     def show(self, snap: Snapshot) -> None:
         """Status, settings (when they changed) and the live traces (unless replaying)."""
-        self.snap = snap
         if snap.settings_version != self._settings_version:
             self._settings_version = snap.settings_version
             self._show_settings(snap)
+        # set once its settings are shown: who waits on `snap` finds the boxes as it says
+        self.snap = snap
         speed = "as fast as possible" if snap.speed is None else f"{snap.speed:g}x"
         rate = "–" if snap.rate is None else f"{snap.rate:.3f}"
         p = snap.preset
