@@ -596,7 +596,8 @@ def test_a_comparison_overlays_b_on_a_s_time_and_takes_the_difference(tmp_path: 
     assert cmp.difference_of("lambda")[k] == pytest.approx(a.series["lambda"][k] - lam_b[k])
     plots = cmp.plots(0.3)
     force = plots[0]
-    assert force.kinds == ("a", "a", "b", "b") and len(force.arrays()) == 1 + 4 + 2
+    # t, a's and b's series, one series of marks per kind of change, the cursor
+    assert force.kinds == ("a", "a", "b", "b") and len(force.arrays()) == 1 + 4 + 4 + 1
     assert force.x[force.cursor_index] == pytest.approx(0.3, abs=0.011)
     cursor = force.cursor()
     assert np.isfinite(cursor).sum() == 1 and np.isfinite(cursor[force.cursor_index])

@@ -22,10 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.lab.live import LiveRun, World
-from app.runs.replay import classify_stick, friction_mu
+from app.runs.replay import classify_stick, friction_mu, surfaces_of
 from sim.control.controller import Gains
 from sim.engine.runner import Event
 from sim.experiments import Preset
+from sim.study.contact import friction_parts
 
 Vector = NDArray[np.float64]
 Status = Literal["paused", "playing", "finished", "failed"]
@@ -36,6 +37,8 @@ WINDOW = 10.0
 MAX_POINTS = 500
 #: Events listed in the panel.
 RECENT_EVENTS = 6
+#: Events marked on the live plots, at most (the newest of the window).
+WINDOW_EVENTS = 40
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,7 @@ class PlotWindow:
     series: dict[str, Vector]
     trail: Vector  # (n, 3) tool positions [m]
     stick: NDArray[np.int8] | None = None  # per trail point: 1 stick, 0 slip (None: no cone)
+    events: tuple[Event, ...] = ()  # the run's events inside the window (marked on the plots)
 
 
 # --- lesson metrics (app/lessons/lesson.py): sim.study.metrics over the lesson's time windows
@@ -122,23 +126,32 @@ def plot_window(live: LiveRun) -> PlotWindow:
     lam_d = d["lambda_d"][sel]
     dx = d["dx"][sel]
     z = d["z"][sel]
+    t = d["t"][sel]
+    mu = friction_mu(live.preset.friction)
+    f_n, f_t = friction_parts(d["f_f"][sel], d["p"][sel], surfaces_of(live.timeline), t)
     series = {
         "lambda": lam,
         "lambda_d": lam_d,
         "delta_lambda": lam - lam_d,
         **{f"dx{i + 1}": dx[:, i] * 1e3 for i in range(6)},  # [mm] / [mrad]
         **{f"z{i + 1}": z[:, i] * 1e3 for i in range(6)},
+        "f_n": f_n,
+        "f_t": f_t,
+        # the Coulomb cone's radius mu |lambda| (the friction in force now; NaN: no cone)
+        "mu_lambda": np.abs(lam) * (np.nan if mu is None else mu),
     }
-    mu = friction_mu(live.preset.friction)
+    t0 = float(t[0]) if len(t) else 0.0
+    events = tuple(e for e in live.events if e.t >= t0 and e.kind not in ("load", "reset"))
     stick = None
     if mu is not None:
         stick = classify_stick(d["f_f"][sel], lam, mu).astype(np.int8)
         stick.setflags(write=False)
     return PlotWindow(
-        t=_ro(d["t"][sel]),
+        t=_ro(t),
         series={k: _ro(v) for k, v in series.items()},
         trail=_ro(d["p"][sel]),
         stick=stick,
+        events=events[-WINDOW_EVENTS:],
     )
 
 

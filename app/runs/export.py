@@ -33,6 +33,10 @@ from sim.model.robot import A465, LINK_NAMES
 from sim.model.surfaces import Surface
 from sim.spec import SETTINGS, Timeline, describe, diff
 from sim.study.metrics import METRICS, RUN_METRICS
+from sim.study.style import event_family, style_json
+
+#: setting name -> its group (which kind of change an event is)
+SETTING_GROUPS = {name: s.group for name, s in SETTINGS.items()}
 
 TEMPLATE = Path(__file__).with_name("replay_template.html")
 DATA_MARK = "/*__FORCELAB_DATA__*/null"
@@ -151,7 +155,8 @@ def change_texts(timeline: Timeline) -> list[dict[str, Any]]:
             if k in SETTINGS
         ]
         if parts:
-            out.append({"t": float(t), "kind": "settings", "text": ", ".join(parts)})
+            fam = event_family("settings", changed, SETTING_GROUPS) or "surface"
+            out.append({"t": float(t), "kind": "settings", "text": ", ".join(parts), "family": fam})
     return out
 
 
@@ -238,6 +243,9 @@ def run_json(rec: RunRecord, arrays: dict[str, NDArray[Any]], label: str) -> dic
         "dx1": _rounded(dx[s, 0] * 1e3, 4),
         "dx2": _rounded(dx[s, 1] * 1e3, 4),
         "dx3": _rounded(dx[s, 2] * 1e3, 4),
+        "dx4": _rounded(dx[s, 3] * 1e3, 4),
+        "dx5": _rounded(dx[s, 4] * 1e3, 4),
+        "dx6": _rounded(dx[s, 5] * 1e3, 4),
         "orient_err": _rounded(np.asarray(arrays["orient_err"])[s], 6),
     }
     try:
@@ -261,7 +269,13 @@ def run_json(rec: RunRecord, arrays: dict[str, NDArray[Any]], label: str) -> dic
     metrics.extend(played_text(rec))
     modelled = "timeline" in rec.settings  # else an older record: its events say it all
     events: list[dict[str, Any]] = [
-        {"t": float(e["t"]), "kind": str(e.get("kind", "")), "text": _event_text(e)}
+        {
+            "t": float(e["t"]),
+            "kind": str(e.get("kind", "")),
+            "text": _event_text(e),
+            "family": event_family(str(e.get("kind", "")), e.get("detail") or {}, SETTING_GROUPS)
+            or "run",
+        }
         for e in (rec.events or [])
         if isinstance(e.get("t"), int | float)
         and e.get("kind") != "load"
@@ -304,6 +318,7 @@ def page_json(
     meshes = [_mesh_json(mesh, color, link) for link, color, mesh in _robot_meshes(tool)]
     return {
         "format": 1,
+        "style": json.loads(style_json()),  # sim.study.style: the lab's colours and labels
         "links": list(LINK_NAMES),
         "meshes": meshes,
         "runs": [run_json(rec, arrays, label) for rec, arrays, label in runs],

@@ -24,6 +24,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from sim.spec import SETTINGS
+from sim.study.style import COMPARE, EVENT_KINDS_SHOWN, STYLES, event_family, mpl_dash
+
+#: setting name -> its group (which kind of change an event is)
+SETTING_GROUPS = {name: s.group for name, s in SETTINGS.items()}
 
 Arrays = dict[str, np.ndarray]
 Format = Literal["png", "svg"]
@@ -62,6 +69,14 @@ def _scalar(key: str) -> Callable[[Arrays], np.ndarray]:
     return lambda d: np.asarray(d[key])
 
 
+def _styled(
+    quantity: str, values: Callable[[Arrays], np.ndarray], extra: str = "", key: str = ""
+) -> Series:
+    """A curve of `quantity` as sim.study.style draws it (colour, dash, the paper's symbol)."""
+    s = STYLES[quantity]
+    return Series(key or quantity, s.tex + extra, values, s.color, mpl_dash(s.dash))
+
+
 #: The figures a run offers, by name.
 FIGURES: dict[str, FigureSpec] = {
     "force": FigureSpec(
@@ -71,18 +86,17 @@ FIGURES: dict[str, FigureSpec] = {
             Panel(
                 "contact force [N]",
                 (
-                    Series("lambda", r"$\lambda$ (measured)", _scalar("lambda"), "C0"),
-                    Series("lambda_d", r"$\lambda_d$ (desired)", _scalar("lambda_d"), "C1", "--"),
+                    _styled("lambda", _scalar("lambda"), " (measured)"),
+                    _styled("lambda_d", _scalar("lambda_d"), " (desired)"),
                 ),
             ),
             Panel(
                 r"$\Delta\lambda$ [N]",
                 (
-                    Series(
-                        "dlambda",
-                        r"$\Delta\lambda$",
+                    _styled(
+                        "delta_lambda",
                         lambda d: np.asarray(d["lambda"]) - np.asarray(d["lambda_d"]),
-                        "C3",
+                        key="dlambda",
                     ),
                 ),
                 legend=False,
@@ -96,13 +110,13 @@ FIGURES: dict[str, FigureSpec] = {
             Panel(
                 "position error [mm]",
                 tuple(
-                    Series(f"dx{i + 1}", rf"$\Delta x_{i + 1}$ ({a})", _col("dx", i, 1e3), f"C{i}")
+                    _styled(f"dx{i + 1}", _col("dx", i, 1e3), f" ({a})")
                     for i, a in enumerate("xyz")
                 ),
             ),
             Panel(
                 r"angle of $R_d^T R_n$ [rad]",
-                (Series("orient_err", "orientation error", _scalar("orient_err"), "C4"),),
+                (_styled("orient_err", _scalar("orient_err")),),
                 legend=False,
             ),
         ),
@@ -113,10 +127,7 @@ FIGURES: dict[str, FigureSpec] = {
         (
             Panel(
                 "orientation part of $\\Delta x$ [mrad]",
-                tuple(
-                    Series(f"dx{i + 1}", rf"$\Delta x_{i + 1}$", _col("dx", i, 1e3), f"C{i - 3}")
-                    for i in range(3, 6)
-                ),
+                tuple(_styled(f"dx{i + 1}", _col("dx", i, 1e3)) for i in range(3, 6)),
             ),
         ),
     ),
@@ -126,17 +137,11 @@ FIGURES: dict[str, FigureSpec] = {
         (
             Panel(
                 "position part [mm]",
-                tuple(
-                    Series(f"z{i + 1}", rf"$z_{i + 1}$", _col("z", i, 1e3), f"C{i}")
-                    for i in range(3)
-                ),
+                tuple(_styled(f"z{i + 1}", _col("z", i, 1e3)) for i in range(3)),
             ),
             Panel(
                 "orientation part [mrad]",
-                tuple(
-                    Series(f"z{i + 4}", rf"$z_{i + 4}$", _col("z", i + 3, 1e3), f"C{i}")
-                    for i in range(3)
-                ),
+                tuple(_styled(f"z{i + 4}", _col("z", i + 3, 1e3)) for i in range(3)),
             ),
         ),
     ),
@@ -215,11 +220,29 @@ def event_times(events: Sequence[dict[str, Any]], t_end: float | None = None) ->
 
 
 def _events(
-    ax: Axes, events: Sequence[dict[str, Any]], color: str = "0.6", t_end: float | None = None
-) -> None:
-    times = event_times(events, t_end)
-    if len(times):  # one collection for all lines (a line each cost minutes for 200 000)
-        ax.vlines(times, 0, 1, transform=ax.get_xaxis_transform(), colors=color, lw=0.8, ls=":")
+    ax: Axes,
+    events: Sequence[dict[str, Any]],
+    t_end: float | None = None,
+    alpha: float = 0.9,
+) -> list[str]:
+    """Each change as a thin vertical line in its kind's colour (sim.study.style); returns the
+    kinds drawn."""
+    drawn = []
+    for fam, mark in EVENT_KINDS_SHOWN.items():
+        mine = [
+            e
+            for e in events
+            if (event_family(str(e.get("kind", "")), e.get("detail") or {}, SETTING_GROUPS) or "")
+            == fam
+        ]
+        times = event_times(mine, t_end)
+        if len(times):  # one collection for all lines (a line each cost minutes for 200 000)
+            ax.vlines(
+                times, 0, 1, transform=ax.get_xaxis_transform(), colors=mark["color"], lw=0.9,
+                alpha=alpha,
+            )  # fmt: skip
+            drawn.append(fam)
+    return drawn
 
 
 def plain(text: str, limit: int = 200) -> str:
@@ -254,29 +277,33 @@ def draw(
             two = other is not None
             (line,) = ax.plot(
                 *envelope(t, y),
-                s.style if not two else "-",
                 color=s.color,
+                ls=s.style,
                 lw=1.4,
                 label=f"{s.label}, {label}" if two else s.label,
             )
             line.set_gid(f"a-{s.key}")
-            if other is not None:
+            if other is not None:  # run b: dotted and lighter (a dash means "desired")
                 (line_b,) = ax.plot(
                     *envelope(np.asarray(other.arrays["t"]), s.values(other.arrays)),
                     color=s.color,
-                    ls=(0, (4, 2)),
-                    lw=1.2,
-                    alpha=0.75,
+                    ls=mpl_dash(COMPARE["dash"]),
+                    lw=COMPARE["width"],
+                    alpha=COMPARE["alpha"],
                     label=f"{s.label}, {other.label}",
                 )
                 line_b.set_gid(f"b-{s.key}")
         ax.set_ylabel(panel.ylabel + (" (a - b)" if diff else ""))
-        if panel.legend or other is not None:
-            ax.legend(loc="best", fontsize=8)
         t_end = float(t[-1]) if len(t) else None
-        _events(ax, events, t_end=t_end)
+        kinds = _events(ax, events, t_end=t_end)
         if other is not None:
-            _events(ax, other.events, color="0.8", t_end=t_end)
+            kinds += _events(ax, other.events, t_end=t_end, alpha=0.35)
+        if panel.legend or other is not None or kinds:
+            handles, _ = ax.get_legend_handles_labels()
+            for fam in dict.fromkeys(kinds):  # the marks, labelled once per kind
+                mark = EVENT_KINDS_SHOWN[fam]
+                handles.append(Line2D([], [], color=mark["color"], lw=0.9, label=mark["label"]))
+            ax.legend(handles=handles, loc="best", fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     if diff and other is not None:

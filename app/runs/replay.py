@@ -31,7 +31,16 @@ from sim.experiments import Preset, PresetError
 from sim.model.friction import ContactFriction
 from sim.model.robot import A465
 from sim.model.surfaces import Surface
-from sim.spec import Timeline, friction_value
+from sim.spec import SETTINGS, Timeline, friction_value
+from sim.study.contact import friction_parts
+from sim.study.style import (
+    AXES_FIT_ALL,
+    PLOTS,
+    STYLES,
+    axis_range,
+    event_family,
+    with_marks,
+)
 
 Vector = NDArray[np.float64]
 
@@ -43,18 +52,10 @@ REPLAY_HZ = 15.0
 REPLAY_SPEEDS: dict[str, float] = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "5x": 5.0}
 #: A contact sticks while |f_t| < (1 - STICK_TOLERANCE) mu |lambda| (slip: on the cone).
 STICK_TOLERANCE = 0.02
-#: What each plot shows: key, title, (series name, label, unit) ...
-PLOT_LAYOUT: tuple[tuple[str, str, tuple[tuple[str, str], ...]], ...] = (
-    ("force", "contact force λ and λ_d [N]", (("lambda", "λ [N]"), ("lambda_d", "λ_d [N]"))),
-    ("dlam", "Δλ = λ − λ_d [N]", (("delta_lambda", "Δλ [N]"),)),
-    ("dxp", "Δx, position part [mm]", tuple((f"dx{i}", f"Δx{i} [mm]") for i in (1, 2, 3))),
-    ("dxo", "Δx, orientation part [mrad]", tuple((f"dx{i}", f"Δx{i} [mrad]") for i in (4, 5, 6))),
-    (
-        "z",
-        "z = x − x̂, observation error",
-        tuple((f"z{i}", f"z{i} [{'mm' if i < 4 else 'mrad'}]") for i in range(1, 7)),
-    ),
-)
+#: setting name -> its group (which kind of change an event is)
+SETTING_GROUPS = {name: s.group for name, s in SETTINGS.items()}
+#: What each plot shows, in the lab's order (sim.study.style.PLOTS: the live plots' too).
+PLOT_LAYOUT = PLOTS
 
 
 class ReplayError(RuntimeError):
@@ -83,19 +84,31 @@ def run_label(rec: Any) -> str:
     return " · ".join(x for x in (rec.id, name, rec.preset, rec.controller, when) if x) + status
 
 
-def series_of(data: dict[str, np.ndarray]) -> dict[str, Vector]:
-    """The plotted signals of a trace in display units (N, mm, mrad), every sample."""
+def series_of(
+    data: dict[str, np.ndarray],
+    surfaces: Sequence[tuple[float, Surface]] = (),
+    mu: Vector | None = None,
+) -> dict[str, Vector]:
+    """The plotted signals of a trace in display units (N, mm, mrad), every sample: those of
+    sim.study.style.PLOTS; the friction's parts need the run's surfaces (and mu, per sample,
+    its cone)."""
     lam = np.asarray(data["lambda"], dtype=float)
     lam_d = np.asarray(data["lambda_d"], dtype=float)
     dx = np.asarray(data["dx"], dtype=float)
     z = np.asarray(data["z"], dtype=float)
-    return {
+    out = {
         "lambda": lam,
         "lambda_d": lam_d,
         "delta_lambda": lam - lam_d,
         **{f"dx{i + 1}": dx[:, i] * 1e3 for i in range(6)},
         **{f"z{i + 1}": z[:, i] * 1e3 for i in range(6)},
     }
+    if surfaces and "f_f" in data and "p" in data:
+        out["f_n"], out["f_t"] = friction_parts(data["f_f"], data["p"], surfaces, data["t"])
+    else:
+        out["f_n"] = out["f_t"] = np.full(len(lam), np.nan)
+    out["mu_lambda"] = np.abs(lam) * (np.full(len(lam), np.nan) if mu is None else mu)
+    return out
 
 
 def nearest_index(t: Vector, time_: float) -> int:
@@ -213,11 +226,7 @@ class StoredRun:
 
     def mu_series(self) -> Vector:
         """mu at every sample (NaN where the model has no cone)."""
-        out = np.full(len(self.t), np.nan)
-        for (t0, mu), nxt in zip(self.mus, (*self.mus[1:], (math.inf, None)), strict=True):
-            if mu is not None:
-                out[(self.t >= t0) & (self.t < nxt[0])] = mu
-        return out
+        return _mu_series(self.t, self.mus)
 
     def world(self, version: int) -> World:
         p = self.data.get("pd", self.data["p"])
@@ -234,12 +243,29 @@ class StoredRun:
         )
 
 
+def _mu_series(t: Vector, mus: Sequence[tuple[float, float | None]]) -> Vector:
+    out = np.full(len(t), np.nan)
+    for (t0, mu), nxt in zip(mus, (*mus[1:], (math.inf, None)), strict=True):
+        if mu is not None:
+            out[(t >= t0) & (t < nxt[0])] = mu
+    return out
+
+
 def _at(changes: Sequence[tuple[float, Any]], t: float) -> Any:
     value = changes[0][1]
     for t0, v in changes:
         if t0 <= t + 1e-12:
             value = v
     return value
+
+
+def surfaces_of(timeline: Timeline) -> tuple[tuple[float, Surface], ...]:
+    """(from t, surface) of a run, in time order: the timeline's changes of the surface."""
+    out: list[tuple[float, Surface]] = [(0.0, timeline.initial.surface)]
+    for change in timeline.changes:  # the run model's changes, never the events' text
+        if "surface" in change.fields:
+            out.append((change.t, change.fields["surface"]))
+    return tuple(out)
 
 
 def load_run(store: RunSource, run_id: str) -> StoredRun:
@@ -260,13 +286,12 @@ def load_run(store: RunSource, run_id: str) -> StoredRun:
     except (PresetError, ValueError) as exc:
         raise ReplayError(f"run {run_id}: its settings cannot be read ({exc})") from None
     preset = timeline.initial
-    surfaces: list[tuple[float, Surface]] = [(0.0, preset.surface)]
+    surfaces = surfaces_of(timeline)
     mus: list[tuple[float, float | None]] = [(0.0, friction_mu(preset.friction))]
     for change in timeline.changes:  # the run model's changes, never the events' text
-        if "surface" in change.fields:
-            surfaces.append((change.t, change.fields["surface"]))
         if "friction" in change.fields:
             mus.append((change.t, friction_mu(change.fields["friction"])))
+    mu_of_t = _mu_series(np.asarray(data["t"], dtype=float), mus)
     return StoredRun(
         run_id=run_id,
         label=run_label(rec),
@@ -274,7 +299,7 @@ def load_run(store: RunSource, run_id: str) -> StoredRun:
         controller=rec.controller,
         source=rec.source,
         data=data,
-        series=series_of(data),
+        series=series_of(data, surfaces, mu_of_t),
         events=tuple(rec.events or ()),
         timeline=timeline,
         surfaces=tuple(surfaces),
@@ -285,16 +310,18 @@ def load_run(store: RunSource, run_id: str) -> StoredRun:
 # --- what is drawn -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PlotData:
-    """One replay plot: x, then the series (a's, b's or a - b), then events and cursor points."""
+    """One replay plot: x, then the series (a's, b's or a - b), then the change marks (one
+    series per kind, vertical lines) and the cursor point."""
 
     key: str
     title: str
-    labels: tuple[str, ...]  # of the data series, in order (events and cursor not included)
+    labels: tuple[str, ...]  # of the data series, in order (marks and cursor not included)
     kinds: tuple[str, ...]  # "a", "b" or "diff" per series
     x: Vector
     series: tuple[Vector, ...]
-    events: Vector  # NaN except at the displayed samples nearest an event (y = 0)
+    marks: tuple[tuple[float, str], ...]  # (t, kind of sim.study.style.EVENT_KINDS_SHOWN)
     cursor_index: int  # into x
+    names: tuple[str, ...] = ()  # the quantity (key of sim.study.style.STYLES) of each series
 
     def cursor(self) -> Vector:
         """The cursor series: NaN except at the cursor, on the first series."""
@@ -304,18 +331,15 @@ class PlotData:
         out[self.cursor_index] = v if np.isfinite(v) else 0.0
         return out
 
-    def arrays(self) -> tuple[Vector, ...]:
-        return (self.x, *self.series, self.events, self.cursor())
+    def arrays(self, lo: float = -1.0, hi: float = 1.0) -> tuple[Vector, ...]:
+        """x, the series, a vertical line from lo to hi per mark (one series per kind), the
+        cursor."""
+        x, ys, marks = with_marks(self.x, self.series, self.marks, lo, hi, (self.cursor(),))
+        return (x, *ys[:-1], *marks.values(), ys[-1])
 
-    def y_range(self, pad: float = 0.05) -> tuple[float, float]:
-        """The y range of the finite values, padded (the events' marks at 0 included)."""
-        finite = [s[np.isfinite(s)] for s in self.series]
-        values = np.concatenate([*finite, np.zeros(1)]) if finite else np.zeros(1)
-        lo, hi = float(values.min()), float(values.max())
-        span = hi - lo
-        if span <= 1e-12 * max(1.0, abs(hi)):
-            return lo - 1.0, hi + 1.0
-        return lo - pad * span, hi + pad * span
+    def y_range(self, mode: str = AXES_FIT_ALL) -> tuple[float, float]:
+        """The y range of the finite values: all, or the steady state (sim.study.style)."""
+        return axis_range(self.x, self.series, mode)
 
 
 @dataclass(frozen=True)
@@ -385,17 +409,17 @@ class Comparison:
         idx = self._idx
         x = self.a.t[idx]
         cursor = nearest_index(x, t)
-        ev = np.full(len(x), np.nan)
-        for e in self.a.events:
-            if e.get("kind") == "load" and float(e.get("t", 0.0)) == 0.0:
-                continue  # every run starts with one
-            ev[nearest_index(x, float(e["t"]))] = 0.0
+        marks = self.marks()
         out = []
-        for key, title, names in PLOT_LAYOUT:
+        for spec in PLOT_LAYOUT:
+            key, title = spec.key, spec.title
+            names = [(q, STYLES[q].legend) for q in spec.quantities]
             labels: list[str] = []
             kinds: list[str] = []
+            quantities: list[str] = []
             series: list[Vector] = []
             for name, label in names:
+                quantities.append(name)
                 if self.b is not None and self.difference:
                     labels.append(f"{label} a−b")
                     kinds.append("diff")
@@ -406,13 +430,34 @@ class Comparison:
                     series.append(self.a.series[name][idx])
             if self.b is not None and not self.difference:
                 for name, label in names:
+                    quantities.append(name)
                     labels.append(f"{label} ({self.b.run_id})")
                     kinds.append("b")
                     series.append(self._b_on_a[name][idx])
             out.append(
-                PlotData(key, title, tuple(labels), tuple(kinds), x, tuple(series), ev, cursor)
+                PlotData(
+                    key,
+                    title,
+                    tuple(labels),
+                    tuple(kinds),
+                    x,
+                    tuple(series),
+                    marks,
+                    cursor,
+                    tuple(quantities),
+                )  # fmt: skip
             )
         return out
+
+    def marks(self) -> tuple[tuple[float, str], ...]:
+        """(t, kind) of run a's changes, as the plots mark them (sim.study.style)."""
+        out = []
+        for e in self.a.events:
+            detail = e.get("detail") or {}
+            fam = event_family(str(e.get("kind", "")), detail, SETTING_GROUPS)
+            if fam is not None and isinstance(e.get("t"), int | float):
+                out.append((float(e["t"]), fam))
+        return tuple(out)
 
     def cursor_index(self, t: float) -> int:
         """Index of the displayed point nearest t (what the plots' cursor shows)."""

@@ -18,7 +18,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import viser
 
 from app.lab import messages as m
@@ -37,12 +36,15 @@ from app.runs.replay import (
     load_run,
     run_label,
 )
+from app.ui.plots import LEGEND, T_SERIES, PlotsPanel, mark_series, series_style, y_scales
+from app.ui.plots import PLOT_HEIGHT as PLOT_HEIGHT
 from app.ui.scene import LabScene
-from app.ui.text import md_body, md_text, plain_text
+from app.ui.text import md_body, md_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
 from sim.spec import SETTINGS, diff, friction_value, surface_choice
+from sim.study.style import GAIN_SYMBOLS
 
 log = logging.getLogger(__name__)
 
@@ -88,17 +90,6 @@ SENSOR_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "sens
 PLANT_CHOICES = tuple(
     name for name, s in SETTINGS.items() if s.group == "plant" and s.kind == "choice"
 )
-PLOT_HEIGHT = 170
-#: uPlot scales: x is seconds, not a date; both axes follow the data. (A fixed-tuple x range,
-#: even (None, None), makes viser 1.1.1 pin the x axis to the first data: the window would not
-#: move.) The plots start with two points: from empty data uPlot never finds a y range.
-SCALES: dict[str, Any] = {"x": {"time": False, "auto": True}, "y": {"auto": True}}
-T_SERIES: Any = {"label": "t [s]"}
-
-
-def _series(label: str, color: str, **extra: Any) -> Any:
-    """A uPlot series; its label (run ids, names) made inert, as uPlot's legend may read HTML."""
-    return {"label": plain_text(label), "stroke": color, **extra}
 
 
 def set_value(handle: Any, value: object) -> None:
@@ -315,6 +306,7 @@ class LabPanel:
         self.replaying = False  # the Replay panel shows a stored run: the live plots rest
         self.on_redraw: Callable[[], None] | None = None  # show the current frame again
         self.on_saved: Callable[[], None] | None = None  # a run was stored from this loop
+        self.on_replot: Callable[[], None] | None = None  # the replay's plots, new axes
         self._saved_seen = ""
         gui = client.gui
         self.status = gui.add_markdown("**ForceLab** starting ...")
@@ -381,10 +373,6 @@ class LabPanel:
                 hint="store the run so far (trace.csv and figures under /api/runs/{id}); a run is "
                 "also stored by itself when it finishes or fails, so none is lost",
             )
-        with gui.add_folder("Camera"):
-            self.cam_overview = gui.add_button("Overview", icon=viser.Icon.CAMERA)
-            self.cam_close = gui.add_button("Contact close-up", icon=viser.Icon.ZOOM_IN)
-
         with gui.add_folder("Surface"):
             self.surface = gui.add_dropdown(
                 "Surface",
@@ -450,8 +438,9 @@ class LabPanel:
                 with gui.add_form(group) as self.gain_forms[group]:
                     for name in names:
                         lo, hi = GAIN_LOG10_RANGE[name]
+                        sym = GAIN_SYMBOLS.get(name, name)  # the paper's notation: ξ₁, K_γ
                         self.gain_slider[name] = gui.add_slider(
-                            f"log10 {name}",
+                            f"log₁₀ {sym}",
                             lo,
                             hi,
                             LOG10_STEP,
@@ -459,12 +448,17 @@ class LabPanel:
                             hint=f"{GAIN_EQUATIONS[name]}; the slider is over log10({name})",
                         )
                         self.gain_text[name] = gui.add_text(
-                            name, "", hint=f"{GAIN_EQUATIONS[name]}; type a value, press Enter"
+                            sym,
+                            "",
+                            hint=f"{GAIN_EQUATIONS[name]} ('{name}' in --set and "
+                            "lessons); type a value, press Enter",
                         )
                         self._gain_group[name] = group
                     self.gain_msg[group] = gui.add_markdown("")
 
-        with gui.add_folder("Overlays"):
+        with gui.add_folder("View: camera and overlays"):
+            self.cam_overview = gui.add_button("Overview", icon=viser.Icon.CAMERA)
+            self.cam_close = gui.add_button("Contact close-up", icon=viser.Icon.ZOOM_IN)
             self.ov_contact = gui.add_checkbox(
                 "Contact force parts",
                 False,
@@ -479,36 +473,14 @@ class LabPanel:
                 "it: an axis-angle arrow at the tool (10 cm per mrad)",
             )
             self.orient_md = gui.add_markdown("")
-        with gui.add_folder("Live traces") as self.live_traces:
-            colors = ("#1f77b4", "#ff7f0e", "#2ca02c", "#8c564b", "#e377c2", "#7f7f7f")
-            self.plot_force = self._plot(
-                gui,
-                "contact force λ and λ_d [N]",
-                _series("λ [N]", "#d62728", width=1.5),
-                _series("λ_d [N]", "#2ca02c", dash=(6.0, 4.0)),
-            )
-            self.plot_dlam = self._plot(gui, "Δλ = λ − λ_d [N]", _series("Δλ [N]", "#9467bd"))
-            self.plot_dxp = self._plot(
-                gui,
-                "Δx, position part [mm] (eq. 12)",
-                *(_series(f"Δx{i + 1} [mm]", colors[i]) for i in range(3)),
-            )
-            self.plot_dxo = self._plot(
-                gui,
-                "Δx, orientation part [mrad]",
-                *(_series(f"Δx{i + 4} [mrad]", colors[i]) for i in range(3)),
-            )
-            self.plot_z = self._plot(
-                gui,
-                "z = x − x̂, observation error (eq. 13)",
-                *(_series(f"z{i + 1} [{'mm' if i < 3 else 'mrad'}]", colors[i]) for i in range(6)),
-            )
+        # The plots: their own panel between the scene and this one (app/ui/plots.py).
+        self.plots = PlotsPanel(client)
+        self.plots.on_mode = self._replot
         # What the controls show of the server's settings: a control is only rewritten when
         # the server's value differs from what it last showed (never while a student types).
         self._shown_gain: dict[str, float | tuple[float, ...]] = {}
         self._shown_world: dict[str, object] = {}
         self._posted: dict[str, object] = {}
-        self._plots = (self.plot_force, self.plot_dlam, self.plot_dxp, self.plot_dxo, self.plot_z)
         self._plotted = False
         self.events_md = gui.add_markdown("")
         self.controls: list[Any] = [
@@ -520,18 +492,6 @@ class LabPanel:
         ]  # fmt: skip
         self._connect()
         self.refresh_gate()
-
-    @staticmethod
-    def _plot(gui: viser.GuiApi, title: str, *series: Any) -> viser.GuiUplotHandle:
-        start = np.array([0.0, 1.0])
-        zeros = np.zeros(2)
-        return gui.add_uplot(
-            (start, *((zeros,) * len(series))),
-            (T_SERIES, *series),
-            title=title,
-            scales=SCALES,
-            height=PLOT_HEIGHT,
-        )
 
     # --- callbacks (viser's thread pool): validate, then post --------------------------------
     def _on(self, handle: Any, action: Callable[[], None], control: bool = True) -> None:
@@ -914,16 +874,17 @@ class LabPanel:
     def _show_plots(self, snap: Snapshot) -> None:
         w = snap.window
         if len(w.t) >= 2:
-            s = w.series
-            self.plot_force.data = (w.t, s["lambda"], s["lambda_d"])
-            self.plot_dlam.data = (w.t, s["delta_lambda"])
-            self.plot_dxp.data = (w.t, s["dx1"], s["dx2"], s["dx3"])
-            self.plot_dxo.data = (w.t, s["dx4"], s["dx5"], s["dx6"])
-            self.plot_z.data = (w.t, *(s[f"z{i}"] for i in range(1, 7)))
+            self.plots.show(w.t, w.series, w.events)
         elif self._plotted:  # a new run: back to the placeholder (uPlot needs two points)
-            for plot in self._plots:
-                plot.data = (np.array([0.0, 1.0]), *((np.zeros(2),) * (len(plot.data) - 1)))
+            self.plots.clear()
         self._plotted = len(w.t) >= 2
+
+    def _replot(self) -> None:
+        """The Axes choice changed: draw the live plots again (unless a replay shows)."""
+        if self.snap is not None and not self.replaying:
+            self._show_plots(self.snap)
+        elif self.on_replot is not None:
+            self.on_replot()
 
     @staticmethod
     def _set(handle: viser.GuiMarkdownHandle, content: str) -> None:
@@ -939,9 +900,8 @@ def _short(v: object) -> str:
     return str(v)
 
 
-#: Colours of run b's series in a comparison (lighter, dashed) and of a - b.
-B_COLORS = ("#9ecae1", "#fdae6b", "#a1d99b", "#c7a99b", "#f4b6dc", "#c7c7c7")
-A_COLORS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#8c564b", "#e377c2")
+#: The Replay & compare folder's place: after every other folder of the control panel.
+REPLAY_ORDER = 1e12
 NO_RUNS = "(no stored run yet)"
 NO_COMPARE = "(none)"
 
@@ -979,6 +939,7 @@ class ReplayPanel:
         self.clock: ReplayClock | None = None
         self.player: ReplayPlayer | None = None
         self.plots: list[viser.GuiUplotHandle] = []
+        self._ranges: list[tuple[float, float]] = []
         self.runs: dict[str, str] = {}  # label -> run id
         self._world_version = 0
         self._world: World | None = None
@@ -987,7 +948,10 @@ class ReplayPanel:
         self._cache: dict[str, StoredRun] = {}
         self._armed_delete = ""  # the run a first press of Delete asked about
         gui = client.gui
-        with gui.add_folder("Replay & compare", expand_by_default=False) as self.folder:
+        # last in the panel, after the Lesson folder (which is made after this one)
+        with gui.add_folder(
+            "Replay & compare", expand_by_default=False, order=REPLAY_ORDER
+        ) as self.folder:
             gui.add_markdown(
                 "Every run is stored: when you press **Save run**, and by itself when it "
                 "finishes or fails. Replay one here (your own view: the live run goes on)."
@@ -1037,8 +1001,8 @@ class ReplayPanel:
                     "then rename and delete every stored run",
                 )
                 self.token_submit = gui.add_button("I am the teacher", icon=viser.Icon.KEY)
-        with gui.add_folder("Replay traces", visible=False) as self.traces:
-            self.traces_md = gui.add_markdown("")
+        self.traces = live_panel.plots.replay_box  # the replay's plots: first in the plots tab
+        live_panel.on_replot = self.redraw_plots
         self._connect()
         self.refresh_list()
 
@@ -1223,11 +1187,10 @@ class ReplayPanel:
                 t = 0.0
             self.comparison = comparison
             self.live_panel.replaying = True
-            self.live_panel.live_traces.visible = False
+            self.live_panel.plots.set_live_visible(False)
             self._world_version -= 1  # negative: never a live world's version
             self._world = a.world(self._world_version)
             self._make_plots(comparison, t)
-            self.traces.visible = True
         step = max(float(a.preset.T), a.duration / 2000.0)
         self.time.min, self.time.max, self.time.step = 0.0, max(a.duration, step), step
         for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
@@ -1278,8 +1241,7 @@ class ReplayPanel:
             for plot in self.plots:
                 plot.remove()
             self.plots = []
-            self.traces.visible = False
-            self.live_panel.live_traces.visible = True
+            self.live_panel.plots.set_live_visible(True)
             self.live_panel.replaying = False
             self.scene.show_ghost(None, None)
         for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
@@ -1304,25 +1266,15 @@ class ReplayPanel:
         for plot in self.plots:
             plot.remove()
         self.plots = []
+        self._ranges = []
+        mode = self.live_panel.plots.mode
         with self.traces:
             for pd in comparison.plots(t):
                 series: list[Any] = [T_SERIES]
-                ia = ib = 0
-                for label, kind in zip(pd.labels, pd.kinds, strict=True):
-                    if kind == "b":
-                        series.append(_series(label, B_COLORS[ib % 6], dash=(5.0, 4.0)))
-                        ib += 1
-                    else:
-                        series.append(_series(label, A_COLORS[ia % 6], width=1.5))
-                        ia += 1
-                # Marks only: no line (transparent), a point where the value is not NaN.
-                series.append(
-                    {
-                        "label": "events",
-                        "stroke": "rgba(0,0,0,0)",
-                        "points": {"show": True, "size": 8, "fill": "#333333", "stroke": "#333333"},
-                    }
-                )
+                for label, kind, name in zip(pd.labels, pd.kinds, pd.names, strict=True):
+                    # every quantity as sim.study.style draws it; run b dotted and lighter
+                    series.append(series_style(name, label, compare=kind == "b"))
+                series.extend(mark_series())
                 series.append(
                     {
                         "label": "cursor",
@@ -1336,18 +1288,29 @@ class ReplayPanel:
                         },
                     }
                 )
-                # NaN marks gaps (b outside its span, all but the cursor's point): uPlot cannot
-                # find a y range through them, so the range is set here, from the finite values.
-                scales = {"x": SCALES["x"], "y": {"auto": False, "range": pd.y_range()}}
+                # NaN marks gaps (b outside its span, all but the cursor's point): the range is
+                # set here, from the finite values (fit all or steady state, the Axes choice).
+                y_range = pd.y_range(mode)
+                self._ranges.append(y_range)
+                scales = y_scales(*y_range)
                 self.plots.append(
                     self.client.gui.add_uplot(
-                        pd.arrays(),
+                        pd.arrays(*y_range),
                         tuple(series),
                         title=f"{pd.title} · replay",
                         scales=scales,
                         height=PLOT_HEIGHT,
+                        legend=LEGEND,
                     )
                 )
+
+    def redraw_plots(self) -> None:
+        """The Axes choice changed: the replay's plots again, with the new ranges."""
+        if self.comparison is not None and self.clock is not None:
+            with self.lock:
+                self._make_plots(self.comparison, self.clock.t)
+            if self.player is not None:
+                self.player.redraw()
 
     def draw(self, t: float) -> None:
         """The replay at time t: a's arm, b's ghost, every plot's cursor (player thread)."""
@@ -1359,8 +1322,10 @@ class ReplayPanel:
             self.scene.show_frame(world, frame)
             cursor = comparison.cursor_index(t)
             if cursor != self.shown_cursor or self.shown_t is None:
-                for plot, pd in zip(self.plots, comparison.plots(t), strict=True):
-                    plot.data = pd.arrays()
+                for plot, pd, rng in zip(
+                    self.plots, comparison.plots(t), self._ranges, strict=True
+                ):
+                    plot.data = pd.arrays(*rng)
                 self.shown_cursor = cursor
             if abs(float(self.time.value) - frame.t) > 0.5 * float(self.time.step):
                 set_value(self.time, round(frame.t, 6))  # the slider follows a playing replay
@@ -1378,7 +1343,11 @@ class ReplayPanel:
             f"{md_text(a.controller)}, {a.duration:g} s)"
         ]
         if b is not None:
-            what = "a − b plotted" if c.difference else "dashed in the plots, ghost arm in blue"
+            what = (
+                "a − b plotted"
+                if c.difference
+                else "dotted and lighter in the plots, ghost arm in blue"
+            )
             lines.append(
                 f"compared with **{md_text(b.run_id)}** ({md_text(b.preset.name)}, "
                 f"{md_text(b.controller)}): {what}"
@@ -1388,7 +1357,7 @@ class ReplayPanel:
         events = [e for e in a.events if not (e.get("kind") == "load" and e.get("t") == 0.0)]
         if events:
             lines.append(
-                "events (dots on the time axis): "
+                "events (vertical lines in the plots, coloured by kind): "
                 + "; ".join(
                     f"{float(e['t']):.2f} s {md_text(e.get('kind', ''), 40)}" for e in events[:12]
                 )

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from sim.study.measure import BLOWUP_MARGIN, divergence_reason, divergence_time
+from sim.study.style import STYLES, mpl_dash
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -338,9 +339,9 @@ def _force_panels(
             ax_f,
             first,
             first.trace.data["lambda_d"],
-            label=r"$\lambda_d$ (desired)",
-            color="k",
-            ls="--",
+            label=STYLES["lambda_d"].tex + " (desired)",
+            color=STYLES["lambda_d"].color,  # the lab's one look (sim.study.style)
+            ls=mpl_dash(STYLES["lambda_d"].dash),
             lw=1.0,
         )
     for s in series:

@@ -31,7 +31,9 @@ FLAGS = [
     "--disable-sync",
 ]
 VIEWPORT = {"width": 1400, "height": 900}
-SCENE = {"x": 0, "y": 0, "width": 960, "height": 900}  # left of the control panel
+#: The 3D scene's canvas (three.js marks it data-engine); the plots and the control panel are
+#: docked beside it (app/ui/plots.py), so a shot of the scene is clipped to the canvas's box.
+SCENE_CANVAS = "canvas[data-engine]"
 SCENE_TIMEOUT = 90.0  # [s] the 3D scene took 8-13 s on 2 busy cores
 MIN_SCENE_STD = 10.0  # grey-level standard deviation of a drawn scene (blank: about 0-3)
 #: [ms] The deadline of one browser action (a click, a screenshot, a navigation). Not a wait:
@@ -104,8 +106,15 @@ def grey(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
 
 
+def scene_box(page: Page) -> dict[str, float]:
+    """The scene canvas's box in the page (where the dock layout put it)."""
+    box = page.locator(SCENE_CANVAS).first.bounding_box()
+    assert box is not None and box["width"] > 0, "no scene canvas"
+    return box
+
+
 def scene_shot(page: Page, name: str | None = None) -> np.ndarray:
-    png = page.screenshot(clip=SCENE)  # type: ignore[arg-type]
+    png = page.screenshot(clip=scene_box(page))  # type: ignore[arg-type]
     if name is not None:
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         (ARTIFACTS / name).write_bytes(png)

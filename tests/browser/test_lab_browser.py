@@ -50,10 +50,13 @@ from tests.serving import TEACHER_HEADERS  # noqa: E402
 
 
 def plot_x_range(page: Page) -> tuple[float, float]:
-    """x range of the first live plot, from viser's uPlot test point."""
+    """x range of the first live plot shown (plots in a hidden tab are not), from viser's uPlot
+    test point."""
     ranges = page.evaluate(
         "() => Object.values(window.__viserTestpoints?.uplots ?? {})"
-        ".map(p => [p.chart.scales.x.min, p.chart.scales.x.max, p.chart.root.offsetTop])"
+        ".filter(p => p.chart.root.offsetParent !== null)"
+        ".map(p => [p.chart.scales.x.min, p.chart.scales.x.max,"
+        " p.chart.root.getBoundingClientRect().top])"
     )
     assert ranges, "no uPlot chart registered"
     lo, hi, _ = min(ranges, key=lambda r: r[2])
@@ -89,7 +92,7 @@ def test_a_student_session_in_chromium(server: str) -> None:
 
             # A gain slider moves in the page; the server's gain follows.
             page.get_by_text("Gains", exact=True).click()
-            label = page.locator("label", has_text="log10 xi2").first
+            label = page.locator("label", has_text="log₁₀ ξ₂").first  # the paper's notation
             slider_id = label.get_attribute("for")
             box = page.locator(f'[id="{slider_id}"] + .mantine-NumberInput-root input')
             enter(box, "-2.5")
@@ -100,7 +103,7 @@ def test_a_student_session_in_chromium(server: str) -> None:
             assert xi2 == pytest.approx(10**-2.5, rel=1e-3)
             assert page.locator("[role=slider]").count() >= 10
             text_box = page.locator(
-                ".mantine-Flex-root", has=page.get_by_text("xi2", exact=True)
+                ".mantine-Flex-root", has=page.get_by_text("ξ₂", exact=True)
             ).last.locator("input")
             assert float(text_box.input_value()) == pytest.approx(xi2, rel=1e-3)
 

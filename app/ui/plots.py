@@ -1,0 +1,241 @@
+"""The plots of one client, in their own panel beside the scene: live traces, replay, more tabs.
+
+The panel is a viser dockable panel (docked at the left of the scene, the control panel at its
+right; the user can resize it, float it or minimise it). Its tabs group the plots of sim.study.style.PLOTS:
+"Force & position" first (λ and λ_d, Δλ, Δx₁₋₃: what a student watches together with the arm),
+then "Friction" (|f_t|, f_n, μλ), "Orientation & observer" (Δx₄₋₆, z). Another view may add a
+tab of its own (`tab(label)`). Every plot takes its colours, dashes and labels from
+sim.study.style, marks each change of the run with a vertical line in the colour of its kind,
+and has its y axis set here: the steady state (the default: a start spike does not flatten the
+error) or fit all, as the Axes choice says.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.ui.text import md_text, plain_text
+from sim.engine.runner import Event
+from sim.spec import SETTINGS
+from sim.study.style import (
+    AXES_CHOICES,
+    AXES_STEADY,
+    EVENT_KINDS_SHOWN,
+    PLOT_BY_KEY,
+    STYLES,
+    axis_range,
+    event_family,
+    event_text,
+    nice_range,
+    with_marks,
+)
+
+#: Height of one plot's drawing area [px]: three of them, their titles and legends fit in the
+#: panel beside the scene at 1366 x 768.
+PLOT_HEIGHT = 148
+#: Width of the plots' panel [px] at first (the user may drag its edge).
+PANEL_WIDTH = 480
+#: Width of the control panel [px] beside them.
+CONTROL_WIDTH = 360
+#: The tabs of the plots' panel and the plots of each (keys of sim.study.style.PLOTS).
+TABS: dict[str, tuple[str, ...]] = {
+    "Force & position": ("force", "dlam", "dxp"),
+    "Friction": ("friction", "force"),
+    "Orientation & observer": ("dxo", "z"),
+}
+#: uPlot scales: x is seconds, not a date, and follows the data (a fixed-tuple x range makes
+#: viser 1.1.1 pin the x axis to the first data: the window would not move); y is set here.
+X_SCALE: Any = {"time": False, "auto": True}
+T_SERIES: Any = {"label": "t [s]"}
+GROUPS = {name: s.group for name, s in SETTINGS.items()}
+#: Legends name the lines only (no values: one row, the plot keeps its height).
+LEGEND: Any = {"live": False}
+
+
+def y_scales(lo: float, hi: float) -> Any:
+    """uPlot scales: x follows the data, y is [lo, hi] (viser keeps a y tuple range fixed)."""
+    return {"x": X_SCALE, "y": {"auto": False, "range": [lo, hi]}}
+
+
+def series_style(key: str, label: str | None = None, compare: bool = False) -> Any:
+    """The uPlot series of quantity `key` (sim.study.style), its label made inert."""
+    s = STYLES[key]
+    out: dict[str, Any] = {"label": plain_text(label or s.legend), "stroke": s.color}
+    out["width"] = s.width
+    if s.dash:
+        out["dash"] = list(s.dash)
+    if compare:
+        from sim.study.style import COMPARE
+
+        out.update(dash=list(COMPARE["dash"]), width=COMPARE["width"], alpha=COMPARE["alpha"])
+    return out
+
+
+def mark_series() -> list[Any]:
+    """One series per kind of change: thin vertical lines, in the kind's colour."""
+    return [
+        {
+            "label": plain_text(m["label"]),
+            "stroke": m["color"],
+            "width": 1.2,
+            "points": {"show": False},
+        }
+        for m in EVENT_KINDS_SHOWN.values()
+    ]
+
+
+def marks_of(events: Sequence[Event]) -> list[tuple[float, str]]:
+    """(t, family) of the events that are marked."""
+    out = []
+    for e in events:
+        fam = event_family(e.kind, e.detail, GROUPS)
+        if fam is not None:
+            out.append((float(e.t), fam))
+    return out
+
+
+def marks_md(events: Sequence[Event], limit: int = 8) -> str:
+    """The changes marked on the plots, newest last, as a short list."""
+    shown = [e for e in events if event_family(e.kind, e.detail, GROUPS) is not None][-limit:]
+    if not shown:
+        return ""
+    lines = []
+    for e in shown:
+        fam = event_family(e.kind, e.detail, GROUPS) or "run"
+        color = EVENT_KINDS_SHOWN[fam]["color"]
+        text = md_text(event_text(e.kind, e.detail), 120)
+        lines.append(f"<span style='color:{color}'>┃</span> t = {e.t:.2f} s · {text}")
+    return "**Changes marked on the plots**  \n" + "  \n".join(lines)
+
+
+class Plot:
+    """One uPlot of sim.study.style.PLOTS: its series, marks and y range."""
+
+    def __init__(self, gui: viser.GuiApi, key: str, suffix: str = "") -> None:
+        self.spec = PLOT_BY_KEY[key]
+        self.range: tuple[float, float] | None = None
+        n = len(self.spec.quantities)
+        start = np.array([0.0, 1.0])
+        nan = np.full(2, np.nan)
+        self.handle = gui.add_uplot(
+            (start, *((np.zeros(2),) * n), *((nan,) * len(EVENT_KINDS_SHOWN))),
+            (T_SERIES, *(series_style(q) for q in self.spec.quantities), *mark_series()),
+            title=self.spec.title + suffix,
+            scales=y_scales(-1.0, 1.0),
+            height=PLOT_HEIGHT,
+            legend=LEGEND,
+        )
+
+    def show(
+        self,
+        t: np.ndarray,
+        series: dict[str, np.ndarray],
+        marks: list[tuple[float, str]],
+        mode: str,
+    ) -> None:
+        ys = [series[q] for q in self.spec.quantities]
+        lo, hi = axis_range(t, ys, mode)
+        cur = self.range
+        # A new range re-creates the chart in the page: kept while the data fit in it and
+        # fill at least a third of it.
+        if cur is None or lo < cur[0] or hi > cur[1] or (cur[1] - cur[0]) > 3.0 * (hi - lo):
+            self.range = nice_range(lo, hi)
+            self.handle.scales = y_scales(*self.range)
+        lo, hi = self.range  # type: ignore[misc]
+        x, ys2, m = with_marks(t, ys, marks, lo, hi)
+        self.handle.data = (x, *ys2, *m.values())
+
+    def clear(self) -> None:
+        nan = np.full(2, np.nan)
+        self.handle.data = (
+            np.array([0.0, 1.0]),
+            *((np.zeros(2),) * len(self.spec.quantities)),
+            *((nan,) * len(EVENT_KINDS_SHOWN)),
+        )
+
+
+class PlotsPanel:
+    """The plots' panel of one client: live plots in tabs, the replay's plots, an Axes choice."""
+
+    def __init__(self, client: viser.ClientHandle) -> None:
+        gui = client.gui
+        self.gui = gui
+        # plots | scene | controls: viser docks each panel at the outer side of its edge
+        self.panel = gui.add_panel()
+        self.panel.dock_left()
+        self.panel.set_width(PANEL_WIDTH)
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(CONTROL_WIDTH)
+        self.mode = AXES_STEADY
+        self.on_mode: Callable[[], None] | None = None  # draw again with the new axes
+        self.axes: list[viser.GuiDropdownHandle[str]] = []
+        self.plots: dict[str, list[Plot]] = {}
+        self.events_md: list[viser.GuiMarkdownHandle] = []
+        self.tabs: dict[str, viser.GuiTabHandle] = {}
+        self.live: list[Plot] = []
+        for label, keys in TABS.items():
+            with self.tab(label):
+                if label == next(iter(TABS)):
+                    # the replay's plots go first in the first tab (shown while replaying)
+                    self.replay_box = gui.add_folder("Replay", visible=False)
+                self._axes_choice(gui)
+                for key in keys:
+                    plot = Plot(gui, key)
+                    self.live.append(plot)
+                    self.plots.setdefault(key, []).append(plot)
+                self.events_md.append(gui.add_markdown(""))
+
+    def tab(self, label: str, icon: Any = None) -> viser.GuiTabHandle:
+        """The tab `label` of the plots' panel (made on first use): `with plots.tab("..."):`."""
+        if label not in self.tabs:
+            self.tabs[label] = self.panel.add_tab(label, icon)
+        return self.tabs[label]
+
+    def _axes_choice(self, gui: viser.GuiApi) -> None:
+        box = gui.add_dropdown(
+            "y axes",
+            AXES_CHOICES,
+            initial_value=self.mode,
+            hint="steady state: the range after the first 0.2 s without the extreme 1 % (the "
+            "start's spike would flatten the error); fit all: every value",
+        )
+        self.axes.append(box)
+
+        async def changed(event: viser.GuiEvent) -> None:
+            if event.client is None or box.value not in AXES_CHOICES:
+                return
+            self.mode = str(box.value)
+            for other in self.axes:  # one choice, shown in every tab
+                if other is not box and other.value != self.mode:
+                    other.value = self.mode  # type: ignore[misc]
+            for plot in self.live:
+                plot.range = None
+            if self.on_mode is not None:
+                self.on_mode()
+
+        box.on_update(changed)
+
+    def set_live_visible(self, visible: bool) -> None:
+        """Hide the live plots while a replay shows its own (and back)."""
+        for plot in self.live:
+            if plot.handle.visible != visible:
+                plot.handle.visible = visible
+        self.replay_box.visible = not visible
+
+    def show(self, t: np.ndarray, series: dict[str, np.ndarray], events: Sequence[Event]) -> None:
+        marks = marks_of(events)
+        for plot in self.live:
+            plot.show(t, series, marks, self.mode)
+        text = marks_md(events)
+        for md in self.events_md:
+            if md.content != text:
+                md.content = text
+
+    def clear(self) -> None:
+        for plot in self.live:
+            plot.clear()
+            plot.range = None
