@@ -373,21 +373,7 @@ class LabPanel:
                 hint="store the run so far (trace.csv and figures under /api/runs/{id}); a run is "
                 "also stored by itself when it finishes or fails, so none is lost",
             )
-        with gui.add_folder("Surface"):
-            self.surface = gui.add_dropdown(
-                "Surface",
-                m.SURFACE_CHOICES,
-                initial_value="plane",
-                hint="plane and plates switch at the next sample; to or from the sphere the run "
-                "restarts on a path of that surface",
-            )
-            self.knows = gui.add_checkbox(
-                "Controller knows curvature",
-                False,
-                hint="off: the controller is told the plate is flat (Experiment 5)",
-            )
-            self.surface_msg = gui.add_markdown("")
-
+        # The world: friction first (what a lesson injects during a run), above the fold
         with gui.add_form("Friction") as self.friction_form:
             self.f_model = gui.add_dropdown(
                 "Contact friction",
@@ -410,6 +396,21 @@ class LabPanel:
                 hint="apply the numbers above from the next sample (Enter in a box does too)",
             )
             self.friction_msg = gui.add_markdown("")
+
+        with gui.add_folder("Surface"):
+            self.surface = gui.add_dropdown(
+                "Surface",
+                m.SURFACE_CHOICES,
+                initial_value="plane",
+                hint="plane and plates switch at the next sample; to or from the sphere the run "
+                "restarts on a path of that surface",
+            )
+            self.knows = gui.add_checkbox(
+                "Controller knows curvature",
+                False,
+                hint="off: the controller is told the plate is flat (Experiment 5)",
+            )
+            self.surface_msg = gui.add_markdown("")
 
         with gui.add_form("Sensors") as self.sensor_form:
             self.sensor_box = {name: setting_number(gui, name, 0.0) for name in SENSOR_SETTINGS}

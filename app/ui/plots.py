@@ -1,7 +1,8 @@
 """The plots of one client, in their own panel beside the scene: live traces, replay, more tabs.
 
 The panel is a viser dockable panel (docked at the left of the scene, the control panel at its
-right; the user can resize it, float it or minimise it). Its tabs group the plots of sim.study.style.PLOTS:
+right; the user can resize it, float it or minimise it). Its tabs group the plots of
+sim.study.style.PLOTS:
 "Force & position" first (λ and λ_d, Δλ, Δx₁₋₃: what a student watches together with the arm),
 then "Friction" (|f_t|, f_n, μλ), "Orientation & observer" (Δx₄₋₆, z). Another view may add a
 tab of its own (`tab(label)`). Every plot takes its colours, dashes and labels from
@@ -36,7 +37,7 @@ from sim.study.style import (
 
 #: Height of one plot's drawing area [px]: three of them, their titles and legends fit in the
 #: panel beside the scene at 1366 x 768.
-PLOT_HEIGHT = 148
+PLOT_HEIGHT = 134
 #: Width of the plots' panel [px] at first (the user may drag its edge).
 PANEL_WIDTH = 480
 #: Width of the control panel [px] beside them.

@@ -50,14 +50,15 @@ the loop runs and watch the contact force and the errors.</p>
 <li><b>Run Experiment 1.</b> Open the lab. The preset <code>exp1</code> is loaded: the finger
 tool on the 45-degree plate. Press <b>Play</b> in the <b>Run</b> panel. The tool moves from A
 to B, then around a circle; the status line shows the simulated time t and the achieved
-<em>real-time factor</em>; the plots in <b>Live traces</b> show the measured force
-&lambda; against the desired &lambda;<sub>d</sub>, the force error and the tracking errors.
+<em>real-time factor</em>; the plots at the left of the arm show the measured force
+&lambda; against the desired &lambda;<sub>d</sub> (dashed), the force error and the tracking
+errors; their tabs hold the friction force and the orientation and observer errors.
 The red arrow at the tool is the measured force, the green one the desired force.</li>
 <li><b>Inject friction mid-run.</b> While it runs, open <b>Friction</b> and choose a
 <b>Contact friction</b> model (e.g. <code>coulomb</code>): it acts from the next sample. Then
 type a new <b>mu</b> (or joint friction, or a <b>perturbation</b> amplitude) and press
-<b>Enter</b> or <b>Inject</b>. Every change is listed with its time under
-<b>Events of this run</b>. Watch &Delta;&lambda; and &Delta;x react, and the controller
+<b>Enter</b> or <b>Inject</b>. Every change is a coloured vertical line in the plots and
+is listed with its time under <b>Events of this run</b>. Watch &Delta;&lambda; and &Delta;x react, and the controller
 bring them back. <b>Pause</b>, <b>Step</b> (one sample) and <b>Reset</b> (t = 0, settings
 kept) work at any time.</li>
 <li><b>Switch to the sphere and run Section 5.</b> In <b>Surface</b> choose

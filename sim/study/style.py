@@ -257,8 +257,11 @@ def with_marks(
     import numpy as np
 
     x = np.asarray(x, dtype=float)
-    times = np.array([m[0] for m in marks if len(x) and x[0] <= m[0] <= x[-1]], dtype=float)
-    fams = [m[1] for m in marks if len(x) and x[0] <= m[0] <= x[-1]]
+    # a change acts from the next sample, not recorded yet while paused: one step past the end
+    step = float(x[-1] - x[-2]) if len(x) >= 2 else 0.0
+    shown = [m for m in marks if len(x) and x[0] <= m[0] <= x[-1] + 1.5 * step]
+    times = np.array([m[0] for m in shown], dtype=float)
+    fams = [m[1] for m in shown]
     if len(times) == 0:
         nan = np.full(len(x), np.nan)
         same = [np.asarray(y, dtype=float) for y in (*ys, *holes)]

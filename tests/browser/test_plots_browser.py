@@ -85,11 +85,13 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
             force = wait_until("the force plot", lambda: chart(page, "contact force λ"), 60.0)
             position = chart(page, "position error Δx₁")
             assert position is not None
-            scene_right = canvas["x"] + canvas["width"]
+            left, right = canvas["x"], canvas["x"] + canvas["width"]
             assert canvas["width"] >= 450 and canvas["height"] >= 600, canvas
+            assert inside([left, canvas["y"], right, canvas["y"] + canvas["height"]], SMALL)
             for c in (force, position):
                 assert inside(c["box"], SMALL), c  # on screen without scrolling
-                assert c["box"][0] >= scene_right - 1, (c, canvas)  # beside the scene
+                beside = c["box"][2] <= left + 1 or c["box"][0] >= right - 1
+                assert beside, (c, canvas)  # beside the scene, not over it
                 assert c["box"][2] - c["box"][0] >= 380, c  # wide enough to read
             assert page.evaluate("() => document.scrollingElement.scrollTop") == 0
             # λ in the colour of the one style table; Δx₁ in the position plot
@@ -97,9 +99,13 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
             assert position["series"][1][0] == "Δx₁ [mm]"
             shot(page, "1-run")
 
-            # 2. Play; a friction change marks the force plot in the friction's colour.
+            # 2. Play, pause; a friction change marks the force plot in the friction's colour.
+            # (at 0.1x: exp1's 10 s last 100 s of wall time, a busy machine's slow clicks too)
+            choose(page, "Speed", "0.1x")
+            wait_until("0.1x", lambda: live(api)["speed"] == 0.1, 60.0)
             press_until(page, "Play", lambda: live(api)["status"] == "playing")
-            wait_until("t > 1 s", lambda: live(api)["t"] > 1.0, 120.0)
+            wait_until("t > 0.5 s", lambda: live(api)["t"] > 0.5, 120.0)
+            press_until(page, "Pause", lambda: live(api)["status"] == "paused")
             choose(page, "Contact friction", "coulomb")
             wait_until("the friction change", lambda: live(api)["friction"] == "coulomb", 60.0)
             label = EVENT_KINDS_SHOWN["friction"]["label"]
@@ -115,20 +121,31 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
             page.get_by_text("Changes marked on the plots").first.wait_for()
             shot(page, "2-friction-mark")
 
-            # 3. Steady state (the default) leaves the start out; fit all takes it in.
-            wait_until("t > 3 s", lambda: live(api)["t"] > 3.0, 120.0)
+            # 3. sec5 starts with λ = 147 N against λ_d = 200 N: the steady state (the default)
+            # leaves that out and shows the error of a few tenths of a newton; fit all takes it.
+            choose(page, "Preset", "sec5")
+            wait_until("sec5", lambda: live(api)["preset"] == "sec5", 60.0)
+            press_until(page, "Play", lambda: live(api)["status"] == "playing")
+            wait_until("t > 0.4 s", lambda: live(api)["t"] > 0.4, 240.0)
             press_until(page, "Pause", lambda: live(api)["status"] == "paused")
-            steady = chart(page, "force error Δλ")
-            assert steady is not None
+
+            def span(c: dict[str, Any] | None) -> float:
+                return float(c["ymax"] - c["ymin"]) if c is not None else float("nan")
+
+            steady = wait_until(
+                "the steady-state range of Δλ",
+                lambda: (c := chart(page, "force error Δλ")) is not None and span(c) < 5.0 and c,
+                60.0,
+                lambda: chart(page, "force error Δλ"),
+            )
+            shot(page, "3-steady-state")
             choose(page, "y axes", "fit all")
-
-            def widened() -> dict[str, Any] | None:
-                c = chart(page, "force error Δλ")
-                if c is None or c["ymax"] - c["ymin"] <= 1.5 * (steady["ymax"] - steady["ymin"]):
-                    return None
-                return c
-
-            fit = wait_until("the fit-all range", widened, 60.0, lambda: chart(page, "force"))
+            fit = wait_until(
+                "the fit-all range of Δλ",
+                lambda: (c := chart(page, "force error Δλ")) is not None and span(c) > 100.0 and c,
+                60.0,
+                lambda: chart(page, "force error Δλ"),
+            )
             assert fit["ymin"] <= steady["ymin"] and fit["ymax"] >= steady["ymax"]
             shot(page, "3-fit-all")
 
