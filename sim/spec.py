@@ -168,6 +168,15 @@ class RunSettings:
 Kind = Literal["number", "integer", "vector", "choice"]
 
 
+#: The paper's notation of the settings that have one (Section 3's gains, eqs. 50-54).
+SYMBOLS = {
+    "Kp": "K_p", "lambda_x": "Λ_x", "lambda_z": "Λ_z", "k_gamma": "K_γ", "k_beta": "K_β",
+    "xi1": "ξ₁", "xi2": "ξ₂", "kd": "k_d", "k1": "k₁", "k_eps": "k_ε", "K_D0": "K_D0",
+    "K_P0": "K_P0", "mu": "μ", "mu_s": "μ_s", "sigma0": "σ₀", "sigma1": "σ₁", "alpha": "α",
+    "beta": "β",
+}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Setting:
     """One flat setting: its name, unit, rule (with the paper's equation) and how it maps.
@@ -194,6 +203,11 @@ class Setting:
     validated: bool = True
     step: float | None = None  # a sensible step for a form (panel sliders)
     label: str = ""  # how a form names it ('' : the name), the unit is added
+
+    @property
+    def symbol(self) -> str:
+        """The paper's notation for it ('ξ₁', 'K_γ', 'μ'), else its label or name."""
+        return SYMBOLS.get(self.name) or self.label or self.name
 
     @property
     def form_label(self) -> str:

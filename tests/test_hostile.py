@@ -31,7 +31,7 @@ from app.runs import import_schema
 from app.runs.bundle import BundleError, import_bundle, read_bundle
 from app.runs.figures import MAX_EVENT_LINES, render
 from app.runs.jobs import RunExecutor
-from app.runs.replay import run_label as listed_label
+from app.runs.replay import list_label as listed_label
 from app.runs.store import RunRecord, RunStore, events_json
 from app.ui.text import md_body, md_text
 from app.web.costly import BytesCache, RenderGate

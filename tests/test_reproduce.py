@@ -288,8 +288,12 @@ def test_s4_3_reads_the_elements_of_dx_not_their_norm() -> None:
     w = 2 * math.pi / 6.0  # once around in 6 s, along y at 4.5 s, 7.5 s and 10.5 s
     peaks = made_up(lambda t: np.stack([0 * t, 1e-3 * (_bump(t, 6.3) + _bump(t, 9.2)), 0 * t], 1))
     turning = made_up(
-        lambda t: 1e-3 * np.stack([0.5 * np.cos(w * (t - 3.0)), np.sin(w * (t - 3.0)),
-                                   0.5 * np.cos(w * (t - 3.0))], 1)  # fmt: skip
+        lambda t: (
+            1e-3
+            * np.stack(
+                [0.5 * np.cos(w * (t - 3.0)), np.sin(w * (t - 3.0)), 0.5 * np.cos(w * (t - 3.0))], 1
+            )
+        )  # fmt: skip
     )
     assert CLAIMS["S4-3"].judge(peaks).verdict == HOLDS
     assert CLAIMS["S4-3"].judge(turning).verdict == DIFFERS

@@ -26,6 +26,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from app.lab.live import World
+from app.runs.store import run_label
 from sim.control.controller import quaternion_angle, quaternion_from_rotation
 from sim.experiments import Preset, PresetError
 from sim.model.friction import ContactFriction
@@ -75,12 +76,12 @@ class RunSource(Protocol):
     def delete(self, run_id: str) -> None: ...
 
 
-def run_label(rec: Any) -> str:
-    """How a stored run is listed: id, name (if it has one), preset, controller, time."""
-    name = rec.name
-    when = time.strftime("%H:%M:%S", time.localtime(rec.created))
+def list_label(rec: Any) -> str:
+    """How a stored run is listed: its name (or the summary of what defines it), the time it
+    was made and its id: 'exp1 · printed gains · coulomb μ 0.2 at 2.91 s · 09:12 · 91960c20aad3'."""
+    when = time.strftime("%H:%M", time.localtime(rec.created))
     status = "" if rec.status == "done" else f" ({rec.status})"
-    return " · ".join(x for x in (rec.id, name, rec.preset, rec.controller, when) if x) + status
+    return f"{run_label(rec)} · {when} · {rec.id}{status}"
 
 
 def series_of(data: dict[str, np.ndarray]) -> dict[str, Vector]:
@@ -406,7 +407,7 @@ class Comparison:
                     series.append(self.a.series[name][idx])
             if self.b is not None and not self.difference:
                 for name, label in names:
-                    labels.append(f"{label} ({self.b.run_id})")
+                    labels.append(f"{label} ({self.b.label})")
                     kinds.append("b")
                     series.append(self._b_on_a[name][idx])
             out.append(

@@ -55,7 +55,7 @@ import numpy as np
 from sim.engine.plant import Sensors
 from sim.engine.runner import Trace
 from sim.experiments import PRESETS, with_overrides
-from sim.spec import PresetError, RunSettings, Timeline, make_surface
+from sim.spec import SETTINGS, PresetError, RunSettings, Timeline, diff, make_surface
 
 log = logging.getLogger(__name__)
 
@@ -250,9 +250,82 @@ class RunRecord:
         }
 
 
+#: What a person calls the two gain sets (sim.spec.GAIN_SETS).
+GAIN_SET_TEXT = {"paper": "printed gains", "lab": "lab gains"}
+#: The contact friction's parameters: named with the model when the model changes.
+_CONTACT_PARAMS = frozenset({"mu", "mu_s", "b", "cb", "v_smooth", "sigma0", "sigma1", "v_s"})
+MAX_SUMMARY = 120
+
+
+def _number(value: float) -> str:
+    return f"{value:.3g}"
+
+
+def changed_text(changed: dict[str, tuple[Any, Any]]) -> str:
+    """A change as a short phrase in the paper's notation: 'coulomb μ 0.2', 'K_β 0.02, T 1 ms'.
+
+    `changed` is sim.spec.diff's {flat name: (old, new)}; values that do not apply (None) and
+    the whole-object fields and what follows from another change are left out."""
+    parts: list[str] = []
+    if "friction" in changed:
+        model = str(changed["friction"][1])
+        mu = changed.get("mu", (None, None))[1]
+        if model == "none":
+            parts.append("no friction")
+        else:
+            parts.append(f"{model} μ {_number(mu)}" if isinstance(mu, float) else model)
+    for name, (old, new) in changed.items():
+        setting = SETTINGS.get(name)
+        if setting is None or name in ("friction", "gains", "controller") or old is None:
+            continue  # (None: a setting that did not apply before, e.g. the sag of a plate)
+        if "friction" in changed and name in _CONTACT_PARAMS:
+            continue
+        if "surface" in changed and name == "duration":
+            continue  # the surface's path sets it
+        if isinstance(new, tuple) and new and all(v == new[0] for v in new):
+            new = new[0]  # a gain that is the same on every axis: one number
+        if isinstance(new, bool) or new is None or isinstance(new, tuple):
+            continue
+        if isinstance(new, int | float):
+            unit = f" {setting.unit}" if setting.unit and setting.group != "gains" else ""
+            parts.append(f"{setting.symbol} {_number(float(new))}{unit}")
+        elif isinstance(new, str):
+            parts.append(f"{setting.symbol} {new}")
+    return ", ".join(parts)
+
+
+def run_summary(rec: RunRecord) -> str:
+    """A run's default name, from what defines it (its timeline): the preset, the gain set, the
+    controller if not the paper's, what differs at t = 0 from the preset, and each change at its
+    time: 'exp1 · printed gains · coulomb μ 0.2 at 2.9 s'."""
+    try:
+        timeline = rec.timeline()
+    except (PresetError, ValueError, TypeError, KeyError):
+        return f"{rec.preset} · {rec.controller}"
+    s0 = timeline.initial
+    parts = [s0.name, GAIN_SET_TEXT.get(s0.gain_set, f"{s0.gain_set} gains")]
+    if s0.controller != "paper":
+        parts.append(s0.controller)
+    ref = PRESETS.get(s0.name)
+    if ref is not None:
+        if ref.gain_set != s0.gain_set:
+            ref = with_overrides(ref, {"gains": s0.gain_set})
+        if ref.controller != s0.controller:
+            ref = replace(ref, controller=s0.controller)
+        first = changed_text(diff(ref, s0))
+        if first:
+            parts.append(first)
+    for t, changed in timeline.shown():
+        text = changed_text(changed)
+        if text:
+            parts.append(f"{text} at {t:.3g} s")
+    text = " · ".join(parts)
+    return text if len(text) <= MAX_SUMMARY else text[: MAX_SUMMARY - 1] + "…"
+
+
 def run_label(rec: RunRecord) -> str:
-    """A short label of a run in comparisons and legends."""
-    return rec.name or f"{rec.preset} {rec.controller} ({rec.id[:6]})"
+    """How comparisons, legends and figures name a run: its name, else its summary."""
+    return rec.name or run_summary(rec)
 
 
 def figure_title(rec: RunRecord) -> str:

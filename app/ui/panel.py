@@ -11,6 +11,7 @@ calls update callbacks for those too, with `event.client` None, and the callback
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import threading
@@ -34,8 +35,8 @@ from app.runs.replay import (
     ReplayPlayer,
     RunSource,
     StoredRun,
+    list_label,
     load_run,
-    run_label,
 )
 from app.ui.scene import LabScene
 from app.ui.text import md_body, md_text, plain_text
@@ -943,6 +944,7 @@ def _short(v: object) -> str:
 B_COLORS = ("#9ecae1", "#fdae6b", "#a1d99b", "#c7a99b", "#f4b6dc", "#c7c7c7")
 A_COLORS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#8c564b", "#e377c2")
 NO_RUNS = "(no stored run yet)"
+MAX_FILTER = 80  # characters of the runs' filter that count
 NO_COMPARE = "(none)"
 
 
@@ -991,6 +993,12 @@ class ReplayPanel:
             gui.add_markdown(
                 "Every run is stored: when you press **Save run**, and by itself when it "
                 "finishes or fails. Replay one here (your own view: the live run goes on)."
+            )
+            self.filter = gui.add_text(
+                "Filter runs",
+                "",
+                hint="list only the runs whose name contains this text (a preset, a friction "
+                "model, a word of a name), case ignored",
             )
             self.run = gui.add_dropdown("Stored run", (NO_RUNS,), hint="newest first")
             self.refresh = gui.add_button("Refresh list", icon=viser.Icon.REFRESH)
@@ -1056,6 +1064,7 @@ class ReplayPanel:
 
     def _connect(self) -> None:
         self._on(self.refresh, self.refresh_list)
+        self._on(self.filter, self.refresh_list)
         self._on(self.run, self._chosen)
         self._on(self.rename, self._rename)
         self._on(self.delete, self._delete)
@@ -1092,11 +1101,13 @@ class ReplayPanel:
 
     def refresh_list(self) -> None:
         """The stored runs, newest first (finished ones; a run still saving shows as such)."""
-        records = self.store.list(limit=50) if self.store is not None else []
+        wanted = str(self.filter.value).strip().lower()[:MAX_FILTER]
+        records = self.store.list(limit=200 if wanted else 50) if self.store is not None else []
         # Options are text to viser (React renders them, no HTML): the name as it is
         # (tests/browser/test_plant_browser.py shows it inert).
-        self.runs = {run_label(r): r.id for r in records}
-        labels = tuple(self.runs) or (NO_RUNS,)
+        listed = ((list_label(r), r.id) for r in records)
+        self.runs = dict(itertools.islice(((k, v) for k, v in listed if wanted in k.lower()), 50))
+        labels = tuple(self.runs) or ("(no stored run matches the filter)" if wanted else NO_RUNS,)
         current = self.run.value
         self.run.options = labels
         set_value(self.run, current if current in self.runs else labels[0])

@@ -47,7 +47,14 @@ from app.runs.bundle import (
 from app.runs.export import replay_html
 from app.runs.figures import FIGURES, Format, Other, render
 from app.runs.jobs import Busy, RunExecutor
-from app.runs.store import RunBusy, RunRecord, RunStore, StoreError, check_name, json_safe
+from app.runs.store import (
+    RunBusy,
+    RunRecord,
+    RunStore,
+    StoreError,
+    check_name,
+    json_safe,
+)
 from app.web.costly import BytesCache, RenderGate
 from sim.control.controller import CONTROLLER_NAMES, GainError
 from sim.experiments import OVERRIDE_NAMES, PRESETS, Preset, PresetError, with_overrides
@@ -138,6 +145,10 @@ class RunInfo(BaseModel):
     events: list[dict[str, Any]] | None
     error: str | None
     name: str = Field(description="given by the student ('' until renamed)")
+    label: str = Field(
+        description="how the lab names the run: its name, else a summary of what defines it "
+        "('exp1 · printed gains · coulomb μ 0.2 at 2.91 s')"
+    )
     seed: int | None = Field(description="seed of the run (runs are deterministic; see store)")
     code_version: str | None = Field(description="ForceLab version and git commit of the run")
     links: dict[str, str]
@@ -363,6 +374,7 @@ def _info(rec: RunRecord, max_events: int | None = None) -> RunInfo:
         events=rec.events if max_events is None or rec.events is None else rec.events[:max_events],
         error=rec.error,
         name=rec.name,
+        label=run_label(rec),
         seed=rec.seed,
         code_version=rec.code_version,
         links=links,

@@ -86,9 +86,7 @@ def run(
     return _record(engine, Timeline(p), controller, settings, progress)
 
 
-def run_timeline(
-    timeline: Timeline, progress: Callable[[int, int], None] | None = None
-) -> Trace:
+def run_timeline(timeline: Timeline, progress: Callable[[int, int], None] | None = None) -> Trace:
     """A run as the run model describes it, headless: the settings at t = 0, then each change
     of the timeline in force from its sample on (Engine.apply, as in the live lab).
 

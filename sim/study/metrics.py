@@ -46,8 +46,11 @@ METRICS: dict[str, tuple[str, str]] = {
     "rms_orientation_error": ("mrad", "RMS of the orientation error angle of dR_n"),
     "max_orientation_error": ("mrad", "largest orientation error angle of dR_n"),
     "p90_orientation_error": ("mrad", "90th percentile of the orientation error angle"),
-    "orientation_decay_rate": ("1/s", "the rate r of tan(θ/4) ∝ exp(−r t) fitted to the "
-                               "orientation error angle θ: eq. (45) gives r = k_ε/2"),
+    "orientation_decay_rate": (
+        "1/s",
+        "the rate r of tan(θ/4) ∝ exp(−r t) fitted to the "
+        "orientation error angle θ: eq. (45) gives r = k_ε/2",
+    ),
     "rms_observer_error": ("mm", "RMS of |z_1..3|, the observer error of eq. (13)"),
     "p90_observer_error": ("mm", "90th percentile of |z_1..3|"),
     "max_abs_phi": ("mm", "largest |φ(x)|: how far the tool is off the surface, eq. (5)"),

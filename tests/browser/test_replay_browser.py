@@ -114,6 +114,9 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             without, with_f = runs[0], runs[1]  # newest first
             assert with_f["preset"] == without["preset"] == "exp1"
             assert with_f["source"] == "live" and without["source"] == "live"
+            # named for people by what defines them (the friction taken away before the run)
+            assert without["label"].startswith("exp1 · printed gains · no friction")
+            assert with_f["label"] != without["label"]
             kinds = [e["kind"] for e in with_f["events"]]
             assert "play" in kinds and "finished" in kinds  # the timeline of the live run
 
@@ -181,8 +184,8 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                     == [
                         "λ [N]",
                         "λ_d [N]",
-                        f"λ [N] ({without['id']})",
-                        f"λ_d [N] ({without['id']})",
+                        f"λ [N] ({without['label']})",
+                        f"λ_d [N] ({without['label']})",
                     ]
                 ),
                 30.0,
