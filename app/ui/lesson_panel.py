@@ -30,6 +30,7 @@ from app.lab.worker import Worker
 from app.lessons.lesson import CheckpointResult, Lesson, Step, evaluate
 from app.lessons.library import Catalogue, LessonLibrary, default_library
 from app.lessons.progress import Progress, ProgressStore, clean_name
+from app.ui.formulas import lesson_markdown
 from app.ui.panel import bind, set_value
 from app.ui.text import md_body, md_text
 from sim.study.metrics import METRICS
@@ -358,14 +359,14 @@ class LessonPanel:
             if step.run
             else ""
         )
-        self.step_md.content = md_body(
+        self.step_md.content = lesson_markdown(
             f"#### Step {self.index + 1} of {n}: {step.title}\n\n{step.text.strip()}{run}"
         )
         self.back.disabled = self.index == 0
         self.next.disabled = self.index == n - 1
         self.setup_button.visible = step.setup is not None
         self.state_md.content = ""
-        self.theory_md.content = md_body(lesson.body)
+        self.theory_md.content = lesson_markdown(lesson.body)
         self._render_predict()
         self._render_checks(None)
 
@@ -395,7 +396,7 @@ class LessonPanel:
                 text += f"  \nYou chose *{answer}*: {verdict}."
             if p.explain:
                 text += f"  \n{p.explain}"
-        self.predict_md.content = md_body(text)
+        self.predict_md.content = lesson_markdown(text)
 
     def _render_checks(self, note: str | None) -> None:
         step = self.step

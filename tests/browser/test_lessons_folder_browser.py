@@ -20,12 +20,15 @@ if not Path("/usr/bin/chromium").exists():
 from lab_page import ARTIFACTS, CHROMIUM, CLIENT_THROTTLE, FLAGS, new_page, wait_until  # noqa: E402
 from playwright.sync_api import sync_playwright  # noqa: E402
 
-from app.lessons.lesson import LESSONS_DIR  # noqa: E402
+from app.lessons.lesson import LESSONS_DIR, load_lesson  # noqa: E402
+from app.ui.lesson_panel import lesson_label  # noqa: E402
 from tests.serving import TEACHER_HEADERS, running_server  # noqa: E402
 
 BROKEN = "09-<b>broken.md"
 FRICTION = "1 · Friction does not matter: Experiments 1 and 2"
 SLOWER = "2 · Slower is better, and why: Experiment 3"
+#: How the Lesson list names lesson 6 (read from its file).
+QUATERNION = lesson_label(load_lesson(LESSONS_DIR / "06-quaternion.md"))
 
 
 @pytest.fixture(scope="module")
@@ -76,5 +79,54 @@ def test_a_teachers_folder_in_the_lesson_list(course_server: tuple[str, Path]) -
                 return shown
 
             wait_until("the new lesson in the list", listed, 30.0)
+        finally:
+            browser.close()
+
+
+def test_a_lessons_formulas_are_typeset(course_server: tuple[str, Path]) -> None:
+    """Lesson 6's recap writes eqs. (44)-(46) as $...$: the page shows them as images of the
+    formulas (SVG drawn by mathtext), not as wrapped text with dollars."""
+    server, folder = course_server
+    shutil.copy(LESSONS_DIR / "06-quaternion.md", folder)
+    with (
+        sync_playwright() as pw,
+        httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
+    ):
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        try:
+            page = new_page(browser)
+            page.goto(f"{server}/lab/")
+            wait_until("the live session", lambda: api.get("/api/live").json(), 60.0)
+            page.get_by_text("Lesson", exact=True).first.click()
+            time.sleep(4 * CLIENT_THROTTLE)
+
+            def chosen() -> bool:
+                page.get_by_label("Lesson", exact=True).click()
+                option = page.get_by_role("option", name=QUATERNION)
+                if option.count() == 0:
+                    page.keyboard.press("Escape")
+                    return False
+                option.click()
+                return True
+
+            wait_until("lesson 6 in the list", chosen, 30.0)
+            page.get_by_text("Theory recap", exact=True).click()
+            formulas = page.locator('img[src^="data:image/svg+xml"]')
+            wait_until(
+                "the recap's formulas drawn",
+                lambda: (
+                    formulas.count() >= 5
+                    and all(
+                        formulas.nth(i).evaluate("e => e.complete && e.naturalWidth > 0")
+                        for i in range(formulas.count())
+                    )
+                ),
+                30.0,
+            )
+            recap = page.locator("p", has=formulas.first).first
+            assert "$" not in recap.inner_text()  # no TeX source left in the page
+            page.screenshot(path=ARTIFACTS / "lesson-formulas-1366.png")
+            # the recap's formulas themselves (the panel scrolls them into view)
+            recap.screenshot(path=ARTIFACTS / "lesson-formulas-recap.png")
         finally:
             browser.close()
