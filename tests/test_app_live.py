@@ -680,6 +680,7 @@ def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
         clients[1].click(teacher.panel.token_submit)
         _wait(lambda: not teacher.panel.play.disabled)
         assert teacher.panel.token.value == ""  # the token does not stay in the page
+        assert not teacher.panel.teacher_folder.visible and viewer.panel.teacher_folder.visible
         assert viewer.panel.play.disabled  # the other page is still a viewer
         clients[1].click(teacher.panel.play)
         _wait(lambda: (s := lab.snapshots()[0]) is not None and s.t > 0.05)

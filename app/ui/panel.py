@@ -326,12 +326,15 @@ class LabPanel:
             self.lecture_md.content = (
                 "**Lecture mode**: everyone watches one shared run; the teacher controls it."
             )
-            self.token = gui.add_text(
-                "Teacher token",
-                "",
-                hint="the token printed when the server started; it makes this page the teacher",
-            )
-            self.token_submit = gui.add_button("I am the teacher", icon=viser.Icon.KEY)
+            # behind a closed folder: the students of a lecture need not see it
+            with gui.add_folder("Teacher", expand_by_default=False) as self.teacher_folder:
+                self.token = gui.add_text(
+                    "Teacher token",
+                    "",
+                    hint="the token printed when the server started; it makes this page the "
+                    "teacher",
+                )
+                self.token_submit = gui.add_button("I am the teacher", icon=viser.Icon.KEY)
 
         with gui.add_folder("Run"):
             self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value="exp1")
@@ -664,8 +667,7 @@ class LabPanel:
             self.lecture_md.content = (
                 "**Lecture mode**: you are the teacher; the controls are yours."
             )
-            self.token.visible = False
-            self.token_submit.visible = False
+            self.teacher_folder.visible = False  # nothing left to do in it
             self.refresh_gate()
         else:
             self.lecture_md.content = "⚠ that is not the teacher token"

@@ -96,7 +96,11 @@ def test_only_the_teacher_controls_a_lecture(lecture_server: tuple[str, Path]) -
             assert live(api)["t"] == 0.0 and live(api)["status"] == "paused"
             page.screenshot(path=ARTIFACTS / "lecture-refused.png")
 
-            # A wrong token changes nothing; the right one makes this page the teacher.
+            # A wrong token changes nothing; the right one makes this page the teacher. The
+            # token box waits in a closed "Teacher" folder (a student has no use for it).
+            assert not page.get_by_text("Teacher token", exact=True).is_visible()
+            teacher_folder = page.get_by_text("Teacher", exact=True)
+            teacher_folder.click()
             box = page.locator(
                 ".mantine-Flex-root", has=page.get_by_text("Teacher token", exact=True)
             ).last.locator("input")
@@ -112,6 +116,10 @@ def test_only_the_teacher_controls_a_lecture(lecture_server: tuple[str, Path]) -
                 page, "I am the teacher", lambda: page.get_by_text("you are the teacher").count()
             )
             wait_until("the controls to enable", lambda: play.is_enabled())
+            wait_until(
+                "the Teacher folder gone",
+                lambda: not any(x.is_visible() for x in teacher_folder.all()),
+            )
             play.click()
             wait_until("the shared run to play", lambda: live(api)["t"] > 0.3, 30.0)
             wait_until("the page to show it", lambda: sim_time_shown(page) > 0.3)
