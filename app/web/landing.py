@@ -58,9 +58,9 @@ The red arrow at the tool is the measured force, the green one the desired force
 <b>Contact friction</b> model (e.g. <code>coulomb</code>): it acts from the next sample. Then
 type a new <b>mu</b> (or joint friction, or a <b>perturbation</b> amplitude) and press
 <b>Enter</b> or <b>Inject</b>. Every change is a coloured vertical line in the plots and
-is listed with its time under <b>Events of this run</b>. Watch &Delta;&lambda; and &Delta;x react, and the controller
-bring them back. <b>Pause</b>, <b>Step</b> (one sample) and <b>Reset</b> (t = 0, settings
-kept) work at any time.</li>
+is listed with its time under <b>Events of this run</b>. Watch &Delta;&lambda; and &Delta;x
+react, and the controller bring them back. <b>Pause</b>, <b>Step</b> (one sample) and
+<b>Reset</b> (t = 0, settings kept) work at any time.</li>
 <li><b>Switch to the sphere and run Section 5.</b> In <b>Surface</b> choose
 <code>sphere</code> (the run restarts on a path over the sphere of eq. 47), or load the preset
 <code>sec5</code> in <b>Run</b>: the simulation of Section 5 at T = 0.1 ms with a desired force
