@@ -228,14 +228,13 @@ def _events(
     """Each change as a thin vertical line in its kind's colour (sim.study.style); returns the
     kinds drawn."""
     drawn = []
+    by_kind: dict[str, list[dict[str, Any]]] = {}
+    for e in events:  # each event classified once (an import may hold 200 000)
+        fam = event_family(str(e.get("kind", "")), e.get("detail") or {}, SETTING_GROUPS)
+        if fam is not None:
+            by_kind.setdefault(fam, []).append(e)
     for fam, mark in EVENT_KINDS_SHOWN.items():
-        mine = [
-            e
-            for e in events
-            if (event_family(str(e.get("kind", "")), e.get("detail") or {}, SETTING_GROUPS) or "")
-            == fam
-        ]
-        times = event_times(mine, t_end)
+        times = event_times(by_kind.get(fam, []), t_end)
         if len(times):  # one collection for all lines (a line each cost minutes for 200 000)
             ax.vlines(
                 times, 0, 1, transform=ax.get_xaxis_transform(), colors=mark["color"], lw=0.9,

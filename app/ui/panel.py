@@ -72,6 +72,9 @@ GAIN_LOG10_RANGE: dict[str, tuple[float, float]] = {
     "k1": (-5.0, 2.0),
 }
 LOG10_STEP = 0.01
+#: Live plot redraws per second at most while a run plays (each redraws 3 to 7 charts in the
+#: page; the scene keeps the display rate).
+PLOT_HZ = 10.0
 #: Sampling times offered [s] (label -> T).
 SAMPLING_TIMES: dict[str, float] = {
     "10 ms": 1e-2,
@@ -487,6 +490,7 @@ class LabPanel:
         self._shown_world: dict[str, object] = {}
         self._posted: dict[str, object] = {}
         self._plotted = False
+        self._plot_time = -math.inf  # when the live plots were last drawn (time.monotonic)
         self.events_md = gui.add_markdown("")
         self.controls: list[Any] = [
             self.preset, self.gain_set, self.controller, self.play, self.pause, self.step,
@@ -875,8 +879,12 @@ class LabPanel:
             "sample (not integrated), so its norm drifts by rounding only",
         )
 
-    def _show_plots(self, snap: Snapshot) -> None:
+    def _show_plots(self, snap: Snapshot, force: bool = False) -> None:
         w = snap.window
+        now = time.monotonic()
+        if snap.status == "playing" and not force and now - self._plot_time < 1.0 / PLOT_HZ:
+            return  # the scene moves at the display rate; the plots need fewer redraws
+        self._plot_time = now
         if len(w.t) >= 2:
             self.plots.show(w.t, w.series, w.events)
         elif self._plotted:  # a new run: back to the placeholder (uPlot needs two points)
@@ -886,7 +894,7 @@ class LabPanel:
     def _replot(self) -> None:
         """The Axes choice changed: draw the live plots again (unless a replay shows)."""
         if self.snap is not None and not self.replaying:
-            self._show_plots(self.snap)
+            self._show_plots(self.snap, force=True)
         elif self.on_replot is not None:
             self.on_replot()
 

@@ -105,7 +105,8 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
             wait_until("0.1x", lambda: live(api)["speed"] == 0.1, 60.0)
             press_until(page, "Play", lambda: live(api)["status"] == "playing")
             wait_until("t > 0.5 s", lambda: live(api)["t"] > 0.5, 120.0)
-            press_until(page, "Pause", lambda: live(api)["status"] == "paused")
+            stopped = ("paused", "finished")  # a slow click may come after the run's 10 s
+            press_until(page, "Pause", lambda: live(api)["status"] in stopped)
             choose(page, "Contact friction", "coulomb")
             wait_until("the friction change", lambda: live(api)["friction"] == "coulomb", 60.0)
             label = EVENT_KINDS_SHOWN["friction"]["label"]
@@ -127,7 +128,7 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
             wait_until("sec5", lambda: live(api)["preset"] == "sec5", 60.0)
             press_until(page, "Play", lambda: live(api)["status"] == "playing")
             wait_until("t > 0.4 s", lambda: live(api)["t"] > 0.4, 240.0)
-            press_until(page, "Pause", lambda: live(api)["status"] == "paused")
+            press_until(page, "Pause", lambda: live(api)["status"] in stopped)
 
             def span(c: dict[str, Any] | None) -> float:
                 return float(c["ymax"] - c["ymin"]) if c is not None else float("nan")
