@@ -41,13 +41,16 @@ from lab_page import (  # noqa: E402
 )
 from playwright.sync_api import Page, sync_playwright  # noqa: E402
 
+from sim.study.style import EVENT_KINDS_SHOWN, PLOTS  # noqa: E402
 from tests.serving import TEACHER_HEADERS  # noqa: E402
+
+MARK_LABELS = [m["label"] for m in EVENT_KINDS_SHOWN.values()]
 
 
 def replay_charts(page: Page) -> list[dict[str, Any]]:
     """The replay's uPlot charts: title, series labels, where the cursor and the data are."""
     charts: list[dict[str, Any]] = page.evaluate(
-        """() => Object.values(window.__viserTestpoints?.uplots ?? {}).map(p => {
+        """(MARKS) => Object.values(window.__viserTestpoints?.uplots ?? {}).map(p => {
             const c = p.chart;
             const title = c.root.querySelector('.u-title')?.textContent ?? '';
             const last = c.data[c.data.length - 1];
@@ -55,11 +58,12 @@ def replay_charts(page: Page) -> list[dict[str, Any]]:
             for (let i = 0; i < last.length; i++) {
                 if (last[i] !== null && !Number.isNaN(last[i])) { cursor = i; break; }
             }
-            const finite = c.data.slice(1, -2).map(
+            const finite = c.data.slice(1, -MARKS - 1).map(
                 s => Array.from(s).filter(v => v !== null && !Number.isNaN(v)).length);
             return {title, labels: c.series.map(s => s.label), cursor, finite,
                     x: cursor >= 0 ? c.data[0][cursor] : null, top: c.root.offsetTop};
-        })"""
+        })""",
+        len(EVENT_KINDS_SHOWN),  # one series of marks per kind of change
     )
     return sorted((c for c in charts if "replay" in c["title"]), key=lambda c: c["top"])
 
@@ -128,10 +132,10 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             choose(page, "Stored run", with_f["id"], exact=False)
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_role("button", name="Load").click()
-            wait_until("five replay plots", lambda: len(replay_charts(page)) == 5, 30.0)
+            wait_until("the replay plots", lambda: len(replay_charts(page)) == len(PLOTS), 30.0)
             wait_until("the replay at t = 0", lambda: replay_time_shown(page) == 0.0)
             charts = replay_charts(page)
-            assert charts[0]["labels"][1:] == ["λ [N]", "λ_d [N]", "events", "cursor"]
+            assert charts[0]["labels"][1:] == ["λ [N]", "λ_d [N]", *MARK_LABELS, "cursor"]
             assert charts[0]["cursor"] == 0
             time.sleep(2.0)
             scene0 = scene_shot(page, "replay-t0.png")
@@ -179,7 +183,7 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             wait_until(
                 "two series in every plot",
                 lambda: (
-                    len(c := replay_charts(page)) == 5
+                    len(c := replay_charts(page)) == len(PLOTS)
                     and c[0]["labels"][1:5]
                     == [
                         "λ [N]",
@@ -192,7 +196,13 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                 explain=lambda: replay_charts(page),
             )
             charts = replay_charts(page)
-            assert all(f > 0 for c in charts for f in c["finite"]), "a series is empty"
+            # (μλ, the friction cone's radius, exists only for a model with a cone)
+            assert all(
+                f > 0
+                for c in charts
+                for f, label in zip(c["finite"], c["labels"][1:], strict=False)
+                if not label.startswith("μλ")
+            ), "a series is empty"
             time.sleep(3.0)
             ghost = scene_shot(page, "replay-compare-scene.png")
             assert np.abs(ghost - alone).mean() > 0.3, "no ghost arm in the scene"
@@ -222,7 +232,8 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                 lambda: (c := replay_charts(page)) and c[0]["labels"][1] == "λ [N] a−b",
                 explain=lambda: replay_charts(page),
             )
-            assert len(replay_charts(page)[0]["labels"]) == 5  # t, two a−b, events, cursor
+            # t, two a−b, a series of marks per kind of change, the cursor
+            assert len(replay_charts(page)[0]["labels"]) == 3 + len(MARK_LABELS) + 1
             time.sleep(1.0)
             first_plot.evaluate("e => e.scrollIntoView({block: 'start'})")
             page.screenshot(path=ARTIFACTS / "replay-difference.png")
