@@ -97,8 +97,10 @@ def test_every_change_kind_has_its_mark() -> None:
     x = np.linspace(0.0, 1.0, 11)
     x2, (y2,), marks = with_marks(x, [2.0 * x], [(0.35, "friction")], -1.0, 5.0)
     line = np.flatnonzero(np.isfinite(marks["friction"]))
-    assert list(x2[line]) == [0.35, 0.35] and list(marks["friction"][line]) == [-1.0, 5.0]
-    assert y2[line] == pytest.approx([0.7, 0.7]) and np.all(np.diff(x2) >= 0)
+    assert list(x2[line]) == [0.35] * 3 and np.all(np.diff(x2) >= 0)
+    above, below, back = marks["friction"][line]  # across the whole axis, then back up
+    assert above > 5.0 and below < -1.0 and back == above
+    assert y2[line] == pytest.approx([0.7] * 3)
     assert np.isnan(marks["gains"]).all()
 
 
@@ -145,5 +147,5 @@ def test_a_change_while_paused_is_marked_at_the_next_sample() -> None:
     """Paused after sample k, a change acts from sample k + 1, which is not recorded yet."""
     x = np.arange(0.0, 1.0, 0.01)
     x2, _, marks = with_marks(x, [x], [(1.0, "friction"), (1.5, "gains")], 0.0, 1.0)
-    assert np.isfinite(marks["friction"]).sum() == 2 and x2[-1] == pytest.approx(1.0)
+    assert np.isfinite(marks["friction"]).sum() == 3 and x2[-1] == pytest.approx(1.0)
     assert np.isnan(marks["gains"]).all()  # beyond the data: not drawn

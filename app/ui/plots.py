@@ -116,20 +116,42 @@ def marks_md(events: Sequence[Event], limit: int = 8) -> str:
 class Plot:
     """One uPlot of sim.study.style.PLOTS: its series, marks and y range."""
 
-    def __init__(self, gui: viser.GuiApi, key: str, suffix: str = "") -> None:
+    def __init__(
+        self, gui: viser.GuiApi, key: str, container: Any = None, suffix: str = ""
+    ) -> None:
         self.spec = PLOT_BY_KEY[key]
+        self.gui, self.container, self.suffix = gui, container, suffix
         self.range: tuple[float, float] | None = None
+        self.handle = self._make(-1.0, 1.0, inside=True)  # made inside its tab's `with`
+
+    def _make(
+        self, lo: float, hi: float, order: float | None = None, inside: bool = False
+    ) -> viser.GuiUplotHandle:
         n = len(self.spec.quantities)
-        start = np.array([0.0, 1.0])
         nan = np.full(2, np.nan)
-        self.handle = gui.add_uplot(
-            (start, *((np.zeros(2),) * n), *((nan,) * len(EVENT_KINDS_SHOWN))),
-            (T_SERIES, *(series_style(q) for q in self.spec.quantities), *mark_series()),
-            title=self.spec.title + suffix,
-            scales=y_scales(-1.0, 1.0),
+        args: Any = dict(
+            title=self.spec.title + self.suffix,
+            scales=y_scales(lo, hi),
             height=PLOT_HEIGHT,
             legend=LEGEND,
+            padding=(10, 20, 0, 0),  # room for the top tick's label
+            order=order,
         )
+        data = (np.array([0.0, 1.0]), *((np.zeros(2),) * n), *((nan,) * len(EVENT_KINDS_SHOWN)))
+        series = (T_SERIES, *(series_style(q) for q in self.spec.quantities), *mark_series())
+        if self.container is None or inside:
+            return self.gui.add_uplot(data, series, **args)
+        with self.container:
+            return self.gui.add_uplot(data, series, **args)
+
+    def _new_range(self, lo: float, hi: float) -> None:
+        """A new y range: a new chart in the old one's place. (Changing a chart's scales makes
+        the page re-create it, and viser 1.1.1 then carries the old chart's x window over to
+        the new data: the time axis ran to 16 s for 3 s of data. A new chart starts clean.)"""
+        old = self.handle
+        self.handle = self._make(lo, hi, order=old.order)
+        self.handle.visible = old.visible
+        old.remove()
 
     def show(
         self,
@@ -145,7 +167,7 @@ class Plot:
         # fill at least a third of it.
         if cur is None or lo < cur[0] or hi > cur[1] or (cur[1] - cur[0]) > 3.0 * (hi - lo):
             self.range = nice_range(lo, hi)
-            self.handle.scales = y_scales(*self.range)
+            self._new_range(*self.range)
         lo, hi = self.range  # type: ignore[misc]
         x, ys2, m = with_marks(t, ys, marks, lo, hi)
         self.handle.data = (x, *ys2, *m.values())
@@ -185,7 +207,7 @@ class PlotsPanel:
                     self.replay_box = gui.add_folder("Replay", visible=False)
                 self._axes_choice(gui)
                 for key in keys:
-                    plot = Plot(gui, key)
+                    plot = Plot(gui, key, self.tabs[label])
                     self.live.append(plot)
                     self.plots.setdefault(key, []).append(plot)
                 self.events_md.append(gui.add_markdown(""))

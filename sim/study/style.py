@@ -250,10 +250,12 @@ def with_marks(
     hi: float,
     holes: Sequence[Any] = (),
 ) -> tuple[Any, list[Any], dict[str, Any]]:
-    """The plot's arrays with a vertical line from lo to hi at each mark (t, family): two
-    points at x = t are inserted (each series takes its value there; each of `holes`, appended
-    to the series returned, NaN), and each family of EVENT_KINDS_SHOWN is one series, NaN but
-    at its marks (NaN breaks the line between two)."""
+    """The plot's arrays with a vertical line across the axis [lo, hi] at each mark (t, family):
+    three points at x = t are inserted (each series takes its value there; each of `holes`,
+    appended to the series returned, NaN), and each family of EVENT_KINDS_SHOWN is one series,
+    NaN but at its marks. uPlot draws a line across NaN (only null is a gap, and a typed array
+    has none), so a mark goes from far above the axis to far below and back up: the line that
+    joins two marks runs above the plot, where uPlot's clipping hides it."""
     import numpy as np
 
     x = np.asarray(x, dtype=float)
@@ -269,7 +271,7 @@ def with_marks(
     order = np.argsort(times, kind="stable")
     times = times[order]
     fams = [fams[i] for i in order]
-    ins = np.repeat(times, 2)
+    ins = np.repeat(times, 3)
     pos = np.searchsorted(x, ins, side="left")
     x2 = np.insert(x, pos, ins)
     out = []
@@ -280,11 +282,13 @@ def with_marks(
         out.append(np.insert(np.asarray(y, dtype=float), pos, np.nan))
     # where the inserted points are in x2: insert() puts them before x[pos]
     at = pos + np.arange(len(ins))
+    far = 10.0 * max(hi - lo, 1e-9)
+    above, below = hi + far, lo - far
     marks_out: dict[str, Any] = {}
     for fam in EVENT_KINDS_SHOWN:
         m = np.full(len(x2), np.nan)
         for j, f in enumerate(fams):
             if f == fam:
-                m[at[2 * j]], m[at[2 * j + 1]] = lo, hi
+                m[at[3 * j]], m[at[3 * j + 1]], m[at[3 * j + 2]] = above, below, above
         marks_out[fam] = m
     return x2, out, marks_out
