@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from sim.control.controller import CONTROLLER_NAMES, Gains
 from sim.engine.limits import DivergenceError
-from sim.engine.loop import LIVE_FIELDS, Engine, events_of
+from sim.engine.loop import LIVE_FIELDS, Engine, EngineState, events_of
 from sim.engine.runner import change_events
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
@@ -106,6 +106,28 @@ def _readonly(a: Vector) -> Vector:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
+
+
+@dataclass(frozen=True)
+class LiveState:
+    """A live run as it stands between two samples (copies): its settings and how they came
+    about (base preset, timeline, events), the rows recorded so far and the engine's state.
+    LiveRun.capture() takes it (in the worker that owns the run); LiveRun.branched() goes on
+    from it as a run of its own (a lecture's branch: app.lab.session)."""
+
+    robot: A465
+    base: Preset
+    preset: RunSettings
+    gain_set: str
+    timeline: Timeline
+    events: tuple[Event, ...]
+    rows: Vector  # the recorded rows (OUT layout, sim.engine.trace)
+    engine: EngineState
+
+    @property
+    def t(self) -> float:
+        """The time of the next sample [s]."""
+        return self.engine.k * self.preset.T
 
 
 class LiveRun:
@@ -233,6 +255,39 @@ class LiveRun:
         self.settings_version += 1
         self.timeline = self.timeline.then(self.t, self.preset)
 
+    # --- a copy of the run as it stands (a lecture's branch) ----------------------------------
+    def capture(self) -> LiveState:
+        """The run now, to go on elsewhere (copies; only the run's owner thread may call it)."""
+        rec = self.recorder
+        return LiveState(
+            robot=self.robot, base=self.base, preset=self.preset, gain_set=self.gain_set,
+            timeline=self.timeline, events=tuple(self._events),
+            rows=rec.table[: rec.k].copy(), engine=self.engine.capture(),
+        )  # fmt: skip
+
+    @classmethod
+    def branched(cls, state: LiveState, note: str = "lecture") -> LiveRun:
+        """A live run that goes on from `state`: the same settings, timeline and recording so
+        far, and an engine whose next sample is the one the captured run would compute next
+        (plant, held input, the controller's integrals and observer, the sensors' memory)."""
+        live = cls.__new__(cls)
+        live.robot = state.robot
+        live.gain_set = state.gain_set
+        live._controller = state.preset.controller
+        live.base = state.base
+        live.preset = state.preset
+        live.world_version = 0
+        live.settings_version = 0
+        live.run_serial = 0
+        live._start(Event(0.0, "load", {"preset": state.base.name}))  # engine, recorder, world
+        live.engine.restore(state.engine)
+        rows = state.rows
+        live.recorder.reserve(len(rows))[:] = rows
+        live.recorder.k = len(rows)
+        live.timeline = state.timeline
+        live._events = [*state.events, Event(state.t, "branch", {"from": note})]
+        return live
+
     # --- changes that restart the run -------------------------------------------------------
     def reset(self) -> None:
         self._start(Event(0.0, "reset", {"preset": self.base.name}))
@@ -317,4 +372,4 @@ def _check_controller(name: str) -> str:
     return name
 
 
-__all__ = ["LiveRun", "LoopFailed", "World", "last_change"]
+__all__ = ["LiveRun", "LiveState", "LoopFailed", "World", "last_change"]

@@ -30,7 +30,9 @@ and starts the controller's integral at sigma(0), so that lambda(0) = lambda_d(0
 
 from __future__ import annotations
 
+import copy
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -79,7 +81,7 @@ from sim.engine.plant import (
     state_from,
     substeps,
 )
-from sim.engine.sensors import Sensors, sensors_measure
+from sim.engine.sensors import SensorMemory, Sensors, sensors_measure
 from sim.engine.trace import (
     O_COND,
     O_DELTA_F,
@@ -282,6 +284,29 @@ def check_controller(name: str) -> str:
     return name
 
 
+@dataclass(frozen=True)
+class EngineState:
+    """Everything the next sample of an Engine depends on besides its settings (copies): the
+    plant's q, q̇, friction state and contact flags, the input V held (zero-order hold), the
+    controller's integrals and memories (ControllerState: sigma of eq. 31, the observer's x̂ of
+    eqs. 23-24, ...), the sensors' filter, delay ring and noise generator, and the last outputs.
+    Engine.capture() takes one between two chunks; Engine.restore() puts it in another engine of
+    the same settings and controller, whose next sample is then the captured engine's."""
+
+    k: int
+    q: Vector
+    dq: Vector
+    w: Vector
+    ps: Vector
+    V: Vector
+    controller: ControllerState
+    sensors: SensorMemory
+    po: Vector
+    co: Vector
+    started: bool
+    events: tuple[PlantEvent, ...]
+
+
 class Engine:
     """The closed loop of one run: plant, sensors, controller and task, compiled together.
 
@@ -481,6 +506,35 @@ class Engine:
     @property
     def gains(self) -> Any:
         return self.settings.gains
+
+    # --- the state between two samples (a lecture's branch, app.lab.live) -------------------
+    def capture(self) -> EngineState:
+        """The state the next sample starts from (deep copies: this engine may go on)."""
+        return EngineState(
+            k=self.k, q=self.q.copy(), dq=self.dq.copy(), w=self.w.copy(), ps=self._ps.copy(),
+            V=self._V.copy(), controller=ControllerState(*(a.copy() for a in self._cst)),
+            sensors=SensorMemory(self._smem.state.copy(), copy.deepcopy(self._smem.rng)),
+            po=self._po.copy(), co=self._co.copy(), started=self._started,
+            events=tuple(self.events),
+        )  # fmt: skip
+
+    def restore(self, state: EngineState) -> None:
+        """Go on from `state` (taken from an engine of the same settings and controller): the
+        next sample is the one the captured engine would have computed next."""
+        if len(state.controller.sigma) != len(self._cst.sigma):
+            raise ValueError("the state is of another controller")
+        self.k = int(state.k)
+        for mine, theirs in (
+            (self.q, state.q), (self.dq, state.dq), (self.w, state.w), (self._ps, state.ps),
+            (self._V, state.V), (self._po, state.po), (self._co, state.co),
+        ):  # fmt: skip
+            mine[:] = theirs
+        for mine, theirs in zip(self._cst, state.controller, strict=True):
+            mine[...] = theirs
+        self._smem = SensorMemory(state.sensors.state.copy(), copy.deepcopy(state.sensors.rng))
+        self._started = state.started
+        self.events = list(state.events)
+        self._desired = None
 
 
 def events_of(engine: Engine) -> list[Event]:

@@ -75,6 +75,8 @@ EVENT_KINDS = frozenset(
         "load", "reset", "gain_set", "controller", "sampling_time", "surface", "settings",
         # a live run's changes at the next sample (app.lab.live)
         "gains", "plant", "surface_model",
+        # a live run that goes on from a lecture's shared run (app.lab.live.LiveRun.branched)
+        "branch",
         # the session's marks (app.lab.worker; sim.spec.TIMELINE_MARKS)
         "play", "pause", "finished", "failed",
     }
