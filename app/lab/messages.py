@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,7 +74,16 @@ class SaveRun:
     """Store the run so far (trace, events, metrics) like an API run."""
 
 
-Event = Play | Pause | Step | Reset | LoadPreset | ChangeSettings | SaveRun
+@dataclass(frozen=True)
+class Capture:
+    """Hand a copy of the run as it stands between two samples to `reply` (called in the
+    worker: app.lab.live.LiveState). Changes nothing: a lecture's viewer may post it to the
+    shared run, to branch from it (app.lab.session.Session.branch)."""
+
+    reply: Callable[[Any], None] = field(compare=False)
+
+
+Event = Play | Pause | Step | Reset | LoadPreset | ChangeSettings | SaveRun | Capture
 
 
 @dataclass(frozen=True)

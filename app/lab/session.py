@@ -8,6 +8,10 @@ A `Loop` is the live run with its inbox, snapshot slot and worker thread. In san
 session owns one; in lecture mode (`forcelab serve --lecture`) every session shows the one shared
 loop, and only the teacher's panel may post to it.
 
+A lecture's viewer may *branch*: the shared run as it stands (settings, recording, plant,
+controller and sensor state: app.lab.live.LiveState) becomes a loop of the viewer's own, a
+sandbox whose next sample is the shared run's; "Back to the lecture" shows the shared loop again.
+
 Per session: viser's callback pool (shared), the publisher, and a replay thread once a stored run
 is opened (app.runs.replay.ReplayPlayer). The publisher drops snapshots it has no time for; the
 worker
@@ -26,7 +30,8 @@ from typing import Any
 
 import viser
 
-from app.lab.live import LiveRun
+from app.lab import messages as m
+from app.lab.live import LiveRun, LiveState
 from app.lab.messages import Inbox
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
 from app.lab.snapshot import Snapshot, SnapshotSlot
@@ -36,6 +41,7 @@ from app.runs.jobs import RunExecutor
 from app.ui.lesson_panel import LessonPanel
 from app.ui.panel import LabPanel, ReplayPanel
 from app.ui.scene import LabScene
+from app.ui.text import md_text
 from sim.engine.runner import Trace
 
 log = logging.getLogger(__name__)
@@ -63,6 +69,11 @@ DEFAULT_PRESET = "exp1"
 ATTEMPTS_PER_CONNECTION = 5
 ATTEMPTS_PER_ADDRESS = 20
 ATTEMPT_WINDOW = 60.0
+#: Most branches of one lecture at once (each is a loop, i.e. a worker thread, of its own: as
+#: many as the sandbox's sessions, app.lab.viser_lab.MAX_SESSIONS).
+MAX_BRANCHES = 40
+#: Seconds a branch waits for the shared loop to hand over its state.
+CAPTURE_TIMEOUT = 10.0
 
 
 class Attempts:
@@ -186,10 +197,11 @@ class Loop:
         preset: str = DEFAULT_PRESET,
         name: str = "forcelab-worker",
         owner: str = "",
+        live: LiveRun | None = None,
     ) -> None:
         self.inbox = Inbox()
         self.slot = SnapshotSlot()
-        self.live = LiveRun(preset)
+        self.live = live if live is not None else LiveRun(preset)
 
         def save(trace: Trace) -> str:
             assert executor is not None
@@ -225,6 +237,8 @@ class Lecture:
         self._token = token.encode()
         self._teachers: set[int] = set()
         self._lock = threading.Lock()
+        #: Places for the viewers' branches (each a loop of its own).
+        self.branches = threading.BoundedSemaphore(MAX_BRANCHES)
 
     def check(self, typed: str) -> bool:
         return check_token(typed, self._token)
@@ -271,6 +285,7 @@ class Session:
         lesson_library: LessonLibrary | None = None,
     ) -> None:
         self.client = client
+        self.executor = executor
         #: The lessons this server shows (None: the built-in lessons/; app.lessons.library).
         self.lesson_library = lesson_library
         cid = client.client_id
@@ -325,21 +340,148 @@ class Session:
         self.panel.on_saved = self.replay.refresh_list
         self.lesson_panel = LessonPanel.for_session(self, executor)  # the Lesson folder
         self.lesson_panel.on_compare = self._lesson_compare
+        #: A lecture viewer's own loop, branched from the shared one (None: watching it).
+        self.branch_loop: Loop | None = None
+        if lecture is not None:
+            self._add_branch_controls()
 
     def _lesson_compare(self, run_a: str, run_b: str) -> None:
         """A lesson step compares its run with an earlier step's: show them side by side in
-        Replay & compare (the earlier run replayed, this one overlaid). In a thread: the runs
-        may still be being written, and the lesson's watcher must not wait for them."""
+        Replay & compare (the earlier run replayed, this one overlaid)."""
+
+        def shown() -> None:
+            self.lesson_panel.state_md.content += (
+                "  \nThe two runs are side by side in *Replay & compare* "
+                "(**Back to live** there returns)."
+            )
+
+        self.compare(run_a, run_b, then=shown)
+
+    def compare(
+        self, run_a: str, run_b: str | None = None, then: Callable[[], None] | None = None
+    ) -> None:
+        """Show stored run_a in Replay & compare, run_b overlaid (the lesson's comparison, the
+        class view's). In a thread: the runs may still be being written, and the caller (the
+        lesson's watcher, an HTTP request) must not wait for them."""
 
         def show() -> None:
-            if self.replay.open_pair(run_a, run_b):
-                self.lesson_panel.state_md.content += (
-                    "  \nThe two runs are side by side in *Replay & compare* "
-                    "(**Back to live** there returns)."
-                )
+            opened = (
+                self.replay.open_pair(run_a, run_b, wait=10.0) if run_b else self.replay.open(run_a)
+            )
+            if opened and then is not None:
+                then()
 
         threading.Thread(target=show, name=f"forcelab-compare-{self.client.client_id}",
                          daemon=True).start()  # fmt: skip
+
+    # --- a lecture viewer's branch ----------------------------------------------------------------
+    def _add_branch_controls(self) -> None:
+        gui = self.client.gui
+        with gui.add_folder("Branch", order=-0.5, expand_by_default=False):
+            self.branch_md = gui.add_markdown(
+                "Try the shared run yourself: **Branch** copies it as it is now (settings and "
+                "state) into a sandbox of your own; **Back to the lecture** returns."
+            )
+            self.branch_button = gui.add_button("Branch", icon=viser.Icon.GIT_BRANCH)
+            self.back_button = gui.add_button(
+                "Back to the lecture", icon=viser.Icon.ARROW_BACK, visible=False
+            )
+
+        def clicked(action: Callable[[], str | None]) -> Callable[[viser.GuiEvent], None]:
+            def callback(event: viser.GuiEvent) -> None:
+                if event.client is None:
+                    return
+                refusal = action()
+                if refusal is not None:
+                    self.branch_md.content = f"⚠ {md_text(refusal)}"
+
+            return callback
+
+        self.branch_button.on_click(clicked(self.branch))
+        self.back_button.on_click(clicked(self.back_to_lecture))
+
+    @property
+    def branched(self) -> bool:
+        return self.branch_loop is not None
+
+    def branch(self, timeout: float = CAPTURE_TIMEOUT) -> str | None:
+        """Copy the shared run as it stands into a loop of this viewer's own (paused; its next
+        sample is the shared run's next sample); None if done, else why not."""
+        lecture = self.lecture
+        if lecture is None:
+            return "only a lecture's run can be branched"
+        if self.branch_loop is not None:
+            return "this page has branched already: Back to the lecture first"
+        if self.is_teacher:
+            return "the teacher drives the shared run itself"
+        if not lecture.branches.acquire(blocking=False):
+            return f"the lecture has {MAX_BRANCHES} branches already: try again later"
+        box: list[LiveState] = []
+        done = threading.Event()
+
+        def reply(state: LiveState) -> None:
+            box.append(state)
+            done.set()
+
+        lecture.loop.inbox.post(m.Capture(reply))  # changes nothing: no gate
+        if not done.wait(timeout):
+            lecture.branches.release()
+            return "the shared run did not hand over its state: try again"
+        try:
+            live = LiveRun.branched(box[0])
+            loop = Loop(self.executor, name=f"forcelab-branch-{self.client.client_id}",
+                        owner=self.identity, live=live)  # fmt: skip
+        except Exception:
+            lecture.branches.release()
+            raise
+        loop.worker.metric_windows = lecture.loop.worker.metric_windows
+        self.branch_loop = loop
+        loop.start()  # before it is shown: the lesson's watcher ends with a stopped worker
+        self._show_loop(loop, gate=None)
+        self.branch_md.content = (
+            f"**Your branch** of the lecture's run at t = {live.t:.3f} s: a sandbox of your own "
+            "(press Play). **Back to the lecture** returns to the shared run."
+        )
+        self.branch_button.visible = False
+        self.back_button.visible = True
+        return None
+
+    def back_to_lecture(self) -> str | None:
+        """Show the shared run again; the branch's loop stops."""
+        loop = self.branch_loop
+        if self.lecture is None or loop is None:
+            return "this page is watching the lecture already"
+        self.branch_loop = None
+        self._show_loop(self.lecture.loop, gate=self._lecture_gate)
+        loop.stop()
+        self.lecture.branches.release()
+        self.branch_md.content = "Back on the lecture's shared run."
+        self.branch_button.visible = True
+        self.back_button.visible = False
+        return None
+
+    def _show_loop(self, loop: Loop, gate: Callable[[], str | None] | None) -> None:
+        """This page shows and controls `loop` from now on (a branch, or the lecture's again)."""
+        old = self.publisher
+        old.stop()
+        self.loop = loop
+        self.owns_loop = loop is not (self.lecture.loop if self.lecture else None)
+        self.inbox, self.slot = loop.inbox, loop.slot
+        self.live, self.worker = loop.live, loop.worker
+        self.panel.inbox = loop.inbox
+        self.panel.gate = gate
+        self.panel.refresh_gate()
+        self.panel._settings_version = -1  # show the settings of the loop shown now
+        self.panel._shown_gain.clear()
+        self.panel._shown_world.clear()
+        self.scene.world_version = -(10**9)  # draw the world of the loop shown now
+        lp = self.lesson_panel
+        with lp._lock:
+            lp.inbox, lp.slot, lp.worker = loop.inbox, loop.slot, loop.worker
+        self.publisher = Publisher(
+            loop.slot, self.scene, self.panel, old.name, self.display_lock, old.hz
+        )
+        self.publisher.start()
 
     def check_token(self, typed: str) -> bool:
         """The teacher token typed in the panel: throttled per connection and per address."""
@@ -407,6 +549,9 @@ class Session:
             self.lecture.forget(self.client.client_id)
         if self.owns_loop:
             self.loop.stop()
+        if self.branch_loop is not None and self.lecture is not None:
+            self.branch_loop = None
+            self.lecture.branches.release()
 
     def latest(self) -> Snapshot | None:
         return self.slot.latest()

@@ -264,6 +264,15 @@ class Lab:
             sessions = dict(self.sessions)
         return {cid: s.latest() for cid, s in sessions.items()}
 
+    def session_list(self) -> list[Session]:
+        """The sessions now, in the order they connected (app.web.classview)."""
+        with self._lock:
+            return [self.sessions[cid] for cid in sorted(self.sessions)]
+
+    def teacher_identities(self) -> set[str]:
+        """The identities of the pages open now that gave the teacher token."""
+        return {s.identity for s in self.session_list() if s.identity and s.teacher}
+
     def sessions_of(self, identity: str) -> set[int]:
         """The session numbers (as snapshots() gives them) that `identity` may see in detail:
         its own sandbox sessions; in a lecture, the shared loop (everyone watches it)."""

@@ -206,6 +206,8 @@ class Worker(threading.Thread):
                 self._change(change)
             case m.SaveRun():
                 self._save()
+            case m.Capture(reply=reply):
+                reply(live.capture())
 
     def _change(self, change: Mapping[str, Any]) -> None:
         """A partial settings change (sim.spec's flat names): validated against the run model,

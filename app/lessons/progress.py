@@ -9,9 +9,14 @@ an identity (anyone can type any name), and read only: it is saved under the new
 
 One table of its own (the run store's tables are app/runs/store.py's):
 
-    lesson_progress(student, lesson, step, met, updated, label)
+    lesson_progress(student, lesson, step, met, updated, label, predicted, answers, runs)
 
-`met` is a JSON object {step id: [labels of the checkpoints met]}.
+`met` is a JSON object {step id: [labels of the checkpoints met]}; `predicted` {step id: the
+choice of the step's prediction}, `answers` {step id: the short written answer, at most
+MAX_ANSWER characters}, `runs` {step id: the id of the run saved when the step was measured
+(app.runs.store)}: what the student predicted and wrote is kept with the step's run, under the
+student's identity, for the teacher's class view (app.web.classview). A table of an older
+ForceLab gets the missing columns when the store opens it.
 """
 
 from __future__ import annotations
@@ -24,9 +29,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 DB_NAME = "forcelab.sqlite"  # the run store's file (app/runs/store.py)
 MAX_NAME = 40
+#: Longest written answer kept [characters] (a short answer, not an essay; bounded storage).
+MAX_ANSWER = 500
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS lesson_progress (
@@ -36,14 +44,45 @@ CREATE TABLE IF NOT EXISTS lesson_progress (
     met     TEXT NOT NULL,
     updated REAL NOT NULL,
     label   TEXT NOT NULL DEFAULT '',
+    predicted TEXT NOT NULL DEFAULT '{}',
+    answers TEXT NOT NULL DEFAULT '{}',
+    runs    TEXT NOT NULL DEFAULT '{}',
     PRIMARY KEY (student, lesson)
 )
 """
+#: Columns added since the first table, with their definitions (added to an older table).
+_ADDED = (
+    ("label", "TEXT NOT NULL DEFAULT ''"),
+    ("predicted", "TEXT NOT NULL DEFAULT '{}'"),
+    ("answers", "TEXT NOT NULL DEFAULT '{}'"),
+    ("runs", "TEXT NOT NULL DEFAULT '{}'"),
+)
+_COLUMNS = "step, met, updated, predicted, answers, runs"
 
 
 def clean_name(name: str) -> str:
     """A student's name as the key: trimmed, inner spaces collapsed, case kept, at most 40."""
     return " ".join(name.split())[:MAX_NAME]
+
+
+def clean_answer(text: str) -> str:
+    """A written answer as kept: printable characters and line breaks, trimmed, at most
+    MAX_ANSWER characters (it is escaped again wherever it is shown: app.ui.text)."""
+    kept = "".join(c if c.isprintable() or c == "\n" else " " for c in str(text))
+    return kept.strip()[:MAX_ANSWER]
+
+
+def _object(raw: object) -> dict[str, object]:
+    """A JSON object of a column ({} for anything else: a damaged or hand-edited row)."""
+    try:
+        value = json.loads(raw) if isinstance(raw, str) else {}
+    except ValueError:
+        return {}
+    return value if isinstance(value, dict) else {}
+
+
+def _strings(raw: object) -> dict[str, str]:
+    return {str(k): str(v) for k, v in _object(raw).items()}
 
 
 @dataclass
@@ -52,6 +91,20 @@ class Progress:
     step: int = 0  # index of the current step
     met: dict[str, list[str]] = field(default_factory=dict)  # step id -> checkpoint labels met
     updated: float = 0.0
+    predicted: dict[str, str] = field(default_factory=dict)  # step id -> the choice predicted
+    answers: dict[str, str] = field(default_factory=dict)  # step id -> the written answer
+    runs: dict[str, str] = field(default_factory=dict)  # step id -> the step's saved run
+
+
+def _progress(lesson: str, row: Any) -> Progress:
+    """A Progress of a row of _COLUMNS (a fresh one for None)."""
+    if row is None:
+        return Progress(lesson)
+    step, met, updated, predicted, answers, runs = row
+    return Progress(
+        lesson, int(step), json.loads(str(met)), float(updated),
+        _strings(predicted), _strings(answers), _strings(runs),
+    )  # fmt: skip
 
 
 class ProgressStore:
@@ -64,8 +117,9 @@ class ProgressStore:
         with self._connect() as db:
             db.execute(_SCHEMA)
             have = {row[1] for row in db.execute("PRAGMA table_info(lesson_progress)")}
-            if "label" not in have:  # a table of an older ForceLab
-                db.execute("ALTER TABLE lesson_progress ADD COLUMN label TEXT NOT NULL DEFAULT ''")
+            for name, definition in _ADDED:  # a table of an older ForceLab
+                if name not in have:
+                    db.execute(f"ALTER TABLE lesson_progress ADD COLUMN {name} {definition}")
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -80,12 +134,10 @@ class ProgressStore:
         """The saved progress (a fresh one if there is none)."""
         with self._lock, self._connect() as db:
             row = db.execute(
-                "SELECT step, met, updated FROM lesson_progress WHERE student = ? AND lesson = ?",
+                f"SELECT {_COLUMNS} FROM lesson_progress WHERE student = ? AND lesson = ?",
                 (clean_name(student), lesson),
             ).fetchone()
-        if row is None:
-            return Progress(lesson)
-        return Progress(lesson, int(row[0]), json.loads(row[1]), float(row[2]))
+        return _progress(lesson, row)
 
     def save(self, student: str, progress: Progress, label: str = "") -> None:
         """Save under the key `student` (an `id:<identity>` or a name), with the typed name as
@@ -96,10 +148,12 @@ class ProgressStore:
         progress.updated = time.time()
         with self._lock, self._connect() as db:
             db.execute(
-                "INSERT INTO lesson_progress (student, lesson, step, met, updated, label) "
-                "VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (student, lesson) DO UPDATE SET "
+                "INSERT INTO lesson_progress (student, lesson, step, met, updated, label, "
+                "predicted, answers, runs) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                "ON CONFLICT (student, lesson) DO UPDATE SET "
                 "step = excluded.step, met = excluded.met, updated = excluded.updated, "
-                "label = CASE WHEN excluded.label = '' THEN label ELSE excluded.label END",
+                "label = CASE WHEN excluded.label = '' THEN label ELSE excluded.label END, "
+                "predicted = excluded.predicted, answers = excluded.answers, runs = excluded.runs",
                 (
                     name,
                     progress.lesson,
@@ -107,6 +161,9 @@ class ProgressStore:
                     json.dumps(progress.met),
                     progress.updated,
                     clean_name(label),
+                    json.dumps(progress.predicted),
+                    json.dumps({k: clean_answer(v) for k, v in progress.answers.items()}),
+                    json.dumps(progress.runs),
                 ),
             )
 
@@ -114,21 +171,19 @@ class ProgressStore:
         """The newest progress saved with this typed name (a fresh one if there is none)."""
         with self._lock, self._connect() as db:
             row = db.execute(
-                "SELECT step, met, updated FROM lesson_progress WHERE (label = ? OR student = ?) "
+                f"SELECT {_COLUMNS} FROM lesson_progress WHERE (label = ? OR student = ?) "
                 "AND lesson = ? ORDER BY updated DESC LIMIT 1",
                 (clean_name(label), clean_name(label), lesson),
             ).fetchone()
-        if row is None:
-            return Progress(lesson)
-        return Progress(lesson, int(row[0]), json.loads(row[1]), float(row[2]))
+        return _progress(lesson, row)
 
     def lessons_of(self, student: str) -> dict[str, Progress]:
         with self._lock, self._connect() as db:
             rows = db.execute(
-                "SELECT lesson, step, met, updated FROM lesson_progress WHERE student = ?",
+                f"SELECT lesson, {_COLUMNS} FROM lesson_progress WHERE student = ?",
                 (clean_name(student),),
             ).fetchall()
-        return {r[0]: Progress(r[0], int(r[1]), json.loads(r[2]), float(r[3])) for r in rows}
+        return {r[0]: _progress(r[0], r[1:]) for r in rows}
 
 
-__all__ = ["Progress", "ProgressStore", "clean_name"]
+__all__ = ["MAX_ANSWER", "Progress", "ProgressStore", "clean_answer", "clean_name"]

@@ -44,7 +44,7 @@ import threading
 import time
 import uuid
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -473,6 +473,21 @@ class RunStore:
         with self._connect() as db:
             row = db.execute("SELECT * FROM runs WHERE id = ?", (run_id,)).fetchone()
         return None if row is None else self._decode(row)
+
+    def newest_of(self, owners: Iterable[str]) -> dict[str, RunRecord]:
+        """The newest run of each of these owners (identities) that has one (at most 500
+        owners asked at once: the class view's, app.web.classview)."""
+        wanted = sorted({o for o in owners if o})[:500]
+        if not wanted:
+            return {}
+        marks = ", ".join("?" * len(wanted))
+        with self._connect() as db:
+            rows = db.execute(
+                f"SELECT * FROM runs WHERE owner IN ({marks}) AND created = "
+                "(SELECT MAX(created) FROM runs AS r WHERE r.owner = runs.owner)",
+                wanted,
+            ).fetchall()
+        return {rec.owner: rec for rec in map(self._decode, rows)}
 
     def list(self, limit: int = 50, name: str | None = None) -> list[RunRecord]:
         """The latest runs, newest first; with `name`, those whose name holds it (any case)."""

@@ -10,8 +10,9 @@ the run an experiment of the student's own, and the panel says so. A checkpoint 
 once the run has reached the end of its window (or failed, or finished); its value and verdict
 are those the headless `forcelab lesson check` computes for the same run.
 
-Progress (current step, checkpoints met) is saved per student name in the SQLite store
-(app.lessons.progress: viser tells the server nothing that survives a reload).
+Progress (current step, checkpoints met, the prediction chosen and the short written answer
+of each step, the run saved for it) is saved under the client's identity in the SQLite store
+(app.lessons.progress), which the teacher's class view reads (app.web.classview).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from app.lab.snapshot import Snapshot, SnapshotSlot
 from app.lab.worker import Worker
 from app.lessons.lesson import CheckpointResult, Lesson, Step, evaluate
 from app.lessons.library import Catalogue, LessonLibrary, default_library
-from app.lessons.progress import Progress, ProgressStore, clean_name
+from app.lessons.progress import MAX_ANSWER, Progress, ProgressStore, clean_answer, clean_name
 from app.ui.panel import bind, set_value
 from app.ui.text import md_body, md_text
 from sim.study.metrics import METRICS
@@ -110,7 +111,9 @@ class LessonPanel:
         self.index = 0
         self.results: dict[str, Windows] = {}  # step id -> its run's metrics, per window
         self.met: dict[str, list[str]] = {}  # step id -> labels of the checkpoints met
-        self.answers: dict[str, str] = {}
+        self.answers: dict[str, str] = {}  # step id -> the prediction chosen
+        self.written: dict[str, str] = {}  # step id -> the short written answer
+        self._dirty = False  # an answer typed and not yet saved (the watcher saves it)
         self.shown: list[CheckpointResult | None] = []
         self.student = ""
         self._labels = {lesson_label(x): x.id for x in self.lessons.values()}
@@ -135,6 +138,14 @@ class LessonPanel:
                 "Your prediction", (NO_ANSWER,), initial_value=NO_ANSWER, visible=False
             )
             self.predict_md = gui.add_markdown("")
+            self.answer = gui.add_text(
+                "Your answer",
+                "",
+                multiline=True,
+                visible=False,
+                hint=f"a short answer in your words (at most {MAX_ANSWER} characters): saved "
+                "with this step's run, for the teacher",
+            )
             self.setup_button = gui.add_button(
                 "Set up this step",
                 icon=viser.Icon.SETTINGS,
@@ -232,6 +243,7 @@ class LessonPanel:
         self._on(self.next, lambda: self.go(self.index + 1))
         self._on(self.setup_button, self.set_up)
         self._on(self.predict, self._predicted)
+        self._on(self.answer, self._wrote)
 
     def _chosen(self) -> None:
         label = self.choose.value
@@ -247,7 +259,26 @@ class LessonPanel:
         step = self.step
         if step is not None and self.predict.value != NO_ANSWER:
             self.answers[step.id] = self.predict.value
+            self._save()
             self._render_predict()
+
+    def _wrote(self) -> None:
+        """The answer box changed (a keystroke): kept now, saved by the watcher (not per key)."""
+        step = self.step
+        if step is None:
+            return
+        text = clean_answer(self.answer.value)
+        if text != self.answer.value.strip():  # too long, or a control character: shown as kept
+            set_value(self.answer, text)
+        self.written[step.id] = text
+        self._dirty = True
+
+    def flush(self) -> None:
+        """Save an answer typed since the last save."""
+        with self._lock:
+            if self._dirty:
+                self._dirty = False
+                self._save()
 
     # --- what the panel does (also called by tests) ---------------------------------------------
     @property
@@ -259,7 +290,8 @@ class LessonPanel:
         with self._lock:
             self.lesson = None if lesson_id is None else self.lessons[lesson_id]
             self.index = 0
-            self.results, self.met, self.answers = {}, {}, {}
+            self.results, self.met, self.answers, self.written = {}, {}, {}, {}
+            self._dirty = False
             self.shown = []
             self._compared.clear()
             self.runs, self._saving = {}, None
@@ -314,6 +346,9 @@ class LessonPanel:
         self.index = max(0, min(len(self.lesson.steps) - 1, saved.step))
         for step_id, labels in saved.met.items():
             self.met[step_id] = sorted(set(self.met.get(step_id, [])) | set(labels))
+        self.answers = {**saved.predicted, **self.answers}
+        self.written = {**saved.answers, **self.written}
+        self.runs = {**saved.runs, **self.runs}
 
     def _save(self) -> None:
         if self.store is None or self.lesson is None or not self.progress_key:
@@ -321,7 +356,14 @@ class LessonPanel:
         try:
             self.store.save(
                 self.progress_key,
-                Progress(self.lesson.id, self.index, {k: list(v) for k, v in self.met.items()}),
+                Progress(
+                    self.lesson.id,
+                    self.index,
+                    {k: list(v) for k, v in self.met.items()},
+                    predicted=dict(self.answers),
+                    answers=dict(self.written),
+                    runs=dict(self.runs),
+                ),  # fmt: skip
                 label=self.student,
             )
         except Exception:  # the lesson goes on without saving; the log says why
@@ -344,6 +386,7 @@ class LessonPanel:
             ):
                 md.content = ""
             self.predict.visible = False
+            self.answer.visible = False
             self.setup_button.visible = False
             return
         figures = f"; {', '.join(lesson.figures)}" if lesson.figures else ""
@@ -367,6 +410,10 @@ class LessonPanel:
         self.state_md.content = ""
         self.theory_md.content = md_body(lesson.body)
         self._render_predict()
+        written = self.written.get(step.id, "")
+        if self.answer.value != written:
+            set_value(self.answer, written)
+        self.answer.visible = True
         self._render_checks(None)
 
     def _render_predict(self) -> None:
@@ -436,6 +483,7 @@ class LessonPanel:
             ):  # the run is stored (by SaveRun, or by the lab itself when it finished)
                 self.runs[self._saving[0]] = snap.saved_run
                 self._saving = None
+                self._save()  # the step's run, with what was predicted and written
             if lesson is None or step is None or step.setup is None or step.run <= 0.0:
                 return
             differs = step.setup.differences(snap.preset, snap.base_preset)
@@ -499,6 +547,7 @@ class LessonPanel:
         seen_alive = False
         period = 1.0 / WATCH_HZ
         stop = self._closed
+        watched = self.slot
         while not stop.is_set():
             alive = self.worker.is_alive()
             seen_alive = seen_alive or alive
@@ -506,9 +555,13 @@ class LessonPanel:
                 return
             try:
                 self.refresh_lessons()
+                self.flush()
             except Exception:  # a closing client may refuse messages
                 log.exception("lesson list")
-            snap = self.slot.wait_newer(seq, timeout=0.5)
+            slot = self.slot  # the session may show another loop (a lecture's branch)
+            if slot is not watched:
+                watched, seq = slot, 0
+            snap = slot.wait_newer(seq, timeout=0.5)
             if snap is None:
                 continue
             seq = snap.seq

@@ -225,7 +225,9 @@ def expected_types(method: str, path: str) -> tuple[str, ...] | None:
     """The content types a write takes, or None (no body is read)."""
     if path == "/api/imports" and method == "POST":
         return ZIP_TYPES
-    if (method == "POST" and path == "/api/runs") or (method == "PATCH" and _RUN_PATH.match(path)):
+    if (method == "POST" and path in ("/api/runs", "/api/class/compare")) or (
+        method == "PATCH" and _RUN_PATH.match(path)
+    ):
         return JSON_TYPES
     return None  # a route without a body (or none at all: 404 / 405 as the router says)
 

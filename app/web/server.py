@@ -3,6 +3,7 @@
     /            landing page: what to do first
     /lab/        the live lab (viser's client; its websocket is relayed to viser, app.web.relay)
     /api/...     presets, headless runs, traces, figures, live sessions (app.web.api)
+    /class       the teacher's class view: who is where in which lesson (app.web.classview)
     /docs        the API's OpenAPI documentation
 
 Viser listens on an internal loopback port chosen by the OS; only uvicorn's port is public, and
@@ -26,7 +27,7 @@ from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import MAX_ARCHIVE_BYTES
 from app.runs.jobs import MAX_CONCURRENT_RUNS, RUN_BUDGET_S, RunExecutor
 from app.runs.store import DEFAULT_DATA_DIR, RunStore
-from app.web import api, errors, relay
+from app.web import api, classview, errors, relay
 from app.web.guard import GuardMiddleware, GuardSettings, load_secret
 from app.web.landing import landing_page
 from app.web.limits import LIMIT_RESPONSES, MAX_WS_MESSAGE, RATE_PER_S, LimitsMiddleware
@@ -129,6 +130,7 @@ def create_app(
     app.include_router(api.make_router(store, executor, the_lab, lessons=library))
     if the_lab is not None:
         app.include_router(relay.make_router(the_lab.port, doorman=the_lab))
+        app.include_router(classview.make_router(the_lab, store))  # /class, for the teacher
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def landing(request: Request) -> HTMLResponse:

@@ -1,0 +1,321 @@
+"""The class view: one page for the teacher, who is connected and where each student is.
+
+    GET  /class               the page (HTML; it asks GET /api/class every POLL_MS)
+    GET  /api/class           the connected lab sessions, now (JSON)
+    POST /api/class/compare   {"run": id}: the run opens in the teacher's own lab tab, in
+                              Replay & compare, with the teacher's newest run overlaid
+
+Only the teacher: the request carries the teacher token (X-Teacher-Token, app.web.guard), or
+its identity cookie is that of a lab page open now that has given the token (the teacher opens
+the lab, types the token, then opens /class in another tab). Everyone else gets 403.
+
+Each row is one lab session (a browser tab): the identity of its cookie and the name typed in
+the Lesson folder, the lesson and step it is at, the checkpoints met, the prediction chosen and
+the short answer written for the step (app.lessons.progress keeps them with the step's run),
+the live run's time and state, and the newest run stored under that identity. The page builds
+its rows with textContent only: a name or an answer is shown as text, never as markup; the
+JSON carries at most MAX_ROWS rows and each text bounded.
+"""
+
+from __future__ import annotations
+
+import html
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import HTMLResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.lessons.progress import MAX_ANSWER, MAX_NAME
+from app.runs.store import RunStore
+
+#: How often the page asks [ms]: a student's change shows within a second.
+POLL_MS = 700
+#: Most sessions listed (a lecture has at most app.lab.viser_lab.MAX_LECTURE_VIEWERS).
+MAX_ROWS = 200
+#: Longest checkpoint label or title sent [characters].
+MAX_LABEL = 160
+
+FORBIDDEN = (
+    "the class view is the teacher's: open the lab, give the teacher token there, then reload "
+    "this page (or send the token as the X-Teacher-Token header)"
+)
+
+
+def _cut(value: object, limit: int) -> str:
+    text = "".join(c if c.isprintable() or c == "\n" else " " for c in str(value))
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def is_teacher(request: Request, lab: Any) -> bool:
+    """The teacher token came with the request, or the caller's identity has a lab page open
+    that gave it."""
+    state = request.scope.get("state") or {}
+    if state.get("teacher"):
+        return True
+    identity = str(state.get("identity", ""))
+    return bool(identity) and lab is not None and identity in lab.teacher_identities()
+
+
+def _lesson_row(lp: Any) -> dict[str, Any]:
+    """Where the session's Lesson folder is (app.ui.lesson_panel.LessonPanel), under its lock."""
+    with lp._lock:
+        lesson, index = lp.lesson, lp.index
+        out: dict[str, Any] = {"name": _cut(lp.student, MAX_NAME), "lesson": None, "step": None}
+        if lesson is None:
+            return out
+        step = lesson.steps[index]
+        out["lesson"] = {
+            "id": lesson.id,
+            "number": lesson.number,
+            "title": _cut(lesson.title, MAX_LABEL),
+        }
+        out["step"] = {
+            "index": index,
+            "of": len(lesson.steps),
+            "id": step.id,
+            "title": _cut(step.title, MAX_LABEL),
+            "checkpoints": [_cut(cp.label, MAX_LABEL) for cp in step.checkpoints],
+            "met": [_cut(label, MAX_LABEL) for label in lp.met.get(step.id, [])],
+            "prediction": _cut(lp.answers.get(step.id, ""), MAX_LABEL),
+            "answer": _cut(lp.written.get(step.id, ""), MAX_ANSWER),
+            "run": lp.runs.get(step.id, ""),
+        }
+        out["met_in_lesson"] = sum(len(v) for v in lp.met.values())
+        out["checkpoints_in_lesson"] = sum(len(s.checkpoints) for s in lesson.steps)
+        out["answers"] = [
+            {
+                "step": i + 1,
+                "title": _cut(s.title, MAX_LABEL),
+                "prediction": _cut(lp.answers.get(s.id, ""), MAX_LABEL),
+                "answer": _cut(lp.written.get(s.id, ""), MAX_ANSWER),
+            }
+            for i, s in enumerate(lesson.steps)
+            if lp.answers.get(s.id) or lp.written.get(s.id)
+        ]
+        return out
+
+
+def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
+    """The class now: one row per connected lab session (the JSON of GET /api/class)."""
+    sessions = lab.session_list()[:MAX_ROWS]
+    newest = store.newest_of({s.identity for s in sessions if s.identity}) if store else {}
+    rows = []
+    for s in sessions:
+        snap = s.latest()
+        rec = newest.get(s.identity)
+        mode = "sandbox" if s.lecture is None else ("branch" if s.branched else "lecture")
+        rows.append(
+            {
+                "client": s.client.client_id,
+                "identity": s.identity,
+                "teacher": s.teacher,
+                "mode": mode,
+                **_lesson_row(s.lesson_panel),
+                "t": None if snap is None else round(snap.t, 3),
+                "status": "" if snap is None else snap.status,
+                "preset": "" if snap is None else snap.base_preset,
+                "run": None
+                if rec is None
+                else {"id": rec.id, "name": _cut(rec.name, 80), "preset": rec.preset},
+            }
+        )
+    return {"lecture": lab.lecture is not None, "sessions": rows, "poll_ms": POLL_MS}
+
+
+class CompareBody(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    run: str = Field(min_length=1, max_length=64)
+
+
+def make_router(lab: Any, store: RunStore) -> APIRouter:
+    router = APIRouter()
+
+    def teacher_only(request: Request) -> None:
+        if not is_teacher(request, lab):
+            raise HTTPException(status_code=403, detail=FORBIDDEN)
+
+    @router.get("/class", response_class=HTMLResponse, include_in_schema=False)
+    def class_page(request: Request) -> HTMLResponse:
+        if not is_teacher(request, lab):
+            return HTMLResponse(
+                f"<!doctype html><title>ForceLab · class view</title><p>{html.escape(FORBIDDEN)}"
+                '</p><p><a href="/lab/">Open the lab</a></p>',
+                status_code=403,
+            )
+        return HTMLResponse(PAGE.replace("{POLL_MS}", str(POLL_MS)))
+
+    @router.get(
+        "/api/class",
+        summary="The connected lab sessions: identity, name, lesson, step, checkpoints, "
+        "prediction and answer, latest run (the teacher only)",
+        responses={403: {"description": "not the teacher"}},
+    )
+    def class_json(request: Request) -> dict[str, Any]:
+        teacher_only(request)
+        return class_state(lab, store)
+
+    @router.post(
+        "/api/class/compare",
+        summary="Open a run in the teacher's own lab tab (Replay & compare), the teacher's "
+        "newest run overlaid",
+        responses={403: {"description": "not the teacher"}, 404: {}, 409: {}},
+    )
+    def compare(request: Request, body: CompareBody) -> dict[str, Any]:
+        teacher_only(request)
+        if store.get(body.run) is None:
+            raise HTTPException(status_code=404, detail=f"no run with id {body.run[:64]!r}")
+        identity = str((request.scope.get("state") or {}).get("identity", ""))
+        mine = [s for s in lab.session_list() if s.identity == identity and s.teacher]
+        if not identity or not mine:
+            raise HTTPException(
+                status_code=409,
+                detail="no lab page of yours is open as the teacher: open the lab in this "
+                "browser and give the teacher token there",
+            )
+        own = store.newest_of({identity}).get(identity)
+        against = own.id if own is not None and own.id != body.run else None
+        for s in mine:
+            s.compare(body.run, against)
+        return {"opened": len(mine), "run": body.run, "against": against}
+
+    return router
+
+
+#: The page: a table that fills a projector (1366x768) with large type; rows are built with
+#: textContent (never innerHTML) from GET /api/class.
+PAGE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>ForceLab · class view</title>
+<style>
+body { font: 17px/1.35 system-ui, sans-serif; margin: 0; color: #1d2430; background: #f6f7f9; }
+header { background: #285aa0; color: #fff; padding: 8px 18px; display: flex;
+         align-items: baseline; gap: 18px; }
+header h1 { font-size: 22px; margin: 0; }
+#summary { font-size: 16px; opacity: 0.9; }
+#updated { margin-left: auto; font-size: 14px; opacity: 0.8; }
+table { border-collapse: collapse; width: 100%; table-layout: fixed; }
+th { text-align: left; font-size: 14px; color: #5b6575; padding: 6px 10px;
+     border-bottom: 2px solid #cfd5de; background: #fff; position: sticky; top: 0; }
+td { padding: 7px 10px; border-bottom: 1px solid #e0e4ea; vertical-align: top;
+     overflow-wrap: anywhere; background: #fff; }
+tr.teacher td { background: #eef3fb; }
+.who { font-weight: 600; font-size: 18px; }
+.id { font: 12px ui-monospace, monospace; color: #7a8494; }
+.step { font-weight: 600; }
+.muted { color: #8a93a2; }
+.met { color: #2b8a3e; font-weight: 600; }
+.cp { font-size: 14px; }
+.cp.ok::before { content: "\\2713  "; color: #2b8a3e; font-weight: 700; }
+.cp.no::before { content: "\\2022  "; color: #a0a8b5; }
+.answer { font-style: italic; white-space: pre-wrap; }
+button { font: inherit; font-size: 15px; padding: 4px 10px; border-radius: 6px;
+         border: 1px solid #285aa0; background: #fff; color: #285aa0; cursor: pointer; }
+button:hover { background: #285aa0; color: #fff; }
+#note { padding: 6px 18px; font-size: 15px; min-height: 1.3em; }
+col.c1 { width: 17%; } col.c2 { width: 22%; } col.c3 { width: 25%; } col.c4 { width: 22%; }
+col.c5 { width: 14%; }
+</style></head>
+<body>
+<header><h1>Class view</h1><span id="summary">connecting …</span>
+<span id="updated"></span></header>
+<div id="note"></div>
+<table><colgroup><col class="c1"><col class="c2"><col class="c3"><col class="c4">
+<col class="c5"></colgroup>
+<thead><tr><th>Student</th><th>Lesson · step</th><th>Checkpoints of the step</th>
+<th>Prediction · answer</th><th>Latest run</th></tr></thead>
+<tbody id="rows"></tbody></table>
+<script>
+"use strict";
+const POLL = {POLL_MS};
+function el(tag, text, cls) {
+  const e = document.createElement(tag);
+  if (text !== undefined && text !== null) e.textContent = String(text);
+  if (cls) e.className = cls;
+  return e;
+}
+async function compare(run) {
+  const note = document.getElementById("note");
+  try {
+    const r = await fetch("/api/class/compare", {method: "POST",
+      headers: {"content-type": "application/json"}, body: JSON.stringify({run: run})});
+    const j = await r.json();
+    note.textContent = r.ok ? "Run " + run + " opened in your lab (Replay & compare)"
+      + (j.against ? ", your run " + j.against + " overlaid" : "") + "."
+      : String(j.detail || r.status);
+  } catch (e) { note.textContent = "could not reach the server"; }
+}
+function row(s) {
+  const tr = el("tr", null, s.teacher ? "teacher" : "");
+  tr.dataset.identity = s.identity;
+  const who = el("td");
+  who.append(el("div", s.name || "(no name yet)", s.name ? "who" : "who muted"));
+  who.append(el("div", (s.identity || "anonymous") + " · " + s.mode
+    + (s.teacher ? " · teacher" : ""), "id"));
+  tr.append(who);
+  const where = el("td");
+  if (s.lesson && s.step) {
+    where.append(el("div", "Lesson " + s.lesson.number + ": " + s.lesson.title));
+    where.append(el("div", "Step " + (s.step.index + 1) + " of " + s.step.of + ": "
+      + s.step.title, "step"));
+  } else where.append(el("div", "no lesson open", "muted"));
+  const live = (s.preset ? s.preset + " · " : "") + (s.status || "") +
+    (s.t !== null ? " · t = " + s.t.toFixed(2) + " s" : "");
+  where.append(el("div", live, "muted"));
+  tr.append(where);
+  const cps = el("td");
+  if (s.step) {
+    const met = new Set(s.step.met);
+    cps.append(el("div", met.size + " of " + s.step.checkpoints.length + " met"
+      + " (lesson: " + s.met_in_lesson + " of " + s.checkpoints_in_lesson + ")",
+      met.size ? "met" : "muted"));
+    for (const label of s.step.checkpoints)
+      cps.append(el("div", label, "cp " + (met.has(label) ? "ok" : "no")));
+  }
+  tr.append(cps);
+  const ans = el("td");
+  if (s.step) {
+    ans.append(el("div", s.step.prediction ? "predicted: " + s.step.prediction
+      : "no prediction", s.step.prediction ? "" : "muted"));
+    if (s.step.answer) ans.append(el("div", s.step.answer, "answer"));
+    const others = (s.answers || []).filter(a => a.step !== s.step.index + 1).length;
+    if (others) ans.append(el("div", "+ " + others + " other step(s) answered", "muted"));
+  }
+  tr.append(ans);
+  const run = el("td");
+  if (s.run) {
+    run.append(el("div", s.run.name || s.run.id, ""));
+    run.append(el("div", s.run.preset, "muted"));
+    const b = el("button", "Compare in my lab");
+    b.addEventListener("click", () => compare(s.run.id));
+    run.append(b);
+  } else run.append(el("div", "no run stored", "muted"));
+  tr.append(run);
+  return tr;
+}
+async function poll() {
+  try {
+    const r = await fetch("/api/class", {cache: "no-store"});
+    if (!r.ok) {
+      document.getElementById("summary").textContent = "not allowed (" + r.status + ")";
+    } else {
+      const j = await r.json();
+      const students = j.sessions.filter(s => !s.teacher).length;
+      document.getElementById("summary").textContent = (j.lecture ? "lecture" : "sandbox")
+        + " · " + students + " student page(s) connected";
+      const body = document.getElementById("rows");
+      body.replaceChildren(...j.sessions.map(row));
+      document.getElementById("updated").textContent =
+        "updated " + new Date().toLocaleTimeString();
+    }
+  } catch (e) {
+    document.getElementById("summary").textContent = "the server does not answer";
+  }
+  setTimeout(poll, POLL);
+}
+poll();
+</script></body></html>
+"""
+
+__all__ = ["MAX_ROWS", "POLL_MS", "class_state", "make_router"]
