@@ -227,6 +227,29 @@ class Loop:
         return self.slot.latest()
 
 
+class SwitchedInbox(Inbox):
+    """An inbox that forwards to another one, which may change: a lecture viewer's panel posts
+    to the shared loop (refused by its gate) or, once branched, to the viewer's own loop."""
+
+    def __init__(self, target: Inbox) -> None:  # no queue of its own
+        self.target = target
+
+    def post(self, event: m.Event) -> None:
+        self.target.post(event)
+
+    def set_speed(self, speed: float | None) -> None:
+        self.target.set_speed(speed)
+
+    def take(self) -> m.Pending:
+        return self.target.take()
+
+    def wait(self, timeout: float) -> bool:
+        return self.target.wait(timeout)
+
+    def wake(self) -> None:
+        self.target.wake()
+
+
 class Lecture:
     """Lecture mode: one shared loop; the clients that gave the teacher token control it."""
 
@@ -310,9 +333,11 @@ class Session:
         gate: Callable[[], str | None] | None = None
         if lecture is not None:
             gate = self._lecture_gate
+        #: What the panel posts to: the loop shown (a lecture viewer may switch to a branch).
+        self.panel_inbox = SwitchedInbox(self.inbox)
         self.panel = LabPanel(
             client,
-            self.inbox,
+            self.panel_inbox,
             self.scene,
             gate=gate,
             check_token=self.check_token if lecture is not None else None,
@@ -435,9 +460,9 @@ class Session:
             lecture.branches.release()
             raise
         loop.worker.metric_windows = lecture.loop.worker.metric_windows
-        self.branch_loop = loop
         loop.start()  # before it is shown: the lesson's watcher ends with a stopped worker
         self._show_loop(loop, gate=None)
+        self.branch_loop = loop
         self.branch_md.content = (
             f"**Your branch** of the lecture's run at t = {live.t:.3f} s: a sandbox of your own "
             "(press Play). **Back to the lecture** returns to the shared run."
@@ -468,7 +493,7 @@ class Session:
         self.owns_loop = loop is not (self.lecture.loop if self.lecture else None)
         self.inbox, self.slot = loop.inbox, loop.slot
         self.live, self.worker = loop.live, loop.worker
-        self.panel.inbox = loop.inbox
+        self.panel_inbox.target = loop.inbox
         self.panel.gate = gate
         self.panel.refresh_gate()
         self.panel._settings_version = -1  # show the settings of the loop shown now

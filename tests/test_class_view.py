@@ -1,0 +1,310 @@
+"""The teacher's class view (app.web.classview), the recorded predictions and answers
+(app.lessons.progress, app.ui.lesson_panel) and a lecture viewer's branch (app.lab.session).
+
+The students are real viser clients (tests/browser/raw_client.py) that say what a page says:
+they type a name, choose a lesson, go to the next step, choose a prediction, write an answer
+and press Play, through the lab's own GUI messages."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import textwrap
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.lab.viser_lab import Lab
+from app.lessons.progress import MAX_ANSWER, Progress, ProgressStore
+from app.runs.jobs import RunExecutor
+from app.runs.store import RunStore
+from app.web.server import create_app
+from tests.browser.raw_client import RawClient
+
+TOKEN = "class-view-token-7Hq"
+TEACHER = {"X-Teacher-Token": TOKEN}
+#: A student's change must show in the class view within this [s] (issue 18, item 5).
+WITHIN = 1.0
+
+LESSON = """\
++++
+id = "cv"
+number = 60
+title = "Class view <b>test</b>"
+section = "Section 4.1"
+figures = []
+objectives = ["o"]
+
+[[steps]]
+id = "first"
+title = "First step"
+text = "x"
+
+[[steps]]
+id = "second"
+title = "Second step"
+text = "y"
+run = 0.3
+[steps.setup]
+preset = "exp1"
+[steps.predict]
+question = "What does lambda do?"
+choices = ["It stays near 20 N", "It jumps"]
+answer = 0
+[[steps.checkpoints]]
+label = "the tool stays on the surface"
+metric = "max_abs_phi"
+below = 0.01
++++
+Body.
+"""
+LABEL = "60 · Class view <b>test</b>"
+
+
+def _wait(cond: Callable[[], Any], timeout: float = 60.0) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError("timed out")
+
+
+# --- the record: predictions and answers with the step's run -----------------------------------
+def test_progress_keeps_predictions_answers_and_runs_and_an_older_table_still_opens(
+    tmp_path: Path,
+) -> None:
+    with sqlite3.connect(tmp_path / "forcelab.sqlite") as db:  # the first table, no label
+        db.execute(
+            "CREATE TABLE lesson_progress (student TEXT NOT NULL, lesson TEXT NOT NULL, "
+            "step INTEGER NOT NULL, met TEXT NOT NULL, updated REAL NOT NULL, "
+            "PRIMARY KEY (student, lesson))"
+        )
+        db.execute(
+            "INSERT INTO lesson_progress VALUES ('id:ab', 'tour', 1, ?, 5.0)",
+            (json.dumps({"look": ["c"]}),),
+        )
+    store = ProgressStore(tmp_path)
+    old = store.load("id:ab", "tour")
+    assert (old.step, old.met, old.predicted, old.answers, old.runs) == (1, {"look": ["c"]}, {},
+                                                                         {}, {})  # fmt: skip
+    long = "λ rises\nthen settles\x07" + "x" * 2 * MAX_ANSWER
+    store.save(
+        "id:ab",
+        Progress(
+            "tour",
+            2,
+            {"look": ["c"]},
+            predicted={"look": "It stays at 20 N"},
+            answers={"look": long},
+            runs={"look": "r1"},
+        ),  # fmt: skip
+        label="Ada",
+    )
+    again = ProgressStore(tmp_path).load("id:ab", "tour")
+    assert again.predicted == {"look": "It stays at 20 N"} and again.runs == {"look": "r1"}
+    answer = again.answers["look"]
+    assert len(answer) == MAX_ANSWER and answer.startswith("λ rises\nthen settles ")  # bounded
+    assert "\x07" not in answer
+    assert store.load_by_label("Ada", "tour").answers == again.answers
+
+
+# --- the class view over HTTP -----------------------------------------------------------------
+@pytest.fixture
+def classroom(tmp_path: Path) -> Iterator[tuple[TestClient, Lab, Path]]:
+    lessons = tmp_path / "lessons"
+    lessons.mkdir()
+    (lessons / "60-cv.md").write_text(textwrap.dedent(LESSON))
+    app = create_app(tmp_path / "data", teacher_token=TOKEN, lessons_dir=lessons)
+    with TestClient(app, base_url="http://localhost") as client:
+        yield client, app.state.lab, tmp_path / "data"
+
+
+def test_the_class_view_is_the_teachers_only(classroom: tuple[TestClient, Lab, Path]) -> None:
+    client, _, _ = classroom
+    for path in ("/class", "/api/class"):
+        assert client.get(path).status_code == 403
+        assert client.get(path, headers={"X-Teacher-Token": "not-it"}).status_code == 403
+    assert client.post("/api/class/compare", json={"run": "x"}).status_code == 403
+    page = client.get("/class", headers=TEACHER)
+    assert page.status_code == 200 and "Class view" in page.text
+    assert "innerHTML" not in page.text  # rows are built with textContent only
+    assert client.get("/api/class", headers=TEACHER).json()["sessions"] == []
+
+
+def test_three_students_step_checkpoints_and_answers_show_within_a_second(
+    classroom: tuple[TestClient, Lab, Path],
+) -> None:
+    client, lab, data = classroom
+    ids = [f"{i:016x}" for i in (0xA1, 0xB2, 0xC3)]
+    names = ["Ada", "Grace <script>alert(1)</script>", "Emmy"]
+    students = []
+    try:
+        for n, identity in enumerate(ids):
+            lab.expect(f"t{n}", identity, "127.0.0.1", False)
+            students.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=t{n}"))
+        _wait(lambda: lab.session_count == 3)
+        session = {s.identity: s for s in lab.session_list()}
+
+        def row(identity: str) -> dict[str, Any]:
+            got = client.get("/api/class", headers=TEACHER).json()["sessions"]
+            return next(r for r in got if r["identity"] == identity)
+
+        def shows(cond: Callable[[dict[str, Any]], bool], identity: str, what: str) -> float:
+            start = time.monotonic()
+            _wait(lambda: cond(row(identity)), timeout=10.0)
+            took = time.monotonic() - start
+            assert took < WITHIN, f"{what} took {took:.2f} s to show"
+            return took
+
+        delays = []
+        for raw, identity, name in zip(students, ids, names, strict=True):
+            lp = session[identity].lesson_panel
+            raw.update(lp.name, value=name)
+            delays.append(shows(lambda r, n=name: bool(r["name"] == n), identity, "a name"))
+            raw.update(lp.choose, value=LABEL)
+            delays.append(
+                shows(lambda r: r["step"] is not None and r["step"]["index"] == 0, identity, "0")
+            )
+        a, b, c = (session[i].lesson_panel for i in ids)
+        students[1].click(b.next)  # Grace goes on to the second step, predicts and writes
+        delays.append(shows(lambda r: r["step"]["index"] == 1, ids[1], "a step"))
+        students[1].update(b.predict, value="It jumps")
+        delays.append(shows(lambda r: r["step"]["prediction"] == "It jumps", ids[1], "a choice"))
+        students[1].update(b.answer, value="It jumps, <i>then</i> settles")
+        delays.append(
+            shows(lambda r: r["step"]["answer"] == "It jumps, <i>then</i> settles", ids[1], "text")
+        )
+        assert row(ids[0])["step"]["index"] == 0 and row(ids[2])["step"]["index"] == 0
+        # Emmy runs the second step: its checkpoint is met in her panel, then in the view
+        students[2].click(c.next)
+        _wait(lambda: c.index == 1)
+        serial = session[ids[2]].live.run_serial
+        students[2].click(c.setup_button)  # the set-up is a new run: wait for it, then Play
+        setup = c.step.setup  # type: ignore[union-attr]
+        assert setup is not None
+        _wait(
+            lambda: (
+                session[ids[2]].live.run_serial > serial
+                and (s := session[ids[2]].latest()) is not None
+                and not setup.differences(s.preset, s.base_preset)
+            )
+        )
+        students[2].click(session[ids[2]].panel.play)
+        try:
+            _wait(lambda: c.met.get("second"), timeout=20.0)
+        except AssertionError:
+            snap = session[ids[2]].latest()
+            raise AssertionError(
+                f"{c.state_md.content!r} {c.checks_md.content!r} "
+                f"{snap and (snap.status, snap.t, snap.message, snap.metrics)}"
+            ) from None
+        delays.append(
+            shows(lambda r: r["step"]["met"] == ["the tool stays on the surface"], ids[2], "met")
+        )
+        # her step's run is stored under her identity: the view offers it, the record keeps it
+        run = _wait(lambda: row(ids[2])["run"], timeout=30.0)
+        _wait(lambda: c.runs.get("second") == run["id"], timeout=30.0)
+        assert row(ids[0])["run"] is None
+        print(f"class view delays [s]: {', '.join(f'{d:.3f}' for d in delays)}")
+        # everything shown is escaped by the page (textContent); the JSON carries it as typed
+        assert row(ids[1])["name"] == names[1]
+        # what they predicted and wrote is in the store under their identities
+        b.flush()
+        saved = ProgressStore(data).load(f"id:{ids[1]}", "cv")
+        assert saved.predicted == {"second": "It jumps"}
+        assert saved.answers == {"second": "It jumps, <i>then</i> settles"}
+        _wait(lambda: ProgressStore(data).load(f"id:{ids[2]}", "cv").runs.get("second"))
+    finally:
+        for raw in students:
+            raw.close()
+
+
+def test_a_teacher_page_opens_a_students_run_as_a_comparison(
+    classroom: tuple[TestClient, Lab, Path],
+) -> None:
+    """The teacher's lab page (the token on its upgrade, as the relay passes it) makes its
+    identity the teacher's: /class answers its cookie, and Compare opens the run there."""
+    client, lab, data = classroom
+    store = RunStore(data)
+    executor = RunExecutor(store)
+    from app.lab.live import LiveRun
+
+    live = LiveRun("exp1")
+    live.advance(5)
+    student_run = executor.save_live(live.trace(), owner="00000000000000a1")
+    _wait(lambda: store.get(student_run).status == "done")  # type: ignore[union-attr]
+    teacher_id = client.get("/api/health").cookies.get("forcelab_id") or ""
+    identity = teacher_id.split(".")[0]
+    client.cookies.set("forcelab_id", teacher_id)
+    assert client.get("/class").status_code == 403  # the cookie alone: not yet the teacher
+    lab.expect("tt", identity, "127.0.0.1", True)
+    raw = RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=tt")
+    try:
+        _wait(lambda: lab.session_count == 1)
+        assert client.get("/class").status_code == 200  # its lab page gave the token
+        answer = client.post("/api/class/compare", json={"run": student_run})
+        assert answer.status_code == 200 and answer.json()["opened"] == 1
+        replay = lab.session_list()[0].replay
+        _wait(lambda: replay.comparison is not None and replay.comparison.a.run_id == student_run)
+        assert client.post("/api/class/compare", json={"run": "nope"}).status_code == 404
+    finally:
+        raw.close()
+    _wait(lambda: lab.session_count == 0)
+    assert client.get("/class").status_code == 403  # the page closed: no teacher any more
+
+
+# --- a lecture's branch -----------------------------------------------------------------------
+def test_a_viewer_branches_from_the_lecture_and_goes_back(tmp_path: Path) -> None:
+    """A viewer's Branch copies the shared run as it stands into a loop of its own: its next
+    sample is the shared run's next sample (same kernels from the same copied state: equal to
+    round-off, tests/test_branch.py says why 1e-12); Back to the lecture shows the shared run."""
+    token = "branch-token-x1"
+    lab = Lab(RunExecutor(RunStore(tmp_path)), lecture=True, teacher_token=token)
+    clients = []
+    try:
+        lab.expect("teacher", "00000000000000ee", "127.0.0.1", True)
+        lab.expect("viewer", "00000000000000ff", "127.0.0.1", False)
+        url = f"ws://127.0.0.1:{lab.port}/?ticket="
+        clients = [RawClient(url + t) for t in ("teacher", "viewer")]
+        _wait(lambda: lab.session_count == 2)
+        by_id = {s.identity: s for s in lab.session_list()}
+        teacher, viewer = by_id["00000000000000ee"], by_id["00000000000000ff"]
+        assert teacher.teacher and not viewer.teacher
+        shared = lab.lecture.loop  # type: ignore[union-attr]
+        clients[0].update(teacher.panel.T, value="1 ms")  # change a setting, then run a while
+        _wait(lambda: (s := shared.latest()) is not None and s.preset.T == 1e-3)
+        for _ in range(3):
+            clients[0].click(teacher.panel.step)
+        _wait(lambda: (s := shared.latest()) is not None and s.t >= 3e-3 - 1e-12)
+        k = shared.live.k
+        clients[1].click(viewer.branch_button)
+        _wait(lambda: viewer.branched)
+        own = viewer.live
+        assert own is not shared.live and own.k == k and own.settings == shared.live.settings
+        a, b = shared.live.engine.plant_state(), own.engine.plant_state()
+        np.testing.assert_allclose(b.q, a.q, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(b.dq, a.dq, rtol=1e-12, atol=1e-12)
+        assert not viewer.panel.play.disabled  # the branch is the viewer's to drive
+        clients[1].click(viewer.panel.step)  # the branch's first sample ...
+        clients[0].click(teacher.panel.step)  # ... and the shared run's next one
+        _wait(lambda: own.k == k + 1 and shared.live.k == k + 1)
+        np.testing.assert_allclose(
+            own.recorder.table[k], shared.live.recorder.table[k], rtol=1e-12, atol=1e-12
+        )
+        loop = viewer.branch_loop
+        assert loop is not None
+        clients[1].click(viewer.back_button)
+        _wait(lambda: not viewer.branched)
+        assert viewer.live is shared.live and viewer.panel.play.disabled
+        _wait(lambda: not loop.worker.is_alive())  # the branch's loop has stopped
+    finally:
+        for c in clients:
+            c.close()
+        lab.stop()
