@@ -30,6 +30,7 @@ class RawClient:
         self.ws: ClientConnection = connect(url, subprotocols=[SUBPROTOCOL], max_size=None)
         self.read_gui = read_gui
         self.gui: dict[str, str] = {}  # label -> uuid of the GUI elements seen
+        self.all_gui: dict[str, list[str]] = {}  # label -> uuids of every element of that label
         self.contents: list[str] = []  # markdown contents sent to this client, in order
         #: every markdown text and every dropdown's options, as created or updated, in order
         self.texts: list[str] = []
@@ -73,6 +74,9 @@ class RawClient:
             props = msg.get("props") if isinstance(msg, dict) else None
             if isinstance(props, dict) and "label" in props and "uuid" in msg:
                 self.gui.setdefault(str(props["label"]), str(msg["uuid"]))
+                seen = self.all_gui.setdefault(str(props["label"]), [])
+                if str(msg["uuid"]) not in seen:
+                    seen.append(str(msg["uuid"]))
             updates = msg.get("updates") if isinstance(msg, dict) else None
             text = updates.get("_markdown") if isinstance(updates, dict) else None  # viser's key
             if isinstance(text, str):
@@ -86,6 +90,12 @@ class RawClient:
 
     def uuid_of(self, label: str) -> str | None:
         return self.gui.get(label)
+
+    def set_label(self, label: str, value: Any, which: int = -1) -> None:
+        """Set the control labelled `label` to `value`, as this client's page would (`which`:
+        of several elements with that label, e.g. a folder and a dropdown, the last by default)."""
+        uuid = self.all_gui[label][which]
+        self.send(_messages.GuiUpdateMessage(uuid=uuid, updates={"value": value}))
 
     def click_label(self, label: str) -> None:
         """Click the button labelled `label`, as this client's page would."""
