@@ -287,6 +287,8 @@ def test_a_viewer_branches_from_the_lecture_and_goes_back(tmp_path: Path) -> Non
         clients[1].click(viewer.branch_button)
         _wait(lambda: viewer.branched)
         own = viewer.live
+        assert "already" in (viewer.branch() or "")  # a second click: one branch a page
+        assert "teacher" in (teacher.branch() or "")  # the teacher drives the shared run
         assert own is not shared.live and own.k == k and own.settings == shared.live.settings
         a, b = shared.live.engine.plant_state(), own.engine.plant_state()
         np.testing.assert_allclose(b.q, a.q, rtol=1e-12, atol=1e-12)

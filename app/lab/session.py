@@ -367,6 +367,7 @@ class Session:
         self.lesson_panel.on_compare = self._lesson_compare
         #: A lecture viewer's own loop, branched from the shared one (None: watching it).
         self.branch_loop: Loop | None = None
+        self._branch_lock = threading.Lock()  # one branch or return at a time (a double click)
         if lecture is not None:
             self._add_branch_controls()
 
@@ -407,7 +408,9 @@ class Session:
                 "Try the shared run yourself: **Branch** copies it as it is now (settings and "
                 "state) into a sandbox of your own; **Back to the lecture** returns."
             )
-            self.branch_button = gui.add_button("Branch", icon=viser.Icon.GIT_BRANCH)
+            self.branch_button = gui.add_button(
+                "Branch", icon=viser.Icon.GIT_BRANCH, visible=not self.is_teacher
+            )
             self.back_button = gui.add_button(
                 "Back to the lecture", icon=viser.Icon.ARROW_BACK, visible=False
             )
@@ -432,6 +435,10 @@ class Session:
     def branch(self, timeout: float = CAPTURE_TIMEOUT) -> str | None:
         """Copy the shared run as it stands into a loop of this viewer's own (paused; its next
         sample is the shared run's next sample); None if done, else why not."""
+        with self._branch_lock:
+            return self._branch(timeout)
+
+    def _branch(self, timeout: float) -> str | None:
         lecture = self.lecture
         if lecture is None:
             return "only a lecture's run can be branched"
@@ -473,11 +480,15 @@ class Session:
 
     def back_to_lecture(self) -> str | None:
         """Show the shared run again; the branch's loop stops."""
+        with self._branch_lock:
+            return self._back()
+
+    def _back(self) -> str | None:
         loop = self.branch_loop
         if self.lecture is None or loop is None:
             return "this page is watching the lecture already"
-        self.branch_loop = None
         self._show_loop(self.lecture.loop, gate=self._lecture_gate)
+        self.branch_loop = None
         loop.stop()
         self.lecture.branches.release()
         self.branch_md.content = "Back on the lecture's shared run."
