@@ -221,6 +221,16 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         assert saved.predicted == {"second": "It jumps"}
         assert saved.answers == {"second": "It jumps, <i>then</i> settles"}
         _wait(lambda: ProgressStore(data).load(f"id:{ids[2]}", "cv").runs.get("second"))
+        # Grace reloads her page: the same identity finds her step, choice and answer again
+        students[1].close()
+        _wait(lambda: lab.session_count == 2)
+        lab.expect("again", ids[1], "127.0.0.1", False)
+        students[1] = RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=again")
+        _wait(lambda: lab.session_count == 3)
+        back = next(s for s in lab.session_list() if s.identity == ids[1]).lesson_panel
+        students[1].update(back.choose, value=LABEL)
+        _wait(lambda: back.index == 1 and back.answer.value == "It jumps, <i>then</i> settles")
+        assert back.predict.value == "It jumps"
     finally:
         for raw in students:
             raw.close()
