@@ -28,7 +28,8 @@ def landing_page(lecture: bool = False) -> str:
     )
     sessions = (
         "This server runs a lecture: every browser shows the one run the teacher controls; "
-        "replays and comparisons of stored runs are your own."
+        "replays and comparisons of stored runs are your own, and <b>Branch</b> (top of the "
+        "panel) copies the shared run as it is into a sandbox of your own."
         if lecture
         else "Each browser tab has its own simulation; closing the tab ends it."
     )
@@ -78,6 +79,10 @@ not allow is refused with the rule, and the gain in force is kept.</li>
 surface, the friction is too large for a consistent contact force, the arm nears a
 singularity), the lab stops it and says why, at which time: <b>Reset</b> or <b>Play</b>
 starts it again. Camera buttons give an overview and a close-up of the contact. {sessions}</p>
+<p class="note"><b>Teachers:</b> once the lab page has the teacher token, the
+<a href="/class">class view</a> (another tab, or the projector) lists every connected page: the
+name typed in the Lesson folder, the lesson step, the checkpoints met, the prediction and the
+written answer, and the latest run, which opens as a comparison in the teacher's lab.</p>
 
 <h2>The presets</h2>
 <table><tr><th>name</th><th>what</th><th>paper</th><th>sampling</th></tr>
