@@ -20,6 +20,7 @@ JSON carries at most MAX_ROWS rows and each text bounded.
 from __future__ import annotations
 
 import html
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
@@ -128,6 +129,15 @@ class CompareBody(BaseModel):
     run: str = Field(min_length=1, max_length=64)
 
 
+def _notify(session: Any, text: str) -> Callable[[], None]:
+    """Tell the teacher's lab page that the comparison is open (its ids only: no user text)."""
+
+    def done() -> None:
+        session.client.add_notification("Class view", text, auto_close_seconds=8.0)
+
+    return done
+
+
 def make_router(lab: Any, store: RunStore) -> APIRouter:
     router = APIRouter()
 
@@ -163,7 +173,8 @@ def make_router(lab: Any, store: RunStore) -> APIRouter:
     )
     def compare(request: Request, body: CompareBody) -> dict[str, Any]:
         teacher_only(request)
-        if store.get(body.run) is None:
+        rec = store.get(body.run)
+        if rec is None:
             raise HTTPException(status_code=404, detail=f"no run with id {body.run[:64]!r}")
         identity = str((request.scope.get("state") or {}).get("identity", ""))
         mine = [s for s in lab.session_list() if s.identity == identity and s.teacher]
@@ -175,8 +186,11 @@ def make_router(lab: Any, store: RunStore) -> APIRouter:
             )
         own = store.newest_of({identity}).get(identity)
         against = own.id if own is not None and own.id != body.run else None
+        what = f"Run {rec.id} is in Replay & compare" + (
+            f", your run {against} overlaid" if against else ""
+        )
         for s in mine:
-            s.compare(body.run, against)
+            s.compare(body.run, against, then=_notify(s, what))
         return {"opened": len(mine), "run": body.run, "against": against}
 
     return router
