@@ -44,7 +44,12 @@ def test_the_class_view_lists_the_students_and_follows_them(server: str) -> None
             for name in NAMES:
                 raw = RawClient(ws_url, read_gui=True)
                 students.append(raw)
-                wait_until("a student's lesson folder", lambda r=raw: r.uuid_of("Your name"))
+                # the session is up (its callbacks bound) once its first snapshot is shown
+                wait_until(
+                    "a student's session",
+                    lambda r=raw: any("real-time factor" in t for t in r.texts),
+                    60.0,
+                )
                 raw.set_label("Your name", name)
                 raw.set_label("Lesson", TOUR)
                 wait_until("the tour's prediction", lambda r=raw: "Your prediction" in r.all_gui)
