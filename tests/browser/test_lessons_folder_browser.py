@@ -111,13 +111,16 @@ def test_a_lessons_formulas_are_typeset(course_server: tuple[str, Path]) -> None
 
             wait_until("lesson 6 in the list", chosen, 30.0)
             page.get_by_text("Theory recap", exact=True).click()
-            formulas = page.locator('img[src^="data:image/svg+xml"]')
+            formulas = page.locator("span.formula")
             wait_until(
                 "the recap's formulas drawn",
                 lambda: (
                     formulas.count() >= 5
                     and all(
-                        formulas.nth(i).evaluate("e => e.complete && e.naturalWidth > 0")
+                        formulas.nth(i).evaluate(
+                            "e => getComputedStyle(e).backgroundImage.startsWith("
+                            "'url(\"data:image/svg+xml')"
+                        )
                         for i in range(formulas.count())
                     )
                 ),
@@ -125,6 +128,12 @@ def test_a_lessons_formulas_are_typeset(course_server: tuple[str, Path]) -> None
             )
             recap = page.locator("p", has=formulas.first).first
             assert "$" not in recap.inner_text()  # no TeX source left in the page
+            recap.scroll_into_view_if_needed()
+            inline = formulas.first.bounding_box()
+            assert inline is not None and 10 < inline["height"] < 40, inline  # a line's height
+            assert inline["width"] < 200, inline  # its own width, not the panel's
+            shown = formulas.nth(2).bounding_box()  # eq. (44), on a line of its own
+            assert shown is not None and shown["width"] > 150, shown  # not shrunk to a smudge
             page.screenshot(path=ARTIFACTS / "lesson-formulas-1366.png")
             # the recap's formulas themselves (the panel scrolls them into view)
             recap.screenshot(path=ARTIFACTS / "lesson-formulas-recap.png")
