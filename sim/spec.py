@@ -33,7 +33,14 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
-from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
+from sim.control.controller import (
+    BASELINE_MODELS,
+    CONTROLLER_NAMES,
+    GAIN_EQUATIONS,
+    GainError,
+    Gains,
+    ModelBased,
+)
 from sim.engine.sensors import DELAY_MAX, Sensors
 from sim.model.friction import (
     CONTACT_FRICTION_PRESETS,
@@ -143,6 +150,12 @@ class RunSettings:
     #: [rad] the tool turned by this angle about the surface normal at t = 0: an initial
     #: orientation error for eq. (45) to remove (0: the desired orientation).
     orientation_error0: float = 0.0
+    #: The computed-torque baseline's gains and the model it believes (controller model_based;
+    #: sim.control.baselines). The model-free controllers never read it.
+    model_based: ModelBased = field(default_factory=ModelBased)
+    #: Changes at set times, the same for every student (a lesson's or a teacher's schedule):
+    #: each applied at the sample k = round(t / T), in the run's timeline and events.
+    schedule: tuple[Scheduled, ...] = ()
 
     def __post_init__(self) -> None:
         for setting in SETTINGS.values():
@@ -165,7 +178,7 @@ class RunSettings:
 
 
 # --- the flat vocabulary ---------------------------------------------------------------------
-Kind = Literal["number", "integer", "vector", "choice"]
+Kind = Literal["number", "integer", "vector", "choice", "schedule"]
 
 
 @dataclass(frozen=True)
@@ -214,6 +227,12 @@ class Setting:
         eq = f", {self.equation}" if self.equation else ""
         if self.kind == "choice":
             return f"one of {', '.join(self.choices)}{eq}"
+        if self.kind == "schedule":
+            return (
+                "a list of changes at set times, e.g. '3.0: mu=0.5; 6.0: "
+                "perturbation_amplitude=2' (each applied at the sample nearest its time; only "
+                "settings that change without a restart)"
+            )
         if self.group == "gains":
             return f"{GAIN_EQUATIONS.get(self.name, self.doc)}{unit}"
         parts = []
@@ -234,6 +253,8 @@ class Setting:
             return value
         if self.kind == "vector":
             return _gain_value(self.name, value)
+        if self.kind == "schedule":
+            return parse_schedule(value)
         if isinstance(value, bool) or not isinstance(value, int | float | str):
             raise SettingError(self.name, value, f"needs a number: {self.rule}")
         try:
@@ -249,6 +270,139 @@ class Setting:
                 raise SettingError(self.name, value, self.rule)
             return int(v)
         return v
+
+
+# --- a schedule: changes at set times, the same for every student --------------------------
+@dataclass(frozen=True)
+class Scheduled:
+    """One event of a schedule: the flat settings `change` (name, value pairs, SETTINGS' names)
+    put in force at t [s], i.e. at the sample k = round(t / T) of every run (live or not)."""
+
+    t: float
+    change: tuple[tuple[str, Any], ...]
+
+    def sample(self, T: float) -> int:
+        """The sample at which it acts: the one nearest t (the same for every run of this T)."""
+        return int(round(self.t / T))
+
+    def text(self) -> str:
+        return f"{self.t:g}: " + ", ".join(f"{k}={_value_text(v)}" for k, v in self.change)
+
+
+def _value_text(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "(" + ", ".join(_value_text(x) for x in v) + ")"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def schedule_text(schedule: tuple[Scheduled, ...]) -> str:
+    """'3: mu=0.5; 6: perturbation_amplitude=2', the form --set schedule=... reads."""
+    return "; ".join(e.text() for e in schedule)
+
+
+def _scalar(raw: str) -> Any:
+    raw = raw.strip()
+    try:
+        return float(raw)
+    except ValueError:
+        return raw
+
+
+def _schedule_items(value: Any) -> list[tuple[Any, dict[str, Any]]]:
+    """(t, change) pairs of a schedule given as text, a list of tables or Scheduled events."""
+    if isinstance(value, str):
+        items: list[tuple[Any, dict[str, Any]]] = []
+        for part in (p for p in value.split(";") if p.strip()):
+            if ":" not in part:
+                raise SettingError("schedule", value, "each event reads 't: name=value, ...'")
+            t, rest = part.split(":", 1)
+            change: dict[str, Any] = {}
+            for pair in (p for p in rest.split(",") if p.strip()):
+                if "=" not in pair:
+                    raise SettingError("schedule", value, f"{pair.strip()!r} is not name=value")
+                k, v = pair.split("=", 1)
+                change[k.strip()] = _scalar(v)
+            items.append((_scalar(t), change))
+        return items
+    if not isinstance(value, list | tuple):
+        raise SettingError("schedule", value, "a list of changes at set times")
+    items = []
+    for item in value:
+        if isinstance(item, Scheduled):
+            items.append((item.t, dict(item.change)))
+        elif isinstance(item, Mapping):
+            change = {k: v for k, v in item.items() if k not in ("at", "t")}
+            items.append((item.get("at", item.get("t")), change))
+        elif isinstance(item, list | tuple) and len(item) == 2:
+            items.append((item[0], dict(item[1])))
+        else:
+            raise SettingError("schedule", item, "an event is {at = t, name = value, ...}")
+    return items
+
+
+#: The most events a schedule holds (a lesson's or a teacher's: a handful).
+SCHEDULE_MAX = 100
+
+
+def parse_schedule(value: Any) -> tuple[Scheduled, ...]:
+    """A schedule, checked: every time finite and >= 0, every name a setting that changes
+    without a restart (not the schedule itself), every value by its setting's rule; in time
+    order (events at the same time keep their order)."""
+    items = _schedule_items(value)
+    if len(items) > SCHEDULE_MAX:
+        raise SettingError("schedule", f"{len(items)} events", f"at most {SCHEDULE_MAX}")
+    out = []
+    for t, change in items:
+        if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t < 0:
+            raise SettingError("schedule", t, "an event's time is a number of seconds >= 0")
+        if not change:
+            raise SettingError("schedule", t, f"the event at t = {t:g} s changes nothing")
+        check_names(change)
+        pairs = []
+        for name, v in change.items():
+            setting = SETTINGS[name]
+            if setting.restart or setting.kind == "schedule":
+                raise SettingError(
+                    "schedule", name, f"{name} restarts a run: a schedule cannot change it"
+                )
+            checked = setting.check(tuple(v) if isinstance(v, list) else v)
+            pairs.append((name, checked))
+        out.append(Scheduled(float(t), tuple(pairs)))
+    return tuple(sorted(out, key=lambda e: e.t))
+
+
+def _schedule_put(s: RunSettings, schedule: tuple[Scheduled, ...]) -> RunSettings:
+    """The schedule, each change tried in order on these settings (a change that does not
+    apply, e.g. mu on a frictionless contact, is refused now rather than at its time)."""
+    probe = s
+    for e in schedule:
+        try:
+            probe = apply(probe, dict(e.change))
+        except (SettingError, GainError) as exc:
+            raise SettingError("schedule", e.text(), f"at t = {e.t:g} s: {exc}") from None
+    return replace(s, schedule=schedule)
+
+
+def scheduled_timeline(s: RunSettings, presets: Mapping[str, RunSettings] | None = None) -> Any:
+    """The timeline of a run of `s` with its schedule and no other change: each event in force
+    from its sample k = round(t / T) (what a student who changes nothing runs, live or not)."""
+    out = Timeline(s)
+    for e in s.schedule:
+        k = e.sample(s.T)
+        if k >= s.n_samples:
+            break
+        new = apply(out.final, dict(e.change), presets)
+        # at t = 0 an event is part of the run's start (the live lab starts the run again)
+        out = Timeline(new) if k == 0 and not out.changes else out.then(k * s.T, new)
+    return out
+
+
+def _mb_get(part: str) -> Callable[[RunSettings], Any]:
+    return lambda s: getattr(s.model_based, part)
+
+
+def _mb_put(part: str) -> Callable[[RunSettings, Any], RunSettings]:
+    return lambda s, v: replace(s, model_based=replace(s.model_based, **{part: v}))
 
 
 def _gain_value(name: str, value: Any) -> Any:
@@ -542,6 +696,38 @@ def _settings() -> dict[str, Setting]:
         S("sensor_delay", "integer", "samples", "transport delay: q and lambda reach the "
           "controller this many samples late", "sensors", _sensor_get("delay"),
           _sensor_put("delay"), "Section 4", lo=0, hi=DELAY_MAX, step=1, label="delay"),
+        # The computed-torque baseline (controller model_based, sim/control/baselines.py):
+        # a_ref = pdd_d + k_v (pd_d - pd) + k_x e + k_xi integral(e), e the pose error;
+        # lambda_c = lambda_d - k_f (lambda - lambda_d) - k_i integral(lambda - lambda_d).
+        S("mb_kx", "number", "1/s^2", "model-based baseline: stiffness k_x of its pose PD "
+          "(a_ref = ... + k_x e; sqrt(k_x) is its bandwidth)", "baseline", _mb_get("kx"),
+          _mb_put("kx"), "computed torque, sim/control/baselines.py", lo=0.0, hi=1e9,
+          step=100.0, label="k_x"),
+        S("mb_kv", "number", "1/s", "model-based baseline: damping k_v of its pose PD "
+          "(a_ref = ... + k_v (pd_d - pd); 2 sqrt(k_x): critically damped)", "baseline",
+          _mb_get("kv"), _mb_put("kv"), "computed torque", lo=0.0, hi=1e6, step=1.0,
+          label="k_v"),
+        S("mb_kxi", "number", "1/s^3", "model-based baseline: integral action k_xi on its pose "
+          "error (a_ref = ... + k_xi integral(e); 0: none; stable below k_v k_x)", "baseline",
+          _mb_get("k_xi"), _mb_put("k_xi"), "computed torque", lo=0.0, hi=1e12, step=100.0,
+          label="k_xi"),
+        S("mb_kf", "number", "", "model-based baseline: force feedback k_f (lambda_c = "
+          "lambda_d - k_f (lambda - lambda_d) - ...)", "baseline", _mb_get("k_f"),
+          _mb_put("k_f"), "computed torque", lo=0.0, hi=1e4, step=0.1, label="k_f"),
+        S("mb_ki", "number", "1/s", "model-based baseline: force integral k_i (lambda_c = ... "
+          "- k_i integral(lambda - lambda_d))", "baseline", _mb_get("k_i"), _mb_put("k_i"),
+          "computed torque", lo=0.0, hi=1e6, step=1.0, label="k_i"),
+        S("mb_model", "choice", "", "model-based baseline: the parameter set its H, C, D, g "
+          "come from (plant: the plant's own, exact; printed or plausible: that set of "
+          "Appendix B whatever the plant is)", "baseline", _mb_get("model"), _mb_put("model"),
+          "Appendix B, docs/plant_parameters.md", choices=BASELINE_MODELS, label="its model"),
+        S("mb_mass_scale", "number", "", "model-based baseline: the factor on every link's "
+          "mass and inertia it believes (1: as in its model; a model error otherwise)",
+          "baseline", _mb_get("mass_scale"), _mb_put("mass_scale"), "Appendix B, Table IV",
+          lo=0.0, hi=100.0, positive=True, step=0.1, label="mass and inertia factor"),
+        S("schedule", "schedule", "", "changes at set times, the same for every student (a "
+          "lesson's or a teacher's)", "schedule", lambda s: s.schedule, _schedule_put,
+          "the run's timeline", restart=True),
     ]  # fmt: skip
     return {s.name: s for s in table}
 
@@ -641,7 +827,7 @@ def _codec_types() -> dict[str, type]:
     """Every class a RunSettings may hold, by name (subclasses found as they are defined)."""
     out: dict[str, type] = {}
     todo: list[type] = [RunSettings, Gains, Sensors, JointFriction, Perturbation, ForceProfile,
-                        ContactFriction, Surface, Task]  # fmt: skip
+                        ContactFriction, Surface, Task, ModelBased, Scheduled]  # fmt: skip
     while todo:
         cls = todo.pop()
         if is_dataclass(cls):
@@ -816,6 +1002,8 @@ def describe(name: str, value: Any) -> str:
         return f"{name} = {value:.4g}{unit}"
     if isinstance(value, tuple) and all(isinstance(v, int | float) for v in value):
         return f"{name} = ({', '.join(f'{v:.4g}' for v in value)}){unit}"
+    if name == "schedule" and isinstance(value, tuple):
+        return f"schedule = {schedule_text(value) or 'none'}"
     if is_dataclass(value):
         return f"{name} changed"
     return f"{name} = {value}{unit}"
@@ -828,6 +1016,7 @@ __all__ = [
     "Change",
     "Mark",
     "PresetError",
+    "Scheduled",
     "RunSettings",
     "Setting",
     "SettingError",
@@ -837,6 +1026,9 @@ __all__ = [
     "field_diff",
     "from_json",
     "make_surface",
+    "parse_schedule",
+    "scheduled_timeline",
+    "schedule_text",
     "surface_choice",
     "to_json",
     "values",

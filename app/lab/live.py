@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from sim.control.controller import CONTROLLER_NAMES, Gains
 from sim.engine.limits import DivergenceError
 from sim.engine.loop import LIVE_FIELDS, Engine, events_of
-from sim.engine.runner import change_events
+from sim.engine.runner import change_events, schedule_events
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
 from sim.model.robot import A465
@@ -132,6 +132,10 @@ class LiveRun:
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self._events: list[Event] = [first]
         self.timeline = Timeline(self.preset)  # the run: its settings at t = 0, then changes
+        #: the run's schedule (sim.spec.Scheduled), from its settings at t = 0, and the next
+        #: event of it to apply (each at its sample k = round(t / T), however the run is paced)
+        self.schedule = self.preset.schedule
+        self._next_event = 0
         self.run_serial += 1
         self.world_version += 1
         self.settings_version += 1
@@ -211,11 +215,41 @@ class LiveRun:
         change before it named.
         """
         n = min(n, self.remaining)
-        try:
-            with np.errstate(all="ignore"):  # divergence is reported by sim, not as warnings
-                return self.engine.advance(n, self.recorder)
-        except DivergenceError as exc:
-            raise self._failed(exc.t, exc.reason) from exc
+        done = 0
+        while True:
+            due = self._scheduled_sample()
+            if due is not None and due <= self.k:
+                self._apply_scheduled()
+                continue
+            step = n - done if due is None else min(n - done, due - self.k)
+            if step <= 0:
+                return done
+            try:
+                with np.errstate(all="ignore"):  # divergence is reported by sim, not warnings
+                    done += self.engine.advance(step, self.recorder)
+            except DivergenceError as exc:
+                raise self._failed(exc.t, exc.reason) from exc
+
+    def _scheduled_sample(self) -> int | None:
+        """The sample of the schedule's next event (None: none left within this run)."""
+        if self._next_event >= len(self.schedule):
+            return None
+        k = self.schedule[self._next_event].sample(self.T)
+        return k if k < self.n_samples else None
+
+    def _apply_scheduled(self) -> bool:
+        """Put the schedule's next event in force at this sample, logged as a schedule event
+        and in the timeline; True if it restarted the run (an event at t = 0)."""
+        index = self._next_event
+        e = self.schedule[index]
+        self._next_event = index + 1
+        new = with_overrides(self.preset, dict(e.change))
+        k, t = self.k, self.t
+        restarted = self.apply(new)
+        if restarted:  # at t = 0: the event is part of the new run's settings at t = 0
+            self._next_event = index + 1
+        self._events += schedule_events(t, k, (e,), self.T)
+        return restarted
 
     def _failed(self, t: float, reason: str) -> LoopFailed:
         """LoopFailed at sample time t; the loop's clock is set to that sample."""

@@ -33,7 +33,7 @@ from app.lab.snapshot import SnapshotSlot
 from app.lab.worker import Worker
 from sim.control.controller import GainError
 from sim.experiments import GAIN_NAMES, PRESETS, PresetError, get_preset, with_overrides
-from sim.spec import SETTINGS, RunSettings, describe, diff
+from sim.spec import SETTINGS, RunSettings, describe, diff, scheduled_timeline
 from sim.study.metrics import METRICS, window_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -42,7 +42,9 @@ TEMPLATE = LESSONS_DIR / "TEMPLATE.md"
 FENCE = "+++"
 
 LESSON_KEYS = {"id", "number", "title", "section", "figures", "objectives", "steps"}
-STEP_KEYS = {"id", "title", "text", "setup", "predict", "run", "checkpoints", "negative"}
+STEP_KEYS = {
+    "id", "title", "text", "setup", "predict", "run", "checkpoints", "negative", "schedule",
+}  # fmt: skip
 #: A set-up's keys: the preset, every flat setting (sim.spec.SETTINGS), and the older spellings.
 SETUP_KEYS = {"preset", "gain_set", "controller_knows", *SETTINGS}
 PREDICT_KEYS = {"question", "choices", "answer", "explain"}
@@ -69,10 +71,15 @@ class Setup:
     def preset_after(self) -> RunSettings:
         return self.settings()
 
-    def differences(self, now: RunSettings, base: str) -> list[str]:
-        """What of a run's settings (in force now, loaded from preset `base`) is not this
-        set-up, one sentence per setting ([] when the run is this step's)."""
-        want = self.settings()
+    def settings_at(self, t: float) -> RunSettings:
+        """The settings this set-up has in force at t [s]: its schedule's events up to t."""
+        s = self.settings()
+        return scheduled_timeline(s, PRESETS).settings_at(t) if s.schedule else s
+
+    def differences(self, now: RunSettings, base: str, t: float = 0.0) -> list[str]:
+        """What of a run's settings (in force now, at t [s], loaded from preset `base`) is not
+        this set-up, one sentence per setting ([] when the run is this step's)."""
+        want = self.settings_at(t)
         out = []
         if base != self.preset:
             out.append(f"preset {base} (the step's: {self.preset})")
@@ -366,6 +373,12 @@ def _step(where: _Where, table: Any, i: int, earlier: dict[str, Step]) -> Step:
     _unknown(where, table, STEP_KEYS, "")
     title = _str(where, table, "title")
     text = _str(where, table, "text")
+    if "schedule" in table:  # [[steps.schedule]]: at = t and flat settings, into the set-up
+        if not isinstance(table.get("setup"), dict):
+            raise where.err("schedule", "a schedule needs the step's [steps.setup]")
+        if not isinstance(table["schedule"], list):
+            raise where.err("schedule", "needs an array of tables ([[steps.schedule]])")
+        table = {**table, "setup": {**table["setup"], "schedule": table["schedule"]}}
     setup = _setup(where, table["setup"]) if "setup" in table else None
     predict = _predict(where, table["predict"]) if "predict" in table else None
     run = _number(where, "run", table.get("run", 0.0))

@@ -438,7 +438,7 @@ class LessonPanel:
                 self._saving = None
             if lesson is None or step is None or step.setup is None or step.run <= 0.0:
                 return
-            differs = step.setup.differences(snap.preset, snap.base_preset)
+            differs = step.setup.differences(snap.preset, snap.base_preset, snap.t)
             if differs:
                 self.shown = []
                 self._render_checks(

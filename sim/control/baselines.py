@@ -1,11 +1,14 @@
 """Baseline: hybrid force/position control by computed torque with the robot's model (a kernel).
 
-It knows the rigid-body model and the motors (Appendix B) exactly, but not the contact or
-joint friction nor any perturbation: the comparison that shows what "without dynamic model"
-buys. Velocities come from a backward difference of the sampled q (nothing else is measured).
+It computes with a rigid-body model of the A465 and its motors (Appendix B): by default the
+plant's own (exact), or the one `ModelBased.model` and `mass_scale` say it believes (a model
+error in the masses and inertias). It never knows the contact or joint friction nor any
+perturbation: the comparison that shows what "without dynamic model" buys and costs.
+Velocities come from a backward difference of the sampled q (nothing else is measured).
 
-    a_ref = Q_x (pdd_d + K_v (pd_dot - p_dot) + K_x (p_d - p)) + P_x a_n   (tangential PD)
-    alpha_ref = domega_d + K_v (omega_d - omega) - K_x 0R_d eps           (orientation)
+    e = [p_d - p; -0R_d eps]                                              (pose error)
+    a_ref = Q_x (pdd_d + K_v (pd_dot - p_dot) + K_x e + K_xi integral(e)) + P_x a_n
+    alpha_ref = domega_d + K_v (omega_d - omega) + K_x e + K_xi integral(e)  (orientation)
     lambda_cmd = lambda_d - k_f (lambda - lambda_d) - k_i integral(lambda - lambda_d)
     tau = H_tot J^-1 ([a_ref; alpha_ref] - Jdot qd) + C qd + g + D_tot qd
           + J^T J_phix^T lambda_cmd
@@ -14,6 +17,7 @@ buys. Velocities come from a backward difference of the sampled q (nothing else 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from numba import njit
@@ -30,6 +34,35 @@ class ModelBasedParams(NamedTuple):
     kv: float  # [1/s]
     k_f: float
     k_i: float  # [1/s]
+    k_xi: float = 0.0  # [1/s^3] integral action on the pose error
+
+
+#: The baseline's beliefs about the arm: "plant" (exactly the plant's parameter set) or a named
+#: set of sim.model.robot.PLANT_SETS ("printed": Appendix B as printed, "plausible").
+BASELINE_MODELS = ("plant", "printed", "plausible")
+
+
+@dataclass(frozen=True)
+class ModelBased:
+    """The computed-torque baseline's gains and the model it believes (the run model holds it).
+
+    kx, kv: the pose PD [1/s^2, 1/s] (a double pole at sqrt(kx) when kv = 2 sqrt(kx));
+    k_xi: its integral action [1/s^3] (0: none; stable while k_xi < kv kx);
+    k_f, k_i: the force feedback and its integral [-, 1/s];
+    model: the parameter set its H, C, D, g come from; mass_scale: a factor on every link's
+    mass and inertia it believes (1: as in that set).
+    """
+
+    kx: float = 400.0
+    kv: float = 40.0
+    k_f: float = 0.5
+    k_i: float = 20.0
+    k_xi: float = 0.0
+    model: str = "plant"
+    mass_scale: float = 1.0
+
+    def params(self) -> ModelBasedParams:
+        return ModelBasedParams(self.kx, self.kv, self.k_f, self.k_i, self.k_xi)
 
 
 @njit(**KERNEL)
@@ -48,12 +81,19 @@ def model_based_step(mp, chain, viscous, smodel, vpt, T, q, lam, D, r, st, out, 
             acc += W.J[a, i] * W.dq[i]
         out.x_hat_dot[a] = acc  # v = J qd
     for a in range(3):
-        W.t1[a] = mp.kv * (D[r, D_DP + a] - out.x_hat_dot[a]) + mp.kx * (D[r, D_P + a] - W.p[a])
+        e_p = D[r, D_P + a] - W.p[a]
+        e_o = -W.Reps[a]
+        W.t1[a] = (
+            mp.kv * (D[r, D_DP + a] - out.x_hat_dot[a]) + mp.kx * e_p + mp.k_xi * st.sigma[a]
+        )
         W.t1[3 + a] = (
             D[r, D_DOMEGA + a]
             + mp.kv * (D[r, D_OMEGA + a] - out.x_hat_dot[3 + a])
-            - mp.kx * W.Reps[a]
+            + mp.kx * e_o
+            + mp.k_xi * st.sigma[3 + a]
         )
+        st.sigma[a] += T * e_p  # the integral of the pose error (st.sigma: this baseline's)
+        st.sigma[3 + a] += T * e_o
     mul_Q(W, W.t1, W.t2)
     bias = surface_curvature(smodel, out.x_hat_dot[:3])  # stay on the surface: phi_dd = 0
     for a in range(3):
@@ -83,7 +123,7 @@ def model_based_step(mp, chain, viscous, smodel, vpt, T, q, lam, D, r, st, out, 
         out.dx[i] = out.x[i] - out.x_a[i]
         out.z[i] = 0.0
         out.s[i] = 0.0
-        out.sigma[i] = 0.0
+        out.sigma[i] = st.sigma[i]  # the integral of the pose error
         out.s_o[i] = 0.0
     out.scalars[S_LAM] = lam
     out.scalars[S_LAM_D] = lam_d

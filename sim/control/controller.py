@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.control.baselines import ModelBasedParams, model_based_step
+from sim.control.baselines import BASELINE_MODELS, ModelBased, ModelBasedParams, model_based_step
 from sim.control.gains import (
     GAIN_EQUATIONS,
     GAIN_MAX,
@@ -66,6 +66,7 @@ CONTROLLER_NAMES = ("paper", "ref10", "quat2", "model_based")
 
 __all__ = [
     "CONTROLLER_NAMES",
+    "BASELINE_MODELS",
     "GAIN_EQUATIONS",
     "GAIN_MAX",
     "MAY_BE_ZERO",
@@ -75,6 +76,7 @@ __all__ = [
     "GainError",
     "GainParams",
     "Gains",
+    "ModelBased",
     "ModelBasedController",
     "quaternion_angle",
     "quaternion_from_rotation",
@@ -259,7 +261,10 @@ class ForceControlObserver(Controller):
 
 
 class ModelBasedController(Controller):
-    """Baseline: hybrid force/position control by computed torque (sim.control.baselines)."""
+    """Baseline: hybrid force/position control by computed torque (sim.control.baselines).
+
+    robot: the A465 it believes (its H, C, D, g and motors); `believed`, when given, is the
+    chain it computes with instead (a model error: sim.engine.loop.believed_chain)."""
 
     name: ClassVar[str] = "model_based"
 
@@ -268,17 +273,19 @@ class ModelBasedController(Controller):
         robot: A465,
         surface_model: Surface,
         T: float,
-        kx: float = 400.0,
-        kv: float = 40.0,
-        k_f: float = 0.5,
-        k_i: float = 20.0,
+        kx: float = ModelBased.kx,
+        kv: float = ModelBased.kv,
+        k_f: float = ModelBased.k_f,
+        k_i: float = ModelBased.k_i,
+        k_xi: float = ModelBased.k_xi,
+        believed: Chain | None = None,
     ) -> None:
         self.robot = robot
-        chain = Chain(robot)
+        chain = believed if believed is not None else Chain(robot)
         self._chain = chain.params()
         self._viscous = chain.viscous
         self._vpt = chain.volt_per_torque
-        self.params = ModelBasedParams(float(kx), float(kv), float(k_f), float(k_i))
+        self.params = ModelBasedParams(float(kx), float(kv), float(k_f), float(k_i), float(k_xi))
         self.gains = Gains()
         super().__init__(surface_model, T)
 

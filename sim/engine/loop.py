@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from sim.control.baselines import ModelBasedParams, model_based_step
+from sim.control.baselines import ModelBased, model_based_step
 from sim.control.controller import (
     CONTROLLER_NAMES,
     Controller,
@@ -116,8 +116,8 @@ CONTROLLERS: dict[str, tuple[int, bool, bool]] = {  # keys: CONTROLLER_NAMES
     "quat2": (0, True, True),
     "model_based": (1, True, False),
 }
-#: The model-based baseline's gains (sim.control.baselines).
-MODEL_BASED = ModelBasedParams(kx=400.0, kv=40.0, k_f=0.5, k_i=20.0)
+#: The model-based baseline's default gains and beliefs (RunSettings.model_based overrides).
+MODEL_BASED = ModelBased()
 assert set(CONTROLLERS) == set(CONTROLLER_NAMES)
 CHUNK = 1000  # samples per compiled call in run() (progress is reported between chunks)
 #: Samples of desired values computed at once for the short calls of the live lab.
@@ -128,7 +128,7 @@ RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start", "orientation_error0"
 #: each with the kind of the event that logs such a change: the gains, the controller's model
 #: of the surface, or the plant (the true surface, friction, sensors, contact, integration).
 LIVE_FIELDS = {
-    "gains": "gains", "surface": "plant", "surface_model": "surface_model",
+    "gains": "gains", "model_based": "gains", "surface": "plant", "surface_model": "surface_model",
     "friction": "plant", "joint_friction": "plant", "perturbation": "plant",
     "max_step": "plant", "alpha": "plant", "beta": "plant", "sensors": "plant",
     "contact": "plant",
@@ -263,6 +263,20 @@ def plant_robot_for(settings: Any, robot: A465) -> A465:
     return A465(parameters=plant)
 
 
+def believed_chain(baseline: ModelBased, plant_robot: A465) -> Chain:
+    """The chain the model-based baseline computes with: the parameter set it believes
+    ("plant": the plant's own, an exact model) with every link's mass and inertia about its
+    centre of mass times mass_scale (the motors' rotor inertias are the data sheet's, kept)."""
+    if baseline.model == "plant" or baseline.model == plant_robot.parameters.name:
+        chain = Chain(plant_robot)
+    else:
+        chain = Chain(A465(parameters=baseline.model))
+    if baseline.mass_scale != 1.0:
+        chain.mass = chain.mass * baseline.mass_scale
+        chain.Ic = chain.Ic * baseline.mass_scale
+    return chain
+
+
 def initial_configuration(settings: Any, robot: A465) -> Vector:
     """q(0) with the tool on the path start, at the desired orientation turned by the setting
     orientation_error0 about the surface normal there (0: no initial orientation error; the
@@ -308,9 +322,10 @@ class Engine:
         self.q0 = initial_configuration(settings, self.robot)
         self._kind, self._paper_observer, self._second_order = CONTROLLERS[controller]
         # the model-free controllers get the geometry only; the model-based baseline the whole
-        # model of the plant it drives
-        self._crob = self.plant_chain.params() if self._kind == 1 else self.chain.kinematics()
-        self._cviscous = self.plant_chain.viscous if self._kind == 1 else self.chain.viscous
+        # model it believes (by default the plant's own: exact; see believed_chain)
+        self._belief: tuple[str, float] | None = None
+        self._crob = self.chain.kinematics()
+        self._cviscous = self.chain.viscous
         self._info = np.zeros(3)
         self._events = np.zeros((MAX_EVENTS, 4))
         self.settings = settings
@@ -332,6 +347,13 @@ class Engine:
             unilateral=getattr(s, "contact", "bilateral") == "unilateral",
         )  # fmt: skip
         self._g = s.gains.params()
+        baseline = getattr(s, "model_based", MODEL_BASED)
+        self._mb = baseline.params()
+        if self._kind == 1 and self._belief != (baseline.model, baseline.mass_scale):
+            self._believed = believed_chain(baseline, self.plant_robot)
+            self._crob = self._believed.params()
+            self._cviscous = self._believed.viscous
+            self._belief = (baseline.model, baseline.mass_scale)
         self._smodel = s.surface_model.params()
         self._sp = self._sensors(s).params(s.T)
         self._nsub = substeps(s.T, s.max_step)
@@ -372,7 +394,11 @@ class Engine:
         sim.engine.initial steps it once at t = 0, same kernels as the engine)."""
         s = self.settings
         if self._kind == 1:
-            return ModelBasedController(self.plant_robot, s.surface_model, s.T)
+            mb = getattr(s, "model_based", MODEL_BASED)
+            return ModelBasedController(
+                self.plant_robot, s.surface_model, s.T, mb.kx, mb.kv, mb.k_f, mb.k_i, mb.k_xi,
+                believed=self._believed,
+            )
         return ForceControlObserver(
             self.robot, s.surface_model, s.gains, s.T, self.chain.volt_per_torque,
             observer="paper" if self._paper_observer else "ref10",
@@ -416,7 +442,7 @@ class Engine:
             self._ps[4] = 0.0
             k_end, code = run_chunk(
                 k0, k1, self.settings.T, self._nsub, self._h, self._P, self._kind,
-                self._g, MODEL_BASED, self._paper_observer, self._second_order, self._crob,
+                self._g, self._mb, self._paper_observer, self._second_order, self._crob,
                 self._smodel, self.chain.volt_per_torque, self._cviscous, self._sp,
                 self._smem.state, noise, self.plant_chain.lower, self.plant_chain.upper,
                 limits.PHI_LIMIT, limits.COND_LIMIT, limits.V_LIMIT, D, self.q, self.dq,

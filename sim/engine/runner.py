@@ -37,9 +37,9 @@ from sim.engine.loop import (
     plant_robot_for,
 )
 from sim.engine.trace import SCALAR_COLUMNS, VECTOR_COLUMNS, Event, Recorder, Trace
-from sim.experiments import Preset, get_preset, with_overrides
+from sim.experiments import PRESETS, Preset, get_preset, with_overrides
 from sim.model.robot import A465
-from sim.spec import RunSettings, Timeline, diff
+from sim.spec import RunSettings, Scheduled, Timeline, diff, scheduled_timeline
 
 Vector = NDArray[np.float64]
 
@@ -58,6 +58,7 @@ __all__ = [
     "initial_configuration",
     "plant_robot_for",
     "change_events",
+    "schedule_events",
     "run",
     "run_timeline",
     "saturation_reason",
@@ -81,9 +82,11 @@ def run(
     p = get_preset(preset) if isinstance(preset, str) else preset
     if overrides:
         p = with_overrides(p, overrides)
-    engine = Engine(p, controller, robot=robot, plant_robot=plant_robot)
+    # the settings' schedule (if any) in force at its samples, as in the live lab
+    timeline = scheduled_timeline(p, PRESETS)
+    engine = Engine(timeline.initial, controller, robot=robot, plant_robot=plant_robot)
     settings = {"overrides": overrides, "duration": p.duration, "T": p.T}
-    return _record(engine, Timeline(p), controller, settings, progress)
+    return _record(engine, timeline, controller, settings, progress)
 
 
 def run_timeline(
@@ -95,12 +98,24 @@ def run_timeline(
         later = with_overrides(s, {"friction": "coulomb", "mu": 0.3})
         trace = run_timeline(Timeline(s).then(5.0, later))
 
+    The timeline is run as it stands: a recorded run's timeline already holds its schedule's
+    changes (sim.spec.scheduled_timeline gives the timeline of settings with a schedule).
     Raises RestartNeeded for a change that needs a new run (T, the path, the plant's set).
     """
     s = timeline.initial
     engine = Engine(s, s.controller)
     settings = {"timeline": timeline.to_json(), "duration": s.duration, "T": s.T}
     return _record(engine, timeline, s.controller, settings, progress)
+
+
+def schedule_events(t: float, k: int, schedule: tuple[Scheduled, ...], T: float) -> list[Event]:
+    """The events that log a schedule's events due at sample k (t = k T): one each, with the
+    time the schedule asked for and its flat change (the same in live and headless runs)."""
+    return [
+        Event(t, "schedule", {"at": e.t, **dict(e.change)})
+        for e in schedule
+        if e.sample(T) == k
+    ]
 
 
 def change_events(t: float, old: RunSettings, new: RunSettings) -> list[Event]:
@@ -130,7 +145,13 @@ def _record(
     p = timeline.initial
     n = p.n_samples
     rec = Recorder(n)
-    stops = [(min(n, int(round(c.t / p.T))), c.t) for c in timeline.changes]
+    # the samples where something changes: the timeline's changes and the schedule's events
+    # (a recorded timeline holds the schedule's changes too; an event that changes nothing is
+    # still logged at its sample, as the live lab logs it)
+    stop_at = {min(n, int(round(c.t / p.T))): c.t for c in timeline.changes}
+    for e in p.schedule:
+        stop_at.setdefault(min(n, e.sample(p.T)), e.sample(p.T) * p.T)
+    stops = sorted(stop_at.items())
     start = time.perf_counter()
     status = "finished"
     logged: list[Event] = []
@@ -143,6 +164,7 @@ def _record(
             if t is not None and engine.k < n:
                 new = timeline.settings_at(t)
                 logged += change_events(engine.t, engine.settings, new)
+                logged += schedule_events(engine.t, engine.k, p.schedule, p.T)
                 engine.apply(new)
     except DivergenceError as exc:
         status = "diverged"

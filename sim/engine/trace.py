@@ -75,6 +75,8 @@ EVENT_KINDS = frozenset(
         "load", "reset", "gain_set", "controller", "sampling_time", "surface", "settings",
         # a live run's changes at the next sample (app.lab.live)
         "gains", "plant", "surface_model",
+        # a schedule's event in force from this sample (sim.spec.Scheduled; live and headless)
+        "schedule",
         # the session's marks (app.lab.worker; sim.spec.TIMELINE_MARKS)
         "play", "pause", "finished", "failed",
     }
