@@ -97,5 +97,9 @@ def initial_state(
     controller.reset()
     g = controller.gains
     J = controller.kinematics.jacobian(q0)
-    sigma0 = -(J @ ((V_hold - V_nom) / np.asarray(g.Kp, dtype=float))) / g.vec("k_gamma")
+    # where K_gamma = 0 (Remark 5.1: integral gains kept zero) sigma cannot carry the holding
+    # input: its sigma(0) stays 0 and the first output there is V_nom's (the arm sags at t = 0)
+    k_gamma = g.vec("k_gamma")
+    held = -(J @ ((V_hold - V_nom) / np.asarray(g.Kp, dtype=float)))
+    sigma0 = np.divide(held, k_gamma, out=np.zeros(6), where=k_gamma != 0.0)
     return InitialState(V=tuple(float(v) for v in V_hold), sigma=tuple(float(s) for s in sigma0))
