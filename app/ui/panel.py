@@ -83,6 +83,9 @@ FRICTION_MODELS = tuple(CONTACT_FRICTION_PRESETS)
 #: The settings of the Sensors folder: every entry of sim.spec.SETTINGS in the group "sensors"
 #: (a new sensor setting in the table is a new box here).
 SENSOR_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "sensors")
+#: The settings of the Baseline form: the computed-torque baseline's gains and model (the
+#: group "baseline" of sim.spec.SETTINGS; they act with controller model_based only).
+BASELINE_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "baseline")
 #: The choices of the Plant folder: every choice of sim.spec.SETTINGS in the group "plant" (the
 #: parameter set, how the run starts, the contact); each restarts the run at t = 0.
 PLANT_CHOICES = tuple(
@@ -430,6 +433,20 @@ class LabPanel:
             )
             self.sensor_msg = gui.add_markdown("")
 
+        with gui.add_form("Baseline (model_based)") as self.baseline_form:
+            first = PRESETS["exp1"]
+            self.baseline_box = {
+                name: (setting_choice if SETTINGS[name].kind == "choice" else setting_number)(
+                    gui, name, SETTINGS[name].get(first)
+                )
+                for name in BASELINE_SETTINGS
+            }
+            self.baseline_apply = gui.add_button(
+                "Apply", hint="the computed-torque baseline's gains and model as set above "
+                "(they act with the controller model_based only)"
+            )
+            self.baseline_msg = gui.add_markdown("")
+
         with gui.add_folder("Plant"):
             start = PRESETS["exp1"]
             self.plant_choice = {
@@ -517,6 +534,7 @@ class LabPanel:
             self.f_mu, self.f_b, self.f_cb, self.j_visc, self.j_coul, self.p_amp, self.p_freq,
             self.f_apply, *self.gain_slider.values(), *self.gain_text.values(),
             *self.sensor_box.values(), self.sensor_apply, *self.plant_choice.values(),
+            *self.baseline_box.values(), self.baseline_apply,
         ]  # fmt: skip
         self._connect()
         self.refresh_gate()
@@ -581,6 +599,8 @@ class LabPanel:
         for name, box in self.plant_choice.items():
             self._on(box, lambda n=name, b=box: self._change({n: b.value}))  # type: ignore[misc]
         self._on_submit(self.sensor_form, self._sensors_submitted)
+        self._on(self.baseline_apply, self._baseline_submitted)
+        self._on_submit(self.baseline_form, self._baseline_submitted)
         for name in self.gain_slider:
             self._on(self.gain_slider[name], lambda n=name: self._gain_slider_moved(n))  # type: ignore[misc]
         for group, form in self.gain_forms.items():
@@ -768,6 +788,18 @@ class LabPanel:
         self.sensor_msg.content = ""
         self._post_settings(asked)
 
+    def _baseline_submitted(self) -> None:
+        """Apply (or Enter) in the Baseline form: what changed of the baseline, one change."""
+        asked = {name: box.value for name, box in self.baseline_box.items()}
+        try:
+            with_overrides(self._preset(), asked)
+        except (PresetError, ValueError) as exc:
+            self.baseline_msg.content = f"⚠ {md_text(exc)}; the baseline in force is kept"
+            self._show_baseline(self._preset())
+            return
+        self.baseline_msg.content = ""
+        self._post_settings(asked)
+
     def _post_settings(self, asked: dict[str, Any]) -> None:
         """Post what of `asked` differs from the settings in force and from what was just
         posted (a double Enter posts once)."""
@@ -806,6 +838,10 @@ class LabPanel:
         for name, box in self.sensor_box.items():
             set_value(box, SETTINGS[name].get(p))
 
+    def _show_baseline(self, p: Preset) -> None:
+        for name, box in self.baseline_box.items():
+            set_value(box, SETTINGS[name].get(p))
+
     def _show_joint(self, p: Preset) -> None:
         self._shown_world["joint_friction"] = p.joint_friction
         self._shown_world["perturbation"] = p.perturbation
@@ -838,6 +874,7 @@ class LabPanel:
         ):
             self._show_joint(p)
         self._show_sensors(p)
+        self._show_baseline(p)
         for name, box in self.plant_choice.items():
             set_value(box, SETTINGS[name].get(p))
         # notes about an earlier refusal speak of settings no longer in force: not kept
