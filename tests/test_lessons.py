@@ -36,7 +36,8 @@ LESSONS = load_lessons()
 
 
 def test_the_issue_lessons_exist_in_order() -> None:
-    assert [lesson.number for lesson in LESSONS.values()] == list(range(9))
+    numbers = [lesson.number for lesson in LESSONS.values()]
+    assert numbers == sorted(numbers) and set(range(9)) | {10} <= set(numbers)
     for lesson in LESSONS.values():
         assert lesson.section and lesson.objectives and lesson.body.strip()
         assert lesson.figures or lesson.number == 7  # lesson 7 reproduces a claim, not a figure
@@ -114,10 +115,13 @@ def test_setup_messages_are_the_labs() -> None:
     change = events[1].settings  # type: ignore[union-attr]
     # the step names no gain set: the lab's default, the printed one (its gains set by value)
     assert change["gains"] == "paper" and change["controller"] == "paper" and change["kd"] == 5000
-    assert change["friction"] == "lugre"
+    assert change["friction"] == "none"
+    # its [[steps.schedule]] table: the friction nobody modelled, from t = 0.25 s
+    assert change["schedule"] == ({"at": 0.25, "friction": "lugre", "joint_coulomb": 2.0},)
     s = step.setup.settings()
-    assert s.friction.name == "lugre" and s.gains.kd == 5000.0 and s.T == change["T"]
-    assert s.joint_friction.coulomb == (change["joint_coulomb"],) * 6
+    assert s.friction.name == "none" and s.gains.kd == 5000.0 and s.T == change["T"]
+    later = step.setup.settings_at(0.25)
+    assert later.friction.name == "lugre" and later.joint_friction.coulomb == (2.0,) * 6
 
 
 def test_a_setup_takes_any_setting_of_the_run_model(tmp_path: Path) -> None:
