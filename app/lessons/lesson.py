@@ -662,9 +662,7 @@ def check_lesson(lesson: Lesson, progress: Callable[[str], None] | None = None) 
             neg_measured = measure(worker.live, windows, neg_status == "diverged")
             neg_done = [r for r in evaluate(step, neg_measured, results) if r is not None]
             negative = NegativeReport(step.negative.removed, neg_status, neg_done)
-        reports.append(
-            StepReport(step.id, ran, status, done, time.perf_counter() - t0, negative)
-        )
+        reports.append(StepReport(step.id, ran, status, done, time.perf_counter() - t0, negative))
     return LessonReport(lesson, reports, time.perf_counter() - start)
 
 

@@ -442,8 +442,9 @@ class LabPanel:
                 for name in BASELINE_SETTINGS
             }
             self.baseline_apply = gui.add_button(
-                "Apply", hint="the computed-torque baseline's gains and model as set above "
-                "(they act with the controller model_based only)"
+                "Apply",
+                hint="the computed-torque baseline's gains and model as set above "
+                "(they act with the controller model_based only)",
             )
             self.baseline_msg = gui.add_markdown("")
 

@@ -83,9 +83,7 @@ def model_based_step(mp, chain, viscous, smodel, vpt, T, q, lam, D, r, st, out, 
     for a in range(3):
         e_p = D[r, D_P + a] - W.p[a]
         e_o = -W.Reps[a]
-        W.t1[a] = (
-            mp.kv * (D[r, D_DP + a] - out.x_hat_dot[a]) + mp.kx * e_p + mp.k_xi * st.sigma[a]
-        )
+        W.t1[a] = mp.kv * (D[r, D_DP + a] - out.x_hat_dot[a]) + mp.kx * e_p + mp.k_xi * st.sigma[a]
         W.t1[3 + a] = (
             D[r, D_DOMEGA + a]
             + mp.kv * (D[r, D_OMEGA + a] - out.x_hat_dot[3 + a])

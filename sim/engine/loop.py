@@ -396,7 +396,14 @@ class Engine:
         if self._kind == 1:
             mb = getattr(s, "model_based", MODEL_BASED)
             return ModelBasedController(
-                self.plant_robot, s.surface_model, s.T, mb.kx, mb.kv, mb.k_f, mb.k_i, mb.k_xi,
+                self.plant_robot,
+                s.surface_model,
+                s.T,
+                mb.kx,
+                mb.kv,
+                mb.k_f,
+                mb.k_i,
+                mb.k_xi,
                 believed=self._believed,
             )
         return ForceControlObserver(

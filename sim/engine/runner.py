@@ -89,9 +89,7 @@ def run(
     return _record(engine, timeline, controller, settings, progress)
 
 
-def run_timeline(
-    timeline: Timeline, progress: Callable[[int, int], None] | None = None
-) -> Trace:
+def run_timeline(timeline: Timeline, progress: Callable[[int, int], None] | None = None) -> Trace:
     """A run as the run model describes it, headless: the settings at t = 0, then each change
     of the timeline in force from its sample on (Engine.apply, as in the live lab).
 
@@ -112,9 +110,7 @@ def schedule_events(t: float, k: int, schedule: tuple[Scheduled, ...], T: float)
     """The events that log a schedule's events due at sample k (t = k T): one each, with the
     time the schedule asked for and its flat change (the same in live and headless runs)."""
     return [
-        Event(t, "schedule", {"at": e.t, **dict(e.change)})
-        for e in schedule
-        if e.sample(T) == k
+        Event(t, "schedule", {"at": e.t, **dict(e.change)}) for e in schedule if e.sample(T) == k
     ]
 
 
