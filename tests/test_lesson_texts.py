@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -213,3 +214,89 @@ def test_the_section4_presets_are_one_sided_and_section5_two_sided() -> None:
         "unilateral"
     }
     assert get_preset("sec5").contact == "bilateral"
+
+
+# --- quotations of the paper: verbatim, with the right section --------------------------------
+PAPER = Path(__file__).resolve().parents[1] / "docs" / "paper.txt"
+SEED = Path("/work/shared/seed/000_1725034e51caec7b.txt")
+#: A quotation with its source right after it: "..." (Section 5, Remark 5.1.), "..." (Summary.)
+QUOTED = re.compile(r'"([^"]{20,}?)"\s*\((Section [\d.]+|Summary|Appendix [A-Z])[^)]*\)')
+#: The paper's headings: "## 1. Introduction", "#### 4.2. Testing ...", "**6. Conclusions**",
+#: "**Appendix B: ...**" and the Summary.
+HEADING = re.compile(r"^\s*(?:#+\s*|\*\*)(?:(\d+(?:\.\d+)?)\.\s|(SUMMARY)|(Appendix [A-Z]))", re.M)
+
+
+def normalised(text: str) -> str:
+    """Letters and digits only, the paper's LaTeX and the lessons' Unicode read alike."""
+    text = re.sub(r"\\(mathbf|boldsymbol|mathrm)", "", text)
+    text = re.sub(r"\\(xi|gamma|beta|lambda|varepsilon|epsilon|pm)", r"\1", text)
+    for a, b in (("ξ", "xi"), ("Λ", "A"), ("λ", "lambda"), ("±", "pm"), ("–", "-"), ("’", "'")):
+        text = text.replace(a, b)
+    text = unicodedata.normalize("NFKD", text)
+    return re.sub(r"[^a-z0-9]", "", text.lower())
+
+
+def paper_text() -> str | None:
+    for path in (PAPER, SEED):
+        if path.is_file():
+            return path.read_text(encoding="utf-8")
+    return None
+
+
+def paper_sections(paper: str) -> list[tuple[str, str]]:
+    """(section, its normalised text) in the paper's order: '1', '4.1', 'Summary', ..."""
+    marks = [(m.start(), m.group(1) or ("Summary" if m.group(2) else m.group(3)))
+             for m in HEADING.finditer(paper)]  # fmt: skip
+    marks = [(0, "Summary"), *marks, (len(paper), "")]
+    return [(name, normalised(paper[a:b])) for (a, name), (b, _) in zip(marks, marks[1:])]
+
+
+def quotation_problems(lesson: Lesson, paper: str) -> list[str]:
+    """Each quotation "..." (Section X ...) of a lesson that is not, verbatim, in section X."""
+    sections = paper_sections(paper)
+    texts = [lesson.body, *(s.text for s in lesson.steps)]
+    texts += [s.predict.explain for s in lesson.steps if s.predict is not None]
+    problems = []
+    for text in texts:
+        for m in QUOTED.finditer(" ".join(text.split())):
+            quote, cited = m.group(1), m.group(2).removeprefix("Section ")
+            for part in (p for p in re.split(r"\[\.\.\.\]", quote) if normalised(p)):
+                found = [name for name, flat in sections if normalised(part) in flat]
+                if not found:
+                    problems.append(f"{lesson.id}: not in the paper: {part.strip()!r}")
+                elif not any(n.startswith(cited) or cited.startswith(n) for n in found):
+                    problems.append(
+                        f"{lesson.id}: {part.strip()[:50]!r} is in {found}, not {cited}"
+                    )
+    return problems
+
+
+@pytest.mark.parametrize("lesson_id", list(LESSONS))
+def test_every_quotation_of_the_paper_is_verbatim_with_its_section(lesson_id: str) -> None:
+    paper = paper_text()
+    if paper is None:
+        pytest.skip("the paper's text is not on this machine")
+    assert quotation_problems(LESSONS[lesson_id], paper) == []
+
+
+@pytest.mark.parametrize(
+    ("quote", "found"),
+    [
+        ('"Only then the integral term should be included to achieve exact tracking." '
+         "(Section 5, Remark 5.1.)", None),
+        ('"Only then the integral term should be included to achieve exact tracking." '
+         "(Section 4.1.)", "is in ['5'], not 4.1"),
+        ('"Only then the integral gains should be included to achieve exact tracking." '
+         "(Section 5.)", "not in the paper"),
+    ],
+)  # fmt: skip
+def test_a_misquotation_is_found(tmp_path: Path, quote: str, found: str | None) -> None:
+    paper = paper_text()
+    if paper is None:
+        pytest.skip("the paper's text is not on this machine")
+    path = tmp_path / "50-t.md"
+    path.write_text(
+        GOOD.replace("TEXT", quote.replace('"', '\\"')).replace("SETUP", 'preset = "exp2"')
+    )
+    problems = quotation_problems(load_lesson(path), paper)
+    assert (problems == []) if found is None else any(found in p for p in problems), problems
