@@ -13,6 +13,7 @@ import math
 import re
 import unicodedata
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -248,7 +249,7 @@ def paper_sections(paper: str) -> list[tuple[str, str]]:
     marks = [(m.start(), m.group(1) or ("Summary" if m.group(2) else m.group(3)))
              for m in HEADING.finditer(paper)]  # fmt: skip
     marks = [(0, "Summary"), *marks, (len(paper), "")]
-    return [(name, normalised(paper[a:b])) for (a, name), (b, _) in zip(marks, marks[1:])]
+    return [(name, normalised(paper[a:b])) for (a, name), (b, _) in pairwise(marks)]
 
 
 def quotation_problems(lesson: Lesson, paper: str) -> list[str]:
