@@ -55,6 +55,12 @@ PERIOD = re.compile(r"\bT\s*=\s*" + NUMBER + r"\s*(ms|s)\b")
 ELSEWHERE = re.compile(r"k_d T = [\d.]+|k T [^.]*")
 
 
+#: TeX (lessons/README.md: formulas between dollars) read as the Unicode the rules look for.
+TEX = (("$", ""), ("\\Lambda_z", "Λ_z"), ("\\Lambda_x", "Λ_x"), ("\\xi_1", "ξ₁"),
+       ("\\xi_2", "ξ₂"), ("K_\\gamma", "K_γ"), ("K_\\beta", "K_β"), ("k_\\varepsilon", "k_ε"),
+       ("k_\\epsilon", "k_ε"), ("\\mu", "μ"), ("{", ""), ("}", ""), ("\\,", " "))  # fmt: skip
+
+
 def _powers(text: str) -> str:
     return POWER.sub(lambda m: f"{m.group(1) or 1}e{m.group(2).translate(SUPERSCRIPT)}", text)
 
@@ -68,6 +74,9 @@ class Claim:
 
 def stated_values(text: str) -> list[Claim]:
     """The values a text states for the settings of SYMBOLS and for T."""
+    for tex, uni in TEX:
+        text = text.replace(tex, uni)
+    text = re.sub(r"\s*\\cdot\s*10\^(-?\d+)", r"e\1", text)  # 5 \cdot 10^5
     text = _powers(ELSEWHERE.sub(" ", text))
     out = []
     for m in STATED.finditer(text):
@@ -153,6 +162,12 @@ def test_the_reader_finds_what_a_text_states() -> None:
         ("kd", 5000.0), ("lambda_z", 5000.0), ("k_gamma", 1.5), ("mb_kx", 1e4), ("T", 1e-4)
     }  # fmt: skip
     assert stated_values("k_d T = 50: the observer's gain times T") == []
+    tex = stated_values(r"$k_\varepsilon = 5$ and $\Lambda_x = 11000$, $k_{xi} = 5 \cdot 10^5$")
+    assert {(c.name, c.value) for c in tex} == {
+        ("k_eps", 5.0),
+        ("lambda_x", 11000.0),
+        ("mb_kxi", 5e5),
+    }
 
 
 GOOD = """\
