@@ -250,3 +250,31 @@ def test_a_model_error_changes_the_baselines_run() -> None:
     assert exact.status == heavy.status == "finished"
     gap = np.max(np.abs(exact.data["lambda"] - heavy.data["lambda"]))
     assert gap > 0.1, gap
+
+
+def test_a_scheduled_live_run_reaches_its_bundle_and_comes_back(tmp_path: Path) -> None:
+    """The schedule's events and the timeline (its schedule and changes) are stored, bundled
+    and imported again: a replay or a comparison reads the same events at the same samples."""
+    import io
+    import zipfile
+
+    from app.runs.bundle import bundle_file, import_bundle
+    from app.runs.jobs import RunExecutor
+    from app.runs.store import RunStore
+
+    store = RunStore(tmp_path)
+    rid = RunExecutor(store).save_live(stepped([25]).trace(), name="scheduled")
+    deadline = time.monotonic() + 60
+    while (rec := store.get(rid)) is not None and rec.status != "done":
+        assert time.monotonic() < deadline and rec.status != "failed", rec
+        time.sleep(0.05)
+    assert rec is not None
+    with zipfile.ZipFile(io.BytesIO(bundle_file(store, rec).read_bytes())) as z:
+        doc = json.loads(z.read("run.json"))
+    again = import_bundle(store, io.BytesIO(bundle_file(store, rec).read_bytes()))
+    for events, settings in ((doc["events"], doc["settings"]), (again.events, again.settings)):
+        got = [(round(e["t"] / 0.01), e["detail"]) for e in events if e["kind"] == "schedule"]
+        assert got == EXPECTED_EVENTS
+        timeline = Timeline.from_json(settings["timeline"])
+        assert schedule_text(timeline.initial.schedule) == SCHEDULE
+        assert changes(timeline) == EXPECTED_CHANGES

@@ -27,10 +27,12 @@ from sim.model.surfaces import Surface
 from sim.spec import (
     TIMELINE_MARKS,
     RunSettings,
+    Scheduled,
     Timeline,
     diff,
     field_diff,
     restarts,
+    schedule_text,
 )
 
 Vector = NDArray[np.float64]
@@ -297,7 +299,11 @@ class LiveRun:
         # Before the first sample a change is a new run: the start (q(0) on the true surface,
         # the input that holds lambda_d) depends on the settings, e.g. exp5 switched to the plane.
         if self.k == 0 or restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
-            detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
+            detail = {
+                k: _schedule_detail(v) if k == "schedule" else v  # an event holds plain values
+                for k, (_, v) in diff(self.preset, new).items()
+                if k != "task"
+            }
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
             self._controller = new.controller
             self.preset = new
@@ -341,6 +347,17 @@ class LiveRun:
             },
             wall_time=wall_time,
         )
+
+
+#: The longest text an event's detail holds (a bundle's run.json refuses longer ones).
+DETAIL_TEXT = 200
+
+
+def _schedule_detail(schedule: tuple[Scheduled, ...]) -> str:
+    """A schedule as an event's detail shows it: its text, or its size where that is long
+    (the run's timeline holds it whole)."""
+    text = schedule_text(schedule) or "none"
+    return text if len(text) <= DETAIL_TEXT else f"{len(schedule)} events (see the timeline)"
 
 
 def _check_controller(name: str) -> str:
