@@ -13,8 +13,8 @@ import argparse
 
 import numpy as np
 
-from sim.model.friction import CONTACT_FRICTION_PRESETS
 from sim.engine.plant import Plant, PlantConfig
+from sim.model.friction import CONTACT_FRICTION_PRESETS
 from sim.model.robot import A465
 from sim.model.surfaces import Surface, concave_slope, paper_sphere, slope_45, tangent_frame
 
