@@ -66,3 +66,21 @@ def test_the_branch_is_a_copy_the_shared_run_does_not_move_it() -> None:
     np.testing.assert_array_equal(branch.engine.plant_state().q, before)
     branch.change({"k_beta": 0.03})  # and a change in the branch is the branch's only
     assert shared.settings.gains.k_beta != branch.settings.gains.k_beta
+
+
+def test_a_branch_keeps_the_schedule_where_the_shared_run_is() -> None:
+    """A schedule's events before the branch are in force, not applied again; the later ones
+    act at their sample in the branch as in the shared run (sim.spec.Scheduled)."""
+    shared = LiveRun("exp1")
+    shared.change({"schedule": "0.2: k_beta=0.02; 0.6: k_beta=0.03"})
+    shared.advance(40)  # t = 0.4 s at T = 10 ms: the first event (k = 20) is in force
+    assert shared.settings.gains.k_beta == pytest.approx(0.02)
+    branch = LiveRun.branched(shared.capture())
+    shared.advance(40)
+    branch.advance(40)
+    assert branch.settings.gains.k_beta == shared.settings.gains.k_beta == pytest.approx(0.03)
+    kinds = [[e.kind for e in run.events if e.kind == "schedule"] for run in (shared, branch)]
+    assert kinds[0] == kinds[1] and len(kinds[0]) == 2
+    np.testing.assert_allclose(
+        branch.recorder.table[40:80], shared.recorder.table[40:80], rtol=RTOL, atol=ATOL
+    )

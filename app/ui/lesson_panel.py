@@ -487,7 +487,7 @@ class LessonPanel:
                 self._save()  # the step's run, with what was predicted and written
             if lesson is None or step is None or step.setup is None or step.run <= 0.0:
                 return
-            differs = step.setup.differences(snap.preset, snap.base_preset)
+            differs = step.setup.differences(snap.preset, snap.base_preset, snap.t)
             if differs:
                 self.shown = []
                 self._render_checks(

@@ -77,6 +77,8 @@ EVENT_KINDS = frozenset(
         "gains", "plant", "surface_model",
         # a live run that goes on from a lecture's shared run (app.lab.live.LiveRun.branched)
         "branch",
+        # a schedule's event in force from this sample (sim.spec.Scheduled; live and headless)
+        "schedule",
         # the session's marks (app.lab.worker; sim.spec.TIMELINE_MARKS)
         "play", "pause", "finished", "failed",
     }
