@@ -73,12 +73,17 @@ def test_a_branch_keeps_the_schedule_where_the_shared_run_is() -> None:
     act at their sample in the branch as in the shared run (sim.spec.Scheduled)."""
     shared = LiveRun("exp1")
     shared.change({"schedule": "0.2: k_beta=0.02; 0.6: k_beta=0.03"})
-    shared.advance(40)  # t = 0.4 s at T = 10 ms: the first event (k = 20) is in force
-    assert shared.settings.gains.k_beta == pytest.approx(0.02)
+    shared.advance(30)  # t = 0.3 s at T = 10 ms: the first event (k = 20) has acted
+    assert np.allclose(shared.settings.gains.k_beta, 0.02)
+    shared.change({"k_beta": 0.05})  # the teacher's own change after it: kept in the branch
+    shared.advance(10)
     branch = LiveRun.branched(shared.capture())
+    branch.advance(1)
+    assert np.allclose(branch.settings.gains.k_beta, 0.05)  # the first event did not act again
+    branch.advance(39)
     shared.advance(40)
-    branch.advance(40)
-    assert branch.settings.gains.k_beta == shared.settings.gains.k_beta == pytest.approx(0.03)
+    assert branch.settings.gains.k_beta == shared.settings.gains.k_beta
+    assert np.allclose(shared.settings.gains.k_beta, 0.03)
     kinds = [[e.kind for e in run.events if e.kind == "schedule"] for run in (shared, branch)]
     assert kinds[0] == kinds[1] and len(kinds[0]) == 2
     np.testing.assert_allclose(
