@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 
 from sim.control.controller import CONTROLLER_NAMES, Gains
 from sim.engine.limits import DivergenceError
-from sim.engine.loop import LIVE_FIELDS, Engine, events_of
-from sim.engine.runner import change_events
+from sim.engine.loop import LIVE_FIELDS, Engine, EngineState, events_of
+from sim.engine.runner import change_events, schedule_events
 from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
 from sim.model.robot import A465
@@ -27,10 +27,12 @@ from sim.model.surfaces import Surface
 from sim.spec import (
     TIMELINE_MARKS,
     RunSettings,
+    Scheduled,
     Timeline,
     diff,
     field_diff,
     restarts,
+    schedule_text,
 )
 
 Vector = NDArray[np.float64]
@@ -108,6 +110,30 @@ def _readonly(a: Vector) -> Vector:
     return a
 
 
+@dataclass(frozen=True)
+class LiveState:
+    """A live run as it stands between two samples (copies): its settings and how they came
+    about (base preset, timeline, events), the rows recorded so far and the engine's state.
+    LiveRun.capture() takes it (in the worker that owns the run); LiveRun.branched() goes on
+    from it as a run of its own (a lecture's branch: app.lab.session)."""
+
+    robot: A465
+    base: Preset
+    preset: RunSettings
+    gain_set: str
+    timeline: Timeline
+    events: tuple[Event, ...]
+    rows: Vector  # the recorded rows (OUT layout, sim.engine.trace)
+    engine: EngineState
+    schedule: tuple[Scheduled, ...] = ()  # the run's schedule (sim.spec.Scheduled)
+    next_event: int = 0  # the schedule's next event to apply (the earlier ones are in force)
+
+    @property
+    def t(self) -> float:
+        """The time of the next sample [s]."""
+        return self.engine.k * self.preset.T
+
+
 class LiveRun:
     """The live closed loop of one session, with the settings a student has changed."""
 
@@ -132,6 +158,10 @@ class LiveRun:
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self._events: list[Event] = [first]
         self.timeline = Timeline(self.preset)  # the run: its settings at t = 0, then changes
+        #: the run's schedule (sim.spec.Scheduled), from its settings at t = 0, and the next
+        #: event of it to apply (each at its sample k = round(t / T), however the run is paced)
+        self.schedule = self.preset.schedule
+        self._next_event = 0
         self.run_serial += 1
         self.world_version += 1
         self.settings_version += 1
@@ -211,11 +241,41 @@ class LiveRun:
         change before it named.
         """
         n = min(n, self.remaining)
-        try:
-            with np.errstate(all="ignore"):  # divergence is reported by sim, not as warnings
-                return self.engine.advance(n, self.recorder)
-        except DivergenceError as exc:
-            raise self._failed(exc.t, exc.reason) from exc
+        done = 0
+        while True:
+            due = self._scheduled_sample()
+            if due is not None and due <= self.k:
+                self._apply_scheduled()
+                continue
+            step = n - done if due is None else min(n - done, due - self.k)
+            if step <= 0:
+                return done
+            try:
+                with np.errstate(all="ignore"):  # divergence is reported by sim, not warnings
+                    done += self.engine.advance(step, self.recorder)
+            except DivergenceError as exc:
+                raise self._failed(exc.t, exc.reason) from exc
+
+    def _scheduled_sample(self) -> int | None:
+        """The sample of the schedule's next event (None: none left within this run)."""
+        if self._next_event >= len(self.schedule):
+            return None
+        k = self.schedule[self._next_event].sample(self.T)
+        return k if k < self.n_samples else None
+
+    def _apply_scheduled(self) -> bool:
+        """Put the schedule's next event in force at this sample, logged as a schedule event
+        and in the timeline; True if it restarted the run (an event at t = 0)."""
+        index = self._next_event
+        e = self.schedule[index]
+        self._next_event = index + 1
+        new = with_overrides(self.preset, dict(e.change))
+        k, t = self.k, self.t
+        restarted = self.apply(new)
+        if restarted:  # at t = 0: the event is part of the new run's settings at t = 0
+            self._next_event = index + 1
+        self._events += schedule_events(t, k, (e,), self.T)
+        return restarted
 
     def _failed(self, t: float, reason: str) -> LoopFailed:
         """LoopFailed at sample time t; the loop's clock is set to that sample."""
@@ -232,6 +292,41 @@ class LiveRun:
         """The settings changed at this sample: the timeline records the part that changed."""
         self.settings_version += 1
         self.timeline = self.timeline.then(self.t, self.preset)
+
+    # --- a copy of the run as it stands (a lecture's branch) ----------------------------------
+    def capture(self) -> LiveState:
+        """The run now, to go on elsewhere (copies; only the run's owner thread may call it)."""
+        rec = self.recorder
+        return LiveState(
+            robot=self.robot, base=self.base, preset=self.preset, gain_set=self.gain_set,
+            timeline=self.timeline, events=tuple(self._events),
+            rows=rec.table[: rec.k].copy(), engine=self.engine.capture(),
+            schedule=self.schedule, next_event=self._next_event,
+        )  # fmt: skip
+
+    @classmethod
+    def branched(cls, state: LiveState, note: str = "lecture") -> LiveRun:
+        """A live run that goes on from `state`: the same settings, timeline and recording so
+        far, and an engine whose next sample is the one the captured run would compute next
+        (plant, held input, the controller's integrals and observer, the sensors' memory)."""
+        live = cls.__new__(cls)
+        live.robot = state.robot
+        live.gain_set = state.gain_set
+        live._controller = state.preset.controller
+        live.base = state.base
+        live.preset = state.preset
+        live.world_version = 0
+        live.settings_version = 0
+        live.run_serial = 0
+        live._start(Event(0.0, "load", {"preset": state.base.name}))  # engine, recorder, world
+        live.engine.restore(state.engine)
+        rows = state.rows
+        live.recorder.reserve(len(rows))[:] = rows
+        live.recorder.k = len(rows)
+        live.timeline = state.timeline
+        live.schedule, live._next_event = state.schedule, state.next_event  # not again
+        live._events = [*state.events, Event(state.t, "branch", {"from": note})]
+        return live
 
     # --- changes that restart the run -------------------------------------------------------
     def reset(self) -> None:
@@ -263,7 +358,11 @@ class LiveRun:
         # Before the first sample a change is a new run: the start (q(0) on the true surface,
         # the input that holds lambda_d) depends on the settings, e.g. exp5 switched to the plane.
         if self.k == 0 or restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
-            detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
+            detail = {
+                k: _schedule_detail(v) if k == "schedule" else v  # an event holds plain values
+                for k, (_, v) in diff(self.preset, new).items()
+                if k != "task"
+            }
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
             self._controller = new.controller
             self.preset = new
@@ -309,6 +408,17 @@ class LiveRun:
         )
 
 
+#: The longest text an event's detail holds (a bundle's run.json refuses longer ones).
+DETAIL_TEXT = 200
+
+
+def _schedule_detail(schedule: tuple[Scheduled, ...]) -> str:
+    """A schedule as an event's detail shows it: its text, or its size where that is long
+    (the run's timeline holds it whole)."""
+    text = schedule_text(schedule) or "none"
+    return text if len(text) <= DETAIL_TEXT else f"{len(schedule)} events (see the timeline)"
+
+
 def _check_controller(name: str) -> str:
     if name not in CONTROLLER_NAMES:
         raise PresetError(
@@ -317,4 +427,4 @@ def _check_controller(name: str) -> str:
     return name
 
 
-__all__ = ["LiveRun", "LoopFailed", "World", "last_change"]
+__all__ = ["LiveRun", "LiveState", "LoopFailed", "World", "last_change"]
