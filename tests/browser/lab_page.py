@@ -14,7 +14,7 @@ import httpx
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import Browser, Locator, Page
+from playwright.sync_api import Browser, FloatRect, Locator, Page
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = Path("/usr/bin/chromium")
@@ -106,7 +106,7 @@ def grey(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
 
 
-def scene_box(page: Page) -> dict[str, float]:
+def scene_box(page: Page) -> FloatRect:
     """The scene canvas's box in the page (where the dock layout put it)."""
     box = page.locator(SCENE_CANVAS).first.bounding_box()
     assert box is not None and box["width"] > 0, "no scene canvas"
@@ -114,7 +114,7 @@ def scene_box(page: Page) -> dict[str, float]:
 
 
 def scene_shot(page: Page, name: str | None = None) -> np.ndarray:
-    png = page.screenshot(clip=scene_box(page))  # type: ignore[arg-type]
+    png = page.screenshot(clip=scene_box(page))
     if name is not None:
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         (ARTIFACTS / name).write_bytes(png)

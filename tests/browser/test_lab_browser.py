@@ -117,17 +117,19 @@ def test_a_student_session_in_chromium(server: str) -> None:
 
             # Play: simulated time advances, in the status line and on the server; the force
             # plot is redrawn.
-            plot = page.locator(".uplot").first
-            plot.scroll_into_view_if_needed()
-            before_plot = grey(plot.screenshot())
+            # (the plots' panel, docked left of the scene: a chart in it is replaced by a new one
+            # when its y range changes, so the shot is of the panel's region, not of one chart)
+            plots_region = page.locator('[data-dock-region="left"]').first.bounding_box()
+            assert plots_region is not None
+            before_plot = grey(page.screenshot(clip=plots_region))
             page.get_by_role("button", name="Play").click()
             wait_until("simulated time to advance", lambda: live(api)["t"] > 0.3, 30.0)
             wait_until("the status line to show it", lambda: sim_time_shown(page) > 0.3)
-            after_plot = grey(plot.screenshot())
+            after_plot = grey(page.screenshot(clip=plots_region))
             # (the panel's texts may change its height by a pixel meanwhile: compare the overlap)
             h, w = np.minimum(before_plot.shape, after_plot.shape)
             change = np.abs(after_plot[:h, :w] - before_plot[:h, :w]).mean()
-            assert change > 0.5, "the force plot did not change"
+            assert change > 0.5, "the plots did not change"
             # ... and its time axis follows the simulated time (a moving window, not pinned).
             t_now = live(api)["t"]
             x_max = wait_until(
