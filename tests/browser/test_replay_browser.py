@@ -136,7 +136,7 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             wait_until("the replay at t = 0", lambda: replay_time_shown(page) == 0.0)
             charts = replay_charts(page)
             assert charts[0]["labels"][1:] == ["λ [N]", "λ_d [N]", *MARK_LABELS, "cursor"]
-            assert charts[0]["cursor"] == 0
+            assert charts[0]["x"] == 0.0  # the cursor at t = 0 (marks at t = 0 come first)
             time.sleep(2.0)
             scene0 = scene_shot(page, "replay-t0.png")
             plot = page.locator(".uplot").filter(has_text="replay").first
