@@ -163,6 +163,9 @@ def _build() -> dict[str, Preset]:
             surface_model=sphere,
             friction=PaperFriction(),  # Appendix B, eqs. (50)-(51), Table IV
             max_step=1e-4,
+            # one evaluation per step instead of RK4's four: within the paper's resolution
+            # (tests/test_plant.py, test_sec5s_integrator_is_within_the_papers_resolution)
+            integrator="ab2",
             tool="tool_ball",
             q_guess=Q_GUESS_SPHERE,
             settle_time=1.0,

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
+from sim.engine.plant import INTEGRATORS
 from sim.engine.sensors import DELAY_MAX, Sensors
 from sim.model.friction import (
     CONTACT_FRICTION_PRESETS,
@@ -143,6 +144,9 @@ class RunSettings:
     #: [rad] the tool turned by this angle about the surface normal at t = 0: an initial
     #: orientation error for eq. (45) to remove (0: the desired orientation).
     orientation_error0: float = 0.0
+    #: The plant's integrator between samples (sim.engine.plant: "rk4" Runge-Kutta 4, "ab2"
+    #: Adams-Bashforth 2, one evaluation per step; tests/test_plant.py checks both).
+    integrator: str = "rk4"
 
     def __post_init__(self) -> None:
         for setting in SETTINGS.values():
@@ -465,8 +469,11 @@ def _settings() -> dict[str, Setting]:
         S("duration", "number", "s", "how long the run lasts", "sampling",
           lambda s: s.duration, lambda s, v: replace(s, duration_override=v), lo=0.0,
           hi=3600.0, positive=True, restart=True),
-        S("max_step", "number", "s", "the plant's longest Runge-Kutta step",
+        S("max_step", "number", "s", "the plant's longest integration step",
           "plant", *_field("max_step"), lo=1e-9, hi=1.0, positive=True, restart=True),
+        S("integrator", "choice", "", "the plant's integrator: rk4 (Runge-Kutta 4) or ab2 "
+          "(Adams-Bashforth 2, one evaluation per step)", "plant", *_field("integrator"),
+          choices=INTEGRATORS, restart=True),
         S("alpha", "number", "1/s", "Baumgarte's damping of the constraint", "plant",
           *_field("alpha"), "eq. (54)", lo=0.0, hi=1e8, positive=True, restart=True),
         S("beta", "number", "1/s^2", "Baumgarte's stiffness of the constraint", "plant",

@@ -303,12 +303,15 @@ def test_unilateral_contact_never_pulls_at_a_sample() -> None:
 
 
 # --- numerical convergence of the RK4 integration ---------------------------------------------
-def _press_and_slide(robot: A465, q0: np.ndarray, T: float, max_step: float) -> np.ndarray:
+def _press_and_slide(
+    robot: A465, q0: np.ndarray, T: float, max_step: float, integrator: str = "rk4"
+) -> np.ndarray:
     """0.2 s of pressing (10 N) while pushing a 2 Hz, 150 N tangential force; V from samples."""
     surface = slope_45()
     F = tangent_frame(surface.n)
     u = (F[:, 0] + F[:, 1]) / math.sqrt(2.0)
-    plant = Plant(robot, PlantConfig(surface=surface, max_step=max_step), q0)
+    config = PlantConfig(surface=surface, max_step=max_step, integrator=integrator)  # type: ignore[arg-type]
+    plant = Plant(robot, config, q0)
     for _ in range(round(0.2 / T)):
         s = plant.state  # the sample: V is computed from it and held for T (zero-order hold)
         f_t = 150.0 * math.cos(2 * math.pi * 2.0 * s.t) * u
@@ -487,3 +490,71 @@ def test_rk4_at_the_presets_step_is_within_its_stated_accuracy(
     err = [float(np.abs(_press_and_slide(robot, q_slope, T, h) - fine).max()) for h in (1e-3, 5e-4)]
     assert err[0] < 1e-8, err
     assert 12.0 < err[0] / err[1] < 20.0, err
+
+
+# --- the cheaper integrator: Adams-Bashforth 2 (sec5) -----------------------------------------
+def test_ab2_is_second_order(robot: A465, q_slope: np.ndarray) -> None:
+    """Adams-Bashforth 2 with the history's slope recomputed for the held V converges at second
+    order: against a fine RK4 solution, halving the step divides the error of q(0.2 s) by ~4
+    (between 3 and 5), at T = 1 ms and steps of 0.5, 0.25 and 0.125 ms."""
+    T = 1e-3
+    fine = _press_and_slide(robot, q_slope, T, T / 16)
+    err = [
+        float(np.abs(_press_and_slide(robot, q_slope, T, h, "ab2") - fine).max())
+        for h in (T / 2, T / 4, T / 8)
+    ]
+    assert err[0] < 1e-5, err
+    for a, b in zip(err[:-1], err[1:], strict=True):
+        assert 3.0 < a / b < 5.0, err
+
+
+def _window_means(x: np.ndarray, m: int) -> np.ndarray:
+    n = len(x) // m * m
+    return x[:n].reshape(-1, m).mean(axis=1)
+
+
+def test_sec5s_integrator_is_within_the_papers_resolution() -> None:
+    """sec5 closed loop, 0.5 s: the preset's integrator (Adams-Bashforth 2, one step of 0.1 ms
+    per sample) against Runge-Kutta 4 at max_step / 16.
+
+    Tolerances from the paper's resolution: its finest force figure is the residual of about
+    0.1 N of Fig. 21(b), so lambda, as a figure shows it (means over 10 ms, 100 samples), must
+    agree within a tenth of that, 0.01 N; Fig. 19's position errors are read in tenths of a
+    millimetre, so p within 1 um. Sample by sample lambda differs more, for any integrator:
+    sign(s1) of eq. (31) makes V chatter from one sample to the next and lambda follows V at
+    once (eq. 52), so a round-off moves single samples by up to about 0.6 N (measured the same
+    for RK4 at 0.1 ms against the finer RK4). Measured: 10 ms means 9.0e-4 N over 0.5 s, 4.4e-3
+    N over 1 s (RK4 at 0.1 ms: 3.6e-3 N), p 6.0e-8 m (RK4: 1.1e-8 m), q 5.8e-7 rad (RK4:
+    2.8e-8 rad).
+    """
+    from sim.engine.runner import run
+    from sim.experiments import get_preset
+
+    preset = get_preset("sec5")
+    assert preset.integrator == "ab2" and preset.max_step == preset.T
+    fine = run("sec5", duration=0.5, integrator="rk4", max_step=preset.max_step / 16)
+    chosen = run("sec5", duration=0.5)
+    assert fine.status == chosen.status == "finished"
+    d_lam = _window_means(chosen.data["lambda"] - fine.data["lambda"], 100)
+    d_p = np.linalg.norm(chosen.data["p"] - fine.data["p"], axis=1)
+    print(f"\nmax |10 ms mean of d lambda| {np.abs(d_lam).max():.2e} N, max |dp| {d_p.max():.2e} m")
+    assert np.abs(d_lam).max() < 0.01
+    assert d_p.max() < 1e-6
+
+
+def test_ab2_at_1ms_is_not_chosen() -> None:
+    """At the sweep's 1 ms step Adams-Bashforth 2 is off by far more than the paper's resolution
+    (sec5 at T = 10 ms, 0.3 s: measured 0.37 N and 5 um), so the sweep uses it only at steps up
+    to AB2_MAX_STEP = 0.1 ms and Runge-Kutta 4 above."""
+    from sim.engine.plant import AB2_MAX_STEP
+    from sim.engine.runner import run
+    from sim.study.sweep import gain_overrides, rule_gains
+
+    g = gain_overrides(rule_gains(1e-2))
+    fine = run("sec5", T=1e-2, max_step=1e-3 / 16, integrator="rk4", duration=0.3, **g)
+    ab2 = run("sec5", T=1e-2, max_step=1e-3, integrator="ab2", duration=0.3, **g)
+    rk4 = run("sec5", T=1e-2, max_step=1e-3, integrator="rk4", duration=0.3, **g)
+    assert AB2_MAX_STEP < 1e-3
+    err_ab2 = np.abs(ab2.data["lambda"] - fine.data["lambda"]).max()
+    err_rk4 = np.abs(rk4.data["lambda"] - fine.data["lambda"]).max()
+    assert err_ab2 > 0.01 > err_rk4, (err_ab2, err_rk4)

@@ -68,11 +68,13 @@ from sim.engine.plant import (
     MAX_EVENTS,
     PO_FF,
     PO_WIDTH,
+    PS_HIST,
     ContactError,
     ContactState,
     PlantEvent,
     PlantParams,
     evaluate_state,
+    plant_status,
     plant_step,
     plant_work,
     save_outputs,
@@ -131,7 +133,7 @@ LIVE_FIELDS = {
     "gains": "gains", "surface": "plant", "surface_model": "surface_model",
     "friction": "plant", "joint_friction": "plant", "perturbation": "plant",
     "max_step": "plant", "alpha": "plant", "beta": "plant", "sensors": "plant",
-    "contact": "plant",
+    "contact": "plant", "integrator": "plant",
 }  # fmt: skip
 
 
@@ -159,6 +161,8 @@ def run_chunk(
     """
     n = q.shape[0]
     B = plant_work(n)
+    H = plant_work(n)  # the plant's Adams-Bashforth history, evaluated again in this call
+    ps[PS_HIST] = min(ps[PS_HIST], 1.0)
     W = controller_work()
     out = controller_out()
     qm = np.empty(n)
@@ -242,7 +246,7 @@ def run_chunk(
             Vh[i] = V[i]
         save_out(out, co)
         # --- the plant holds V for T
-        if not plant_step(P, B, q, dq, w, ps, V, nsub, h, info, events, True):
+        if not plant_step(P, B, H, q, dq, w, ps, V, nsub, h, info, events, True):
             k += 1
             code = limits.CONTACT
             break
@@ -330,6 +334,7 @@ class Engine:
             joint=s.joint_friction.params(), perturbation=s.perturbation.params(),
             alpha=float(s.alpha), beta=float(s.beta),
             unilateral=getattr(s, "contact", "bilateral") == "unilateral",
+            ab2=getattr(s, "integrator", "rk4") == "ab2",
         )  # fmt: skip
         self._g = s.gains.params()
         self._smodel = s.surface_model.params()
@@ -346,7 +351,7 @@ class Engine:
         self.dq = np.zeros(6)
         self.w = np.zeros(3)
         self.w[: s.friction.state_size] = s.friction.initial_state()
-        self._ps = np.array([0.0, 0.0, 0.0, 1.0, 0.0])  # t, lambda, phi, in contact, events
+        self._ps = plant_status()  # t, lambda, phi, in contact, events, history (PS_*)
         self._cst: ControllerState = controller_state(self.q0)
         #: V held before the first sample and sigma(0) of eq. (31) (sim.engine.initial)
         self.initial = initial_state(s, self.plant_robot, self._python_controller(), self.q0)
@@ -360,7 +365,7 @@ class Engine:
         self._co = np.zeros(CO_WIDTH)  # the last controller output
         B = plant_work(6)
         ok = plant_step(
-            self._P, B, self.q, self.dq, self.w, self._ps, self._V, 0, 0.0, self._info,
+            self._P, B, B, self.q, self.dq, self.w, self._ps, self._V, 0, 0.0, self._info,
             self._events, False,
         )  # fmt: skip
         if not ok:

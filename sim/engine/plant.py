@@ -69,6 +69,17 @@ ALPHA_PAPER = 300.0  # eq. (54) [1/s]
 BETA_PAPER = 22500.0  # eq. (54) [1/s^2]
 #: Most contact events (lift-off, touch-down) one plant_step call records.
 MAX_EVENTS = 16
+#: The plant's integrators (PlantConfig.integrator, RunSettings.integrator).
+INTEGRATORS = ("rk4", "ab2")
+#: [s] The longest step at which Adams-Bashforth 2 is used by choice: at 0.1 ms sec5 is within
+#: the paper's resolution of a 16 times finer RK4 solution, at 1 ms it is not (tests/test_plant.py).
+AB2_MAX_STEP = 1e-4
+#: The plant's status ps, kept between calls: t, lambda, phi, in contact, events of the call,
+#: and the Adams-Bashforth history (PS_HIST 0: none; 1: the state of the step before is kept at
+#: PS_TPREV.. ; 2: and its evaluation is held in the caller's history scratch H).
+PS_T, PS_LAM, PS_PHI, PS_CONTACT, PS_EVENTS, PS_HIST = 0, 1, 2, 3, 4, 5
+PS_TPREV, PS_QPREV, PS_DQPREV, PS_WPREV = 6, 7, 13, 19
+PS_WIDTH = 22
 
 __all__ = [
     "ALPHA_PAPER",
@@ -95,8 +106,9 @@ class PlantConfig:
     alpha: float = ALPHA_PAPER  # eq. (54)
     beta: float = BETA_PAPER  # eq. (54)
     contact: Literal["bilateral", "unilateral"] = "bilateral"
-    max_step: float = 1e-4  # [s] longest Runge-Kutta step; substeps = ceil(T / max_step)
+    max_step: float = 1e-4  # [s] longest integration step; substeps = ceil(T / max_step)
     sensors: Sensors = field(default_factory=Sensors)
+    integrator: Literal["rk4", "ab2"] = "rk4"  # see the module's doc
 
     def __post_init__(self) -> None:
         if not (self.alpha > 0 and self.beta > 0):
@@ -107,6 +119,8 @@ class PlantConfig:
             raise ValueError(f"max_step must be positive, got {self.max_step}")
         if self.contact not in ("bilateral", "unilateral"):
             raise ValueError(f"contact must be 'bilateral' or 'unilateral', got {self.contact!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
 
 
 class PlantParams(NamedTuple):
@@ -122,6 +136,7 @@ class PlantParams(NamedTuple):
     alpha: float  # eq. (54) [1/s]
     beta: float  # eq. (54) [1/s^2]
     unilateral: bool
+    ab2: bool  # Adams-Bashforth 2 (else Runge-Kutta 4)
 
 
 def plant_params(chain: Chain, config: PlantConfig) -> PlantParams:
@@ -137,6 +152,7 @@ def plant_params(chain: Chain, config: PlantConfig) -> PlantParams:
         alpha=float(config.alpha),
         beta=float(config.beta),
         unilateral=config.contact == "unilateral",
+        ab2=config.integrator == "ab2",
     )
 
 
@@ -287,24 +303,58 @@ def evaluate_input(V, P, B, active):
 
 
 @njit(**KERNEL)
-def plant_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh):
-    """Hold V for nsub Runge-Kutta 4 steps of h (T = nsub h) and evaluate the state at t + T.
+def plant_step(P, B, H, q, dq, w, ps, V, nsub, h, info, events, fresh):
+    """Hold V for nsub steps of h (T = nsub h) and evaluate the state at t + T.
 
-    ps = [t, lambda, phi, in_contact, number of events] is updated; q, dq, w in place; B holds
-    the final state's evaluation (p, v, omega, f_f, ...), what the next sample measures.
-    nsub = 0: only that evaluation (the plant's initial state). fresh: B already holds the
-    V-free evaluation of this very state (the last call's final state). Unilateral contact:
-    lift-off when lambda would pull, touch-down when phi reaches 0 and the contact would press
-    (at phi >= 0 a pulling lambda means the tool leaves by itself), checked at every step,
-    each logged as a row [t, kind (1 lift-off, 2 touch-down), lambda, phi] of events.
-    Returns False on a ContactError, with info = [t, lambda pressing, lambda pulling].
+    Runge-Kutta 4, or Adams-Bashforth 2 if P.ab2 (see the module's doc). ps (layout PS_*) is
+    updated; q, dq, w in place; B holds the final state's evaluation (p, v, omega, f_f, ...),
+    what the next sample measures; H is the scratch of Adams-Bashforth's history (the caller's,
+    set ps[PS_HIST] = 1 when H is new). nsub = 0: only that evaluation (the plant's initial
+    state). fresh: B already holds the V-free evaluation of this very state (the last call's
+    final state). Unilateral contact: lift-off when lambda would pull, touch-down when phi
+    reaches 0 and the contact would press (at phi >= 0 a pulling lambda means the tool leaves by
+    itself), checked at every step, each logged as a row [t, kind (1 lift-off, 2 touch-down),
+    lambda, phi] of events. Returns False on a ContactError, with info = [t, lambda pressing,
+    lambda pulling].
     """
+    if P.ab2:
+        return _ab2_step(P, B, H, q, dq, w, ps, V, nsub, h, info, events, fresh)
+    return _rk4_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh)
+
+
+@njit(**KERNEL)
+def _contact_switch(V, P, B, ps, events, te, active):
+    """After a step of a unilateral contact: lift off / touch down (see plant_step)."""
+    kind = 0.0
+    if active and B.ev[0] < 0.0:
+        kind = 1.0
+        ps[PS_CONTACT] = 0.0
+    elif not active and B.ev[1] >= 0.0:
+        evaluate_input(V, P, B, True)  # would the contact press (eq. 52)?
+        if B.ev[0] >= 0.0 and B.ev[3] == 0.0:
+            kind = 2.0
+            ps[PS_CONTACT] = 1.0
+        else:  # it would pull: the tool leaves the material by itself, stays free
+            evaluate_input(V, P, B, False)
+    if kind != 0.0:
+        m = int(ps[PS_EVENTS])
+        if m < events.shape[0]:
+            events[m, 0], events[m, 1] = te, kind
+            events[m, 2], events[m, 3] = B.ev[0], B.ev[1]
+        ps[PS_EVENTS] = m + 1
+        evaluate_input(V, P, B, ps[PS_CONTACT] != 0.0)
+
+
+@njit(**KERNEL)
+def _rk4_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh):
+    """plant_step by classical Runge-Kutta 4: four evaluations per step."""
     n = q.shape[0]
     KQ, KV, KW, qt, dqt, wt = B.KQ, B.KV, B.KW, B.qt, B.dqt, B.wt
     t = ps[0]
     h2 = h / 2
     h6 = h / 6
     last = 4 * nsub
+    ps[PS_HIST] = 0.0  # no Adams-Bashforth history across a Runge-Kutta sample
     for e in range(last + 1):
         stage = e % 4
         if stage == 0:  # k1 of a step, and the final state: at (t, q, dq, w)
@@ -327,24 +377,7 @@ def plant_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh):
         active = (not P.unilateral) or ps[3] != 0.0
         evaluate_input(V, P, B, active)
         if stage == 0 and P.unilateral and e > 0:  # after a step: lift off / touch down
-            kind = 0.0
-            if active and B.ev[0] < 0.0:
-                kind = 1.0
-                ps[3] = 0.0
-            elif not active and B.ev[1] >= 0.0:
-                evaluate_input(V, P, B, True)  # would the contact press (eq. 52)?
-                if B.ev[0] >= 0.0 and B.ev[3] == 0.0:
-                    kind = 2.0
-                    ps[3] = 1.0
-                else:  # it would pull: the tool leaves the material by itself, stays free
-                    evaluate_input(V, P, B, False)
-            if kind != 0.0:
-                m = int(ps[4])
-                if m < events.shape[0]:
-                    events[m, 0], events[m, 1] = te, kind
-                    events[m, 2], events[m, 3] = B.ev[0], B.ev[1]
-                ps[4] = m + 1
-                evaluate_input(V, P, B, ps[3] != 0.0)
+            _contact_switch(V, P, B, ps, events, te, active)
         if B.ev[3] != 0.0:
             info[0], info[1], info[2] = te, B.ev[4], B.ev[5]
             return False
@@ -366,6 +399,94 @@ def plant_step(P, B, q, dq, w, ps, V, nsub, h, info, events, fresh):
     ps[1] = B.ev[0]
     ps[2] = B.ev[1]
     return True
+
+
+@njit(**KERNEL)
+def _keep_evaluation(B, H):
+    """Copy the V-free evaluation held in B (what evaluate_input reads) to H."""
+    n = B.vdq.shape[0]
+    for i in range(n):
+        H.vdq[i], H.nle[i], H.jft[i], H.ptq[i] = B.vdq[i], B.nle[i], B.jft[i], B.ptq[i]
+        H.A[i], H.xA[i], H.xb[i], H.Ld[i] = B.A[i], B.xA[i], B.xb[i], B.Ld[i]
+        for j in range(i + 1):
+            H.L[i, j] = B.L[i, j]
+        for a in range(3):
+            H.J[a, i] = B.J[a, i]
+    for a in range(3):
+        H.a[a], H.b[a], H.dw[a] = B.a[a], B.b[a], B.dw[a]
+    for a in range(5):
+        H.sv[a] = B.sv[a]
+
+
+@njit(**KERNEL)
+def _ab2_step(P, B, H, q, dq, w, ps, V, nsub, h, info, events, fresh):
+    """plant_step by Adams-Bashforth 2: one evaluation of the state per step.
+
+    x_{n+1} = x_n + h (3/2 f(x_n) - 1/2 f(x_{n-1})), both slopes with this sample's V and
+    contact mode: the V-free part of the evaluation at x_{n-1} is kept (H) and only its input
+    part (evaluate_input, eq. 52) is computed again, so the held V's jump at a sample does not
+    enter the extrapolation. The first step of a run (no history) is forward Euler.
+    """
+    n = q.shape[0]
+    qt, dqt, wt = B.qt, B.dqt, B.wt
+    t = ps[0]
+    for e in range(nsub + 1):
+        if not (e == 0 and fresh):
+            evaluate_state(t, q, dq, w, P, B)
+        active = (not P.unilateral) or ps[PS_CONTACT] != 0.0
+        evaluate_input(V, P, B, active)
+        if P.unilateral and e > 0:  # after a step: lift off / touch down
+            _contact_switch(V, P, B, ps, events, t, active)
+            active = (not P.unilateral) or ps[PS_CONTACT] != 0.0
+        if B.ev[3] != 0.0:
+            info[0], info[1], info[2] = t, B.ev[4], B.ev[5]
+            return False
+        if e == nsub:
+            break
+        if ps[PS_HIST] == 1.0:  # the step before's state is kept, H is not evaluated yet
+            for i in range(n):
+                H.qt[i], H.dqt[i] = ps[PS_QPREV + i], ps[PS_DQPREV + i]
+            for i in range(3):
+                H.wt[i] = ps[PS_WPREV + i]
+            evaluate_state(ps[PS_TPREV], H.qt, H.dqt, H.wt, P, H)
+            ps[PS_HIST] = 2.0
+        if ps[PS_HIST] == 2.0:
+            evaluate_input(V, P, H, active)
+            for i in range(n):
+                qt[i] = q[i] + h * (1.5 * dq[i] - 0.5 * H.dqt[i])
+                dqt[i] = dq[i] + h * (1.5 * B.qdd[i] - 0.5 * H.qdd[i])
+            for i in range(3):
+                wt[i] = w[i] + h * (1.5 * B.dw[i] - 0.5 * H.dw[i])
+        else:  # the first step: forward Euler
+            for i in range(n):
+                qt[i] = q[i] + h * dq[i]
+                dqt[i] = dq[i] + h * B.qdd[i]
+            for i in range(3):
+                wt[i] = w[i] + h * B.dw[i]
+        # x_n and its evaluation become the history; x_{n+1} the state
+        _keep_evaluation(B, H)
+        ps[PS_TPREV] = t
+        for i in range(n):
+            ps[PS_QPREV + i], ps[PS_DQPREV + i] = q[i], dq[i]
+            H.qt[i], H.dqt[i] = q[i], dq[i]
+            q[i], dq[i] = qt[i], dqt[i]
+        for i in range(3):
+            ps[PS_WPREV + i] = w[i]
+            H.wt[i] = w[i]
+            w[i] = wt[i]
+        ps[PS_HIST] = 2.0
+        t = t + h
+    ps[0] = t
+    ps[1] = B.ev[0]
+    ps[2] = B.ev[1]
+    return True
+
+
+def plant_status() -> Vector:
+    """A plant's status ps at the start (layout PS_*): t = 0, in contact, no history."""
+    ps = np.zeros(PS_WIDTH)
+    ps[PS_CONTACT] = 1.0
+    return ps
 
 
 #: The plant's outputs at the current state kept between calls in one flat array.
@@ -498,8 +619,9 @@ class Plant:
         self._w3[: config.friction.state_size] = config.friction.initial_state()
         self.V = np.zeros(6) if V0 is None else np.array(V0, dtype=float)
         self.events: list[PlantEvent] = []
-        self._ps = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
+        self._ps = plant_status()
         self._work = plant_work(6)
+        self._hist = plant_work(6)  # Adams-Bashforth's history (PlantConfig.integrator)
         self._events = np.zeros((MAX_EVENTS, 4))
         self._info = np.zeros(3)
         self._params = plant_params(self.chain, config)
@@ -530,11 +652,12 @@ class Plant:
             self._sensors = new.sensors.start()
         self.config = new
         self._params = plant_params(self.chain, new)
+        self._ps[PS_HIST] = min(self._ps[PS_HIST], 1.0)  # history: evaluate it anew
 
     def _step(self, nsub: int, h: float) -> ContactState:
         self._ps[4] = 0.0
         ok = plant_step(
-            self._params, self._work, self.q, self.dq, self._w3, self._ps, self.V, nsub, h,
+            self._params, self._work, self._hist, self.q, self.dq, self._w3, self._ps, self.V, nsub, h,
             self._info, self._events, False,
         )  # fmt: skip
         for m in range(min(int(self._ps[4]), MAX_EVENTS)):

@@ -30,7 +30,8 @@ later divergence is better. (A search over the first 4 s only picked gains that 
 the "best reachable" error plotted against T. The best of every candidate tried for each metric
 alone is plotted dotted.
 
-Plant integration: RK4 step min(T, 1 ms) (docs/simulation.md: 1 ms is converged at T = 10 ms).
+Plant integration: RK4 step min(T, 1 ms) (docs/simulation.md: 1 ms is converged at T = 10 ms);
+at T = 0.1 ms Adams-Bashforth 2 as in the sec5 preset (sim.engine.plant.AB2_MAX_STEP).
 Every run is sim.engine.runner.run("sec5", T=..., gains by name, ...), the one engine
 (sim.engine.loop): a run that diverges is a result, an exception is a bug and stops the sweep.
 A full sweep takes a few minutes on two cores.
@@ -56,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from sim.control.controller import Gains
+from sim.engine.plant import AB2_MAX_STEP
 from sim.engine.runner import run
 from sim.experiments import get_preset
 from sim.study.measure import amax, divergence_time, force_error, healthy, p90, position_error
@@ -160,11 +162,13 @@ def evaluate(
     from sim.study.figures import decimate
 
     start = time.perf_counter()
+    step = min(T, 1e-3)
     tr = run(
         "sec5",
         controller="paper",
         T=T,
-        max_step=min(T, 1e-3),
+        max_step=step,
+        integrator="ab2" if step <= AB2_MAX_STEP * (1 + 1e-9) else "rk4",
         duration=duration,
         **gain_overrides(gains),
     )
