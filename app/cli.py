@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -141,6 +143,19 @@ def _progress_bar(desc: str, quiet: bool, unit: str) -> tuple[Any, Callable[[int
     return lazy, progress
 
 
+@contextmanager
+def _executor(args: argparse.Namespace) -> Iterator[Executor | None]:
+    """--scheduler: the runs on a dask cluster ("local": a LocalCluster of --workers
+    processes); without it None, the studies' own local pool."""
+    if args.scheduler is None:
+        yield None
+        return
+    from app.cluster import dask_executor
+
+    with dask_executor(args.scheduler, workers=args.workers) as pool:
+        yield pool
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -152,15 +167,17 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if not args.no_sweep:
         sweep_bar, sweep_progress = _progress_bar("sweep", args.quiet, "run")
     try:
-        res = reproduce(
-            Path(args.out),
-            quick=args.quick,
-            progress=progress,
-            sweep=not args.no_sweep,
-            svg=not args.no_svg,
-            workers=args.workers,
-            sweep_progress=sweep_progress,
-        )
+        with _executor(args) as pool:
+            res = reproduce(
+                Path(args.out),
+                quick=args.quick,
+                progress=progress,
+                sweep=not args.no_sweep,
+                svg=not args.no_svg,
+                workers=args.workers,
+                sweep_progress=sweep_progress,
+                executor=pool,
+            )
     finally:
         bar.close()
         if sweep_bar is not None:
@@ -187,10 +204,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     bar, progress = _progress_bar("sweep", args.quiet, "run")
     try:
-        sw = run_sweep(
-            Path(args.out), quick=args.quick, progress=progress, workers=args.workers,
-            svg=not args.no_svg,
-        )  # fmt: skip
+        with _executor(args) as pool:
+            sw = run_sweep(
+                Path(args.out), quick=args.quick, progress=progress, workers=args.workers,
+                svg=not args.no_svg, executor=pool,
+            )  # fmt: skip
     finally:
         bar.close()
     (Path(args.out) / "sweep.md").write_text(sweep_markdown(sw) + "\n")
@@ -384,6 +402,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep.add_argument("--no-svg", action="store_true", help="PNG figures only")
     p_rep.add_argument("--workers", type=int, default=2, help="processes of the sweep (2)")
     p_rep.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run on dask.distributed: 'local' (a LocalCluster of --workers processes) or a "
+        "scheduler's address, e.g. tcp://host:8786 (needs the 'cluster' extra)",
+    )
+    p_rep.add_argument(
         "--publish",
         metavar="DOCS_DIR",
         default=None,
@@ -398,6 +423,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_sweep.add_argument("--quick", action="store_true", help="T = 10, 1, 0.1 ms, short runs")
     p_sweep.add_argument("--no-svg", action="store_true", help="PNG figures only")
     p_sweep.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p_sweep.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run on dask.distributed: 'local' (a LocalCluster of --workers processes) or a "
+        "scheduler's address, e.g. tcp://host:8786 (needs the 'cluster' extra)",
+    )
     p_sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     p_sweep.set_defaults(func=_cmd_sweep)
     p_serve = sub.add_parser(

@@ -32,7 +32,14 @@ from sim.engine.dynamics import (  # noqa: E402
     workspace,
 )
 from sim.engine.loop import Engine  # noqa: E402
-from sim.engine.plant import evaluate_input, evaluate_state, plant_step, plant_work  # noqa: E402
+from sim.engine.plant import (  # noqa: E402
+    PS_CONTACT,
+    PS_WIDTH,
+    evaluate_input,
+    evaluate_state,
+    plant_step,
+    plant_work,
+)
 from sim.engine.trace import Recorder  # noqa: E402
 from sim.experiments import get_preset, with_overrides  # noqa: E402
 
@@ -111,13 +118,15 @@ def _t_evaluate(P, q, dq, w, V, reps, with_state):  # type: ignore[no-untyped-de
 def _t_plant_step(P, q, dq, w, V, h, reps):  # type: ignore[no-untyped-def]
     """One sample of the plant (RK4 with V held), as the loop calls it (fresh evaluation)."""
     B = plant_work(6)
-    ps = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
+    H = plant_work(6)
+    ps = np.zeros(PS_WIDTH)
+    ps[PS_CONTACT] = 1.0
     info = np.zeros(3)
     events = np.zeros((16, 4))
     evaluate_state(0.0, q, dq, w, P, B)
     acc = 0.0
     for _ in range(reps):
-        plant_step(P, B, q, dq, w, ps, V, 1, h, info, events, True)
+        plant_step(P, B, H, q, dq, w, ps, V, 1, h, info, events, True)
         acc += ps[1]
     return acc
 
@@ -194,7 +203,9 @@ def profile(name: str = "sec5", t_state: float = 0.5) -> dict[str, float]:
     for fn, args in (
         (_t_kinematics, (rob, q, 10)), (_t_dynamics, (rob, q, dq, 10)), (_t_cholesky, (M, 10)),
         (_t_solve, (M, 10)), (_t_evaluate, (P, q, dq, w, V, 10, True)),
-        (_t_plant_step, (P, q, dq, w, V, engine._h, 10)), (_t_cond, (J, 10)),
+        (_t_plant_step, (P, q, dq, w, V, engine._h, 10)),
+        (_t_plant_step, (P._replace(ab2=not P.ab2), q, dq, w, V, engine._h, 10)),
+        (_t_cond, (J, 10)),
         (_t_lu, (J, np.ones(6), 10)), (_t_dot, (J, np.ones(6), 10)),
     ):  # fmt: skip
         fn(*[x.copy() if isinstance(x, np.ndarray) else x for x in args])
@@ -208,9 +219,11 @@ def profile(name: str = "sec5", t_state: float = 0.5) -> dict[str, float]:
     out["plant evaluation, input part (evaluate_input)"] = best_us(
         _t_evaluate, P, q, dq, w, V, N, False
     )
-    out["plant, one sample (plant_step)"] = best_us(
-        _t_plant_step, P, q, dq, w, V, engine._h, N // engine._nsub
-    )
+    for integrator in ("rk4", "ab2"):  # both, whichever the preset uses
+        out[f"plant, one sample (plant_step, {integrator})"] = best_us(
+            _t_plant_step, P._replace(ab2=integrator == "ab2"), q, dq, w, V, engine._h,
+            N // engine._nsub,
+        )  # fmt: skip
     out["cond(J) (one-sided Jacobi, warm)"] = best_us(_t_cond, J, N)
     out["LU solve J^-1 s_o"] = best_us(_t_lu, J, np.ones(6), N)
     out["one 6x6 matvec"] = best_us(_t_dot, J, np.ones(6), N)
@@ -240,7 +253,7 @@ def main() -> None:
     for k, v in out.items():
         print(f"  {k:52s} {v:8.3f}")
     whole = out["whole loop per sample (Engine.advance)"]
-    plant = out["plant, one sample (plant_step)"]
+    plant = out[f"plant, one sample (plant_step, {get_preset(name).integrator})"]
     rest = whole - plant - out["  desired values per sample"]
     print(f"  {'controller + checks + recording + chunk calls':52s} {rest:8.3f}  (the remainder)")
 

@@ -555,10 +555,13 @@ def cond(J, Vs, Aw, d2):
     place; Aw: 6x6 scratch, d2: n scratch (squared column norms). High relative accuracy for
     every singular value, as LAPACK's. The columns of Aw = J Vs are rotated pairwise until they
     are orthogonal; their norms are then the singular values. Warm-started, the first sweep's
-    rotations are about as large as J's change in one sample (1e-4), the second's about their
-    square (1e-8); a sweep whose rotations were all below 1e-8 leaves cosines of about 1e-16
-    (each later rotation of the sweep changes the zeroed pairs by the product of two such
-    angles), so it is the last: no sweep is spent only to find nothing left to rotate. The
+    rotations are about as large as J's change in one sample (1e-4 at T = 0.1 ms). A sweep
+    whose largest cosine was c leaves cosines of about c^2 (each later rotation of the sweep
+    changes the zeroed pairs by the product of two such angles), and a column norm is off its
+    singular value by the square of the cosines left, relatively (by the cosine itself, 1e-8,
+    only if two singular values are equal to 1e-8): c <= 1e-4 leaves about 1e-16, round-off, so
+    that sweep is the last (sec5: one sweep per sample; with the threshold
+    at 1e-8, as before, two, for the same values: 2e-15 from LAPACK's along 2 s of sec5). The
     norms are kept updated through a sweep (LAPACK's dgesvj does the same) and recomputed at the
     start of each sweep and at the end.
     """
@@ -619,7 +622,7 @@ def cond(J, Vs, Aw, d2):
                     Vs[i, q] = s * vp + c * vq
                 d2[p] = al - t * ga  # the rotated columns' squared norms
                 d2[q] = be + t * ga
-        if largest <= 1e-8:
+        if largest <= 1e-4:  # what is left is round-off (see above)
             break
     smax = 0.0
     smin = np.inf

@@ -36,8 +36,9 @@ Every run is sim.engine.runner.run("sec5", T=..., gains by name, ...), the one e
 (sim.engine.loop): a run that diverges is a result, an exception is a bug and stops the sweep.
 A full sweep takes a few minutes on two cores.
 
-Parallel: a concurrent.futures.ProcessPoolExecutor (2 workers by default) runs the candidates
-of a stage for every T at once; progress(done, total, label) after each run.
+Parallel: a concurrent.futures.ProcessPoolExecutor (2 workers by default), or any Executor given
+(a dask cluster: app.cluster, `forcelab sweep --scheduler`), runs the candidates of a stage for
+every T at once; progress(done, total, label) after each run.
 """
 
 from __future__ import annotations
@@ -48,8 +49,9 @@ import json
 import math
 import multiprocessing
 import time
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -206,6 +208,18 @@ def _warm_up() -> None:
     run("sec5", controller="paper", duration=0.002)
 
 
+@contextmanager
+def _pool(workers: int, executor: Executor | None) -> Iterator[Executor]:
+    """The given executor (left open), or `workers` forked processes that inherit the engine."""
+    if executor is not None:
+        yield executor
+        return
+    _warm_up()
+    ctx = multiprocessing.get_context("fork") if hasattr(__import__("os"), "fork") else None
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+        yield pool
+
+
 # --- the search ----------------------------------------------------------------------------
 @dataclass
 class SweepResult:
@@ -232,8 +246,13 @@ def run_sweep(
     stages: tuple[tuple[str, Callable[[float, Gains], list[Gains]]], ...] = STAGES,
     svg: bool = True,
     fig_dir: Path | str | None = None,
+    executor: Executor | None = None,
 ) -> SweepResult:
-    """The sweep over T (see the module's doc); writes sweep.json, sweep.csv and the figure."""
+    """The sweep over T (see the module's doc); writes sweep.json, sweep.csv and the figure.
+
+    executor: where the runs run (e.g. app.cluster.dask_executor); by default `workers` local
+    processes. The runs and so the numbers are the same on either.
+    """
     from sim.study.figures import save, sweep_figure
 
     start = time.perf_counter()
@@ -258,9 +277,7 @@ def run_sweep(
         if progress is not None:
             progress(done, total, label)
 
-    _warm_up()
-    ctx = multiprocessing.get_context("fork") if hasattr(__import__("os"), "fork") else None
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+    with _pool(workers, executor) as pool:
 
         def batch(jobs: list[tuple[float, Gains]], label: str) -> None:
             futures = {}

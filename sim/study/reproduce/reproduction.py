@@ -11,6 +11,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -61,11 +62,15 @@ def reproduce(
     workers: int = 2,
     sweep_progress: Progress | None = None,
     plan: Plan | None = None,
+    executor: Executor | None = None,
 ) -> Reproduction:
     """Run the plan, judge the claims, draw the figures, write out_dir/report.md and
     out_dir/claims.json (and run the sampling-time sweep unless sweep=False).
 
-    plan: make_plan(quick) unless given (a test may run a part of it).
+    plan: make_plan(quick) unless given (a test may run a part of it). executor: where the runs
+    run (e.g. a dask cluster, app.cluster.dask_executor), the plan's and the sweep's, all at
+    once; by default the plan's runs one after the other here and the sweep's on `workers`
+    local processes. The runs are the same either way.
     """
     start = time.perf_counter()
     out = Path(out_dir)
@@ -76,17 +81,26 @@ def reproduce(
     total = sum(s.n_samples for s in plan.specs) + n_fig * FIGURE_COST
     done = 0
     traces: dict[str, Trace] = {}
-    for spec in plan.specs:
-        base = done
-
-        def cb(k: int, n: int, _base: int = base, _key: str = spec.key) -> None:
+    if executor is not None:  # every run at once; progress as each one ends
+        futures = {executor.submit(run_spec, spec): spec for spec in plan.specs}
+        for fut in as_completed(futures):
+            spec = futures[fut]
+            traces[spec.key] = fut.result()
+            done += spec.n_samples
             if progress is not None:
-                progress(_base + k, total, _key)
+                progress(done, total, spec.key)
+    else:
+        for spec in plan.specs:
+            base = done
 
-        traces[spec.key] = run_spec(spec, cb)
-        done = base + spec.n_samples
-        if progress is not None:
-            progress(done, total, spec.key)
+            def cb(k: int, n: int, _base: int = base, _key: str = spec.key) -> None:
+                if progress is not None:
+                    progress(_base + k, total, _key)
+
+            traces[spec.key] = run_spec(spec, cb)
+            done = base + spec.n_samples
+            if progress is not None:
+                progress(done, total, spec.key)
 
     def fig_cb(stem: str) -> None:
         nonlocal done
@@ -114,6 +128,7 @@ def reproduce(
             workers=workers,
             svg=svg,
             fig_dir=fig_dir,
+            executor=executor,
         )
         sweep_rows = sw.rows
         sweep_md = sweep_markdown(sw, figure_prefix="figures/")
