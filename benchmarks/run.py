@@ -65,7 +65,7 @@ def _reference_split_once(name: str, duration: float) -> dict[str, float]:
         robot,
         PlantConfig(
             surface=preset.surface, friction=preset.friction, alpha=preset.alpha,
-            beta=preset.beta, max_step=preset.max_step,
+            beta=preset.beta, max_step=preset.max_step, integrator=preset.integrator,
         ),
         q0,
     )  # fmt: skip
@@ -351,7 +351,7 @@ def main() -> None:
     print("us per closed-loop sample (real-time factor = T / time per sample)")
     print(f"{'':38s} {'sec5 (T=0.1 ms)':>22s} {'exp1 (T=10 ms)':>22s}")
     for label, key in (("per call: task(t)", "task"), ("per call: controller", "controller"),
-                       ("per call: plant (RK4)", "plant"),
+                       ("per call: plant", "plant"),
                        ("per call: measure", "measure")):  # fmt: skip
         print(f"  {label:36s} {ref['sec5'][key]:10.1f}            {ref['exp1'][key]:10.1f}")
     for label, r in (
@@ -393,8 +393,9 @@ def main() -> None:
     print("engine, sec5, where the time goes (benchmarks/profile.py, us, compiled):")
     for k, v in parts.items():
         print(f"  {k:52s} {v:8.3f}")
-    rest = parts["whole loop per sample (Engine.advance)"] - parts[
-        "plant, one sample (plant_step)"] - parts["  desired values per sample"]  # fmt: skip
+    plant = parts[f"plant, one sample (plant_step, {get_preset('sec5').integrator})"]
+    rest = parts["whole loop per sample (Engine.advance)"] - plant - parts[
+        "  desired values per sample"]  # fmt: skip
     print(f"  {'controller + checks + recording (the remainder)':52s} {rest:8.3f}")
     print()
     print(f"numba first call in this process (cache load): import {fc['import']:.2f} s, "

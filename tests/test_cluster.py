@@ -48,7 +48,8 @@ def test_a_sweep_on_a_dask_cluster_gives_the_local_pools_numbers(tmp_path: Path)
 
 
 def test_an_unreachable_scheduler_is_named() -> None:
-    with pytest.raises(ClusterUnavailable, match="tcp://127.0.0.1:9"), dask_executor(
-        "tcp://127.0.0.1:9", timeout=2.0
+    with (
+        pytest.raises(ClusterUnavailable, match="tcp://127.0.0.1:9"),
+        dask_executor("tcp://127.0.0.1:9", timeout=2.0),
     ):
         pass

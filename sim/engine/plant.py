@@ -657,8 +657,8 @@ class Plant:
     def _step(self, nsub: int, h: float) -> ContactState:
         self._ps[4] = 0.0
         ok = plant_step(
-            self._params, self._work, self._hist, self.q, self.dq, self._w3, self._ps, self.V, nsub, h,
-            self._info, self._events, False,
+            self._params, self._work, self._hist, self.q, self.dq, self._w3, self._ps, self.V,
+            nsub, h, self._info, self._events, False,
         )  # fmt: skip
         for m in range(min(int(self._ps[4]), MAX_EVENTS)):
             t, kind, lam, phi = self._events[m]
