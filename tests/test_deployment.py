@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from pathlib import Path
+from contextlib import contextmanager
 
 import httpx
 import pytest
@@ -23,17 +23,19 @@ from tests.serving import running_server
 RUN_TIMEOUT = 120.0  # [s] for a 0.2 s run on a busy machine
 
 
-def _client(url: str) -> httpx.Client:
-    client = httpx.Client(base_url=url, timeout=30.0)
-    deadline = time.monotonic() + 30.0
-    while True:  # the URL is printed a moment before uvicorn listens
-        try:
-            client.get("/api/health")
-            return client
-        except httpx.ConnectError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+@contextmanager
+def _client(url: str) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=url, timeout=30.0) as client:
+        deadline = time.monotonic() + 30.0
+        while True:  # the URL is printed a moment before uvicorn listens
+            try:
+                client.get("/api/health")
+                break
+            except httpx.ConnectError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        yield client
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +46,7 @@ def two_labs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, st
         yield a, b
 
 
+@pytest.mark.slow  # two servers and a run: about 30 s on a quiet machine, minutes under load
 def test_two_lab_processes_share_identities_and_runs(two_labs: tuple[str, str]) -> None:
     url_a, url_b = two_labs
     assert url_a != url_b

@@ -11,8 +11,22 @@ replaced by the stable Baumgarte form of eq. (54), phi_dd + alpha phi_d + beta p
 with A = J_phix J (1x6) and Adot qd = J_phix Jdot qd + Jdot_phix J qd (the surface's curvature).
 Contact friction f_f = a + |lambda| b is affine in lambda (sim.model.friction), so lambda and f_f
 are solved together. The input V is held constant over a sampling period T (zero-order hold)
-and the state (q, qd, friction state w) is integrated with classical Runge-Kutta 4 in
-`substeps` = ceil(T / max_step) equal steps (fourth order: tests/test_plant.py).
+and the state (q, qd, friction state w) is integrated in `substeps` = ceil(T / max_step) equal
+steps h by one of two integrators (PlantConfig.integrator, the setting `integrator`):
+
+  rk4  classical Runge-Kutta 4, four evaluations of the dynamics per step (fourth order:
+       tests/test_plant.py); the Section 4 presets (T = 10 ms, h = 1 ms).
+  ab2  Adams-Bashforth 2, x_{n+1} = x_n + h (3/2 f(x_n) - 1/2 f(x_{n-1})): one evaluation per
+       step. The slope at x_{n-1} is taken with this sample's V and contact mode: the V-free
+       part of its evaluation (M and its Cholesky factor, C qd + g, J, the friction's a, b) is
+       kept and only eq. (52) is solved again, so V's jump at a sample does not enter the
+       extrapolation. The first step of a run is forward Euler. Second order
+       (tests/test_plant.py). sec5 (T = h = 0.1 ms) uses it: against RK4 at h / 16, lambda
+       in 10 ms means within 0.01 N (a tenth of the 0.1 N residual of Fig. 21b; measured
+       9e-4 N over 0.5 s) and p within 1 um (measured 6e-8 m); RK4 at h is no closer in
+       lambda (the controller's sign(s1) makes V and so lambda chatter sample to sample). At
+       h = 1 ms it is off by 0.4 N (sec5 at T = 10 ms): not used there (AB2_MAX_STEP).
+       It makes a sec5 sample's plant about 2.2x cheaper (docs/performance.md).
 
 The arithmetic is written once, as numba kernels (`evaluate_state`, `evaluate_input`,
 `plant_step`); `Plant` below calls them one sample at a time and the compiled loop of
