@@ -390,7 +390,13 @@ def test_b1_ref10_and_b2_quat2(runs: dict[str, ColumnRuns]) -> None:
 
 # --- the sweep -------------------------------------------------------------------------------
 def test_tiny_sweep_picks_the_better_start_and_measures_it(tmp_path: Path) -> None:
-    from sim.study.sweep import gain_overrides, printed_start, rule_gains, run_sweep
+    from sim.study.sweep import (
+        gain_overrides,
+        plant_overrides,
+        printed_start,
+        rule_gains,
+        run_sweep,
+    )
 
     duration = 0.8  # quick settle 0.5 s: the errors over [0.5 s, 0.8 s]
     sw = run_sweep(tmp_path, periods=(1e-2, 1e-3), stages=(), passes=1, duration=duration,
@@ -400,7 +406,7 @@ def test_tiny_sweep_picks_the_better_start_and_measures_it(tmp_path: Path) -> No
         T = row["T"]
         scores = {}
         for g in (rule_gains(T), printed_start(T)):
-            tr = run("sec5", T=T, max_step=min(T, 1e-3), duration=duration, **gain_overrides(g))
+            tr = run("sec5", T=T, duration=duration, **plant_overrides(T), **gain_overrides(g))
             m = _mask(tr, 0.5)
             pe = np.linalg.norm(tr.data["dx"][:, :3], axis=1)[m]
             fe = (tr.data["lambda"] - tr.data["lambda_d"])[m]

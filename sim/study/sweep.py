@@ -148,6 +148,14 @@ def _key(g: Gains) -> tuple[Any, ...]:
 
 
 # --- one run (in a worker process) ----------------------------------------------------------------
+def plant_overrides(T: float) -> dict[str, Any]:
+    """The plant's integration at T: steps of min(T, 1 ms), Adams-Bashforth 2 where it is
+    within the paper's resolution (steps up to AB2_MAX_STEP = 0.1 ms, as the sec5 preset),
+    Runge-Kutta 4 above (tests/test_plant.py)."""
+    step = min(T, 1e-3)
+    return {"max_step": step, "integrator": "ab2" if step <= AB2_MAX_STEP * (1 + 1e-9) else "rk4"}
+
+
 def gain_overrides(g: Gains) -> dict[str, Any]:
     """The gains as sim.engine.runner.run's overrides, by the paper's names (Kp, xi1, ...)."""
     return {f.name: getattr(g, f.name) for f in fields(g)}
@@ -164,13 +172,11 @@ def evaluate(
     from sim.study.figures import decimate
 
     start = time.perf_counter()
-    step = min(T, 1e-3)
     tr = run(
         "sec5",
         controller="paper",
         T=T,
-        max_step=step,
-        integrator="ab2" if step <= AB2_MAX_STEP * (1 + 1e-9) else "rk4",
+        **plant_overrides(T),
         duration=duration,
         **gain_overrides(gains),
     )
