@@ -63,17 +63,18 @@ def test_two_lab_processes_share_identities_and_runs(two_labs: tuple[str, str]) 
         assert info["status"] == "done", info
         csv_a = a.get(f"/api/runs/{run_id}/trace.csv").content
     # the same student, sent to the other process (its sticky host went away)
+    mine = {"Cookie": f"{COOKIE}={identity}"}
     with _client(url_b) as b:
-        b.cookies.set(COOKIE, identity)
-        listed = [run["id"] for run in b.get("/api/runs").json()]
+        listed = [run["id"] for run in b.get("/api/runs", headers=mine).json()]
         assert run_id in listed
-        assert b.get(f"/api/runs/{run_id}").json()["status"] == "done"
-        assert b.get(f"/api/runs/{run_id}/trace.csv").content == csv_a  # the same file
-        r = b.patch(f"/api/runs/{run_id}", json={"name": "renamed on the other host"})
-        assert r.status_code == 200, r.text  # still the owner: B accepts A's cookie
-        assert b.cookies[COOKIE] == identity  # and did not replace it with a new identity
-    with _client(url_b) as stranger:
+        r = b.get(f"/api/runs/{run_id}", headers=mine)
+        assert r.json()["status"] == "done"
+        assert "set-cookie" not in r.headers  # B accepts A's cookie: no new identity
+        assert b.get(f"/api/runs/{run_id}/trace.csv", headers=mine).content == csv_a
+        r = b.patch(f"/api/runs/{run_id}", json={"name": "renamed on B"}, headers=mine)
+        assert r.status_code == 200, r.text  # still the owner
+    with _client(url_b) as stranger:  # another student (a new identity) on B
         r = stranger.patch(f"/api/runs/{run_id}", json={"name": "taken"})
         assert r.status_code == 403
     with _client(url_a) as a2:
-        assert a2.get(f"/api/runs/{run_id}").json()["name"] == "renamed on the other host"
+        assert a2.get(f"/api/runs/{run_id}").json()["name"] == "renamed on B"
