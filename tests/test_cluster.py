@@ -1,10 +1,11 @@
 """The studies on dask.distributed (app/cluster.py): the same numbers as the local pool.
 
-A small sweep (one T, one stage, short runs) runs twice: on the sweep's own pool of forked
-processes and on a dask LocalCluster of two worker processes, each of which imports sim afresh
-and loads the numba cache. Every number of every row must agree. They are the same runs of the
-same engine on the same machine, so they agree to round-off at most (1e-12 relative); a remote
-worker on another CPU could differ by its summation order, which is why this is not `==`.
+A small sweep (one T, one stage, runs of 0.6 s scored after 0.5 s) runs twice: on the sweep's
+own pool of forked processes and on a dask LocalCluster of two worker processes, each of which
+imports sim afresh and loads the numba cache. Every number of every row must agree. They are
+the same runs of the same engine on the same machine, so they agree to round-off at most (1e-12
+relative); a remote worker on another CPU could differ by its summation order, which is why
+this is not `==`.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ NUMBERS = (
 
 def _small_sweep(out: Path, executor: object = None) -> list[dict[str, object]]:
     sw = run_sweep(
-        out, periods=(1e-4,), passes=1, duration=0.05, final_duration=0.05,
+        out, periods=(1e-4,), passes=1, duration=0.6, final_duration=0.6, quick=True,
         stages=(("Kp", _stage_kp),), svg=False, executor=executor,  # type: ignore[arg-type]
     )  # fmt: skip
     return sw.rows
