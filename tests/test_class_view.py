@@ -211,6 +211,7 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         # her step's run is stored under her identity: the view offers it, the record keeps it
         run = _wait(lambda: row(ids[2])["run"], timeout=30.0)
         _wait(lambda: c.runs.get("second") == run["id"], timeout=30.0)
+        assert run["name"].startswith(f"{run['preset']} · ")  # named by what defines it
         assert row(ids[0])["run"] is None
         print(f"class view delays [s]: {', '.join(f'{d:.3f}' for d in delays)}")
         # everything shown is escaped by the page (textContent); the JSON carries it as typed

@@ -28,7 +28,7 @@ from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.lessons.progress import MAX_ANSWER, MAX_NAME
-from app.runs.store import RunStore
+from app.runs.store import RunStore, run_label
 
 #: How often the page asks [ms]: a student's change shows within a second.
 POLL_MS = 700
@@ -118,7 +118,7 @@ def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
                 "preset": "" if snap is None else snap.base_preset,
                 "run": None
                 if rec is None
-                else {"id": rec.id, "name": _cut(rec.name, 80), "preset": rec.preset},
+                else {"id": rec.id, "name": _cut(run_label(rec), 80), "preset": rec.preset},
             }
         )
     return {"lecture": lab.lecture is not None, "sessions": rows, "poll_ms": POLL_MS}
@@ -299,8 +299,8 @@ function row(s) {
   tr.append(ans);
   const run = el("td");
   if (s.run) {
-    run.append(el("div", s.run.name || s.run.id, ""));
-    run.append(el("div", s.run.preset, "muted"));
+    run.append(el("div", s.run.name, ""));  // its name, else what defines it (run_label)
+    run.append(el("div", s.run.id, "muted"));
     const b = el("button", "Compare in my lab");
     b.addEventListener("click", () => compare(s.run.id));
     run.append(b);
