@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
+from sim.control.user import USER_PREFIX
 from sim.engine.sensors import DELAY_MAX, Sensors
 from sim.model.friction import (
     CONTACT_FRICTION_PRESETS,
@@ -194,6 +195,9 @@ class Setting:
     validated: bool = True
     step: float | None = None  # a sensible step for a form (panel sliders)
     label: str = ""  # how a form names it ('' : the name), the unit is added
+    #: A choice that also takes any name with this prefix (the controller: a controller of
+    #: one's own is named user:<file>:<Class>@<hash>, sim.control.user).
+    open_prefix: str = ""
 
     @property
     def form_label(self) -> str:
@@ -229,6 +233,8 @@ class Setting:
     def check(self, value: Any) -> Any:
         """The value as this setting holds it (float, int, str or tuple), or SettingError."""
         if self.kind == "choice":
+            if self.open_prefix and isinstance(value, str) and value.startswith(self.open_prefix):
+                return value
             if not isinstance(value, str) or value not in self.choices:
                 raise SettingError(self.name, value, self.rule)
             return value
@@ -455,7 +461,7 @@ def _settings() -> dict[str, Setting]:
     table = [
         S("controller", "choice", "", "the controller: the paper's control-observer or a "
           "baseline", "controller", *_field("controller"), equation="eqs. (12)-(45)",
-          choices=CONTROLLER_NAMES, restart=True),
+          choices=CONTROLLER_NAMES, restart=True, open_prefix=USER_PREFIX),
         S("gains", "choice", "", "the gain set: as printed or the lab's for T = 10 ms",
           "controller", lambda s: s.gain_set, _gain_set_put, equation="Section 4.1",
           choices=GAIN_SETS, restart=True),

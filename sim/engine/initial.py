@@ -80,11 +80,13 @@ def holding_voltage(preset: Any, plant_robot: A465, q0: Vector) -> Vector:
 
 
 def initial_state(
-    preset: Any, plant_robot: A465, controller: Controller, q0: Vector
+    preset: Any, plant_robot: A465, controller: Controller | None, q0: Vector
 ) -> InitialState:
     """The start of a run for preset.start: ZERO_START, or the holding start of the docstring.
 
     `controller` must be freshly reset; it is stepped once at t = 0 to read V_nom and left reset.
+    None: a controller of one's own (sim.control.user), which is given V_hold at its reset and
+    sets its own integrals from it.
     """
     if getattr(preset, "start", "zero") == "zero":
         return ZERO_START

@@ -46,6 +46,7 @@ from sim.control.controller import (
     ModelBasedController,
     output_from,
 )
+from sim.control.external import external_step
 from sim.control.observer import (
     CO_WIDTH,
     S_COND,
@@ -60,6 +61,7 @@ from sim.control.observer import (
     observer_step,
     save_out,
 )
+from sim.control.user import ControllerSetup, SampledController, is_user_name
 from sim.engine import limits
 from sim.engine.dynamics import Chain, axis_rotation
 from sim.engine.initial import initial_state
@@ -147,14 +149,16 @@ class RestartNeeded(ValueError):
 def run_chunk(
     k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
     cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w, ps,
-    Vh, cst, O, info, events, po, co,
+    Vh, cst, O, info, events, po, co, ext,
 ):  # fmt: skip
     """Samples k0..k1-1 (see the module docstring). Returns (samples done, stop code).
 
     State carried between calls (arrays, updated in place): q, dq, w, ps = [t, lambda, phi,
     in contact, events], Vh (the input held), cst (the controller's), smem (the sensors'),
     po (the plant's outputs, sim.engine.plant.PO_*), co (the last controller output,
-    sim.control.observer.CO_*). The scratch is allocated here: passing it in costs more per
+    sim.control.observer.CO_*). kind 2 (a controller of one's own, sim.control.user): one
+    sample, whose measured q, lambda and V the caller gives in ext = [q (6), lambda, V (6)]. The
+    scratch is allocated here: passing it in costs more per
     call (numba types every argument) than making it.
     """
     n = q.shape[0]
@@ -173,8 +177,15 @@ def run_chunk(
     while k < k1:
         r = k - k0
         t = k * T
-        lam_m = sensors_measure(sp, smem, q, ps[1], noise[r], qm)
-        if kind == 0:
+        if kind == 2:  # measured by the caller with the same sensors_measure, V from outside
+            for i in range(n):
+                qm[i] = ext[i]
+            lam_m = ext[n]
+        else:
+            lam_m = sensors_measure(sp, smem, q, ps[1], noise[r], qm)
+        if kind == 2:
+            ok = external_step(crob, T, qm, lam_m, D, r, ext[n + 1 :], cst, out, W)
+        elif kind == 0:
             ok = observer_step(
                 g, paper_observer, second_order, crob, smodel, vpt, T, t, qm, lam_m, D, r, cst,
                 out, W,
@@ -293,11 +304,22 @@ class Engine:
     def __init__(
         self,
         settings: Any,
-        controller: str = "paper",
+        controller: str | SampledController = "paper",
         robot: A465 | None = None,
         plant_robot: A465 | None = None,
     ) -> None:
-        self.controller = check_controller(controller)
+        # a controller of one's own (sim.control.user) is an object the engine asks for V at
+        # every sample (kind 2); the rest of the loop is the same kernels
+        self.external: SampledController | None = None
+        if not isinstance(controller, str):
+            self.external = controller
+            controller = controller.name
+        elif is_user_name(controller):
+            raise ValueError(
+                f"controller {controller!r} is a file of one's own: give the engine its object "
+                "(forcelab run --controller FILE.py:Class)"
+            )
+        self.controller = controller if self.external else check_controller(controller)
         self.robot = robot if robot is not None else A465()
         # by default the plant simulates the settings' parameter set (RunSettings.plant)
         self.plant_robot = (
@@ -306,7 +328,10 @@ class Engine:
         self.chain = Chain(self.robot)
         self.plant_chain = self.chain if self.plant_robot is self.robot else Chain(self.plant_robot)
         self.q0 = initial_configuration(settings, self.robot)
-        self._kind, self._paper_observer, self._second_order = CONTROLLERS[controller]
+        self._kind, self._paper_observer, self._second_order = (
+            (2, True, False) if self.external else CONTROLLERS[controller]
+        )
+        self._ext = np.zeros(13)  # kind 2: [q measured, lambda measured, V] of one sample
         # the model-free controllers get the geometry only; the model-based baseline the whole
         # model of the plant it drives
         self._crob = self.plant_chain.params() if self._kind == 1 else self.chain.kinematics()
@@ -349,7 +374,8 @@ class Engine:
         self._ps = np.array([0.0, 0.0, 0.0, 1.0, 0.0])  # t, lambda, phi, in contact, events
         self._cst: ControllerState = controller_state(self.q0)
         #: V held before the first sample and sigma(0) of eq. (31) (sim.engine.initial)
-        self.initial = initial_state(s, self.plant_robot, self._python_controller(), self.q0)
+        ctrl = None if self.external else self._python_controller()
+        self.initial = initial_state(s, self.plant_robot, ctrl, self.q0)
         self._cst.sigma[:] = self.initial.sigma_array
         self._smem = self._sensors(s).start()
         self._desired: tuple[Any, float, int, Vector] | None = None
@@ -366,6 +392,17 @@ class Engine:
         if not ok:
             raise ContactError(self._info[0], self._info[1], self._info[2])
         save_outputs(B, self._po)
+        if self.external is not None:
+            held = self.initial.V_array if getattr(s, "start", "zero") == "rest" else None
+            self.external.start(self.controller_setup(s), self.q0, held, self.desired(0, 1)[0])
+
+    def controller_setup(self, s: Any) -> ControllerSetup:
+        """What a controller of one's own is told at a reset or a change (sim.control.user)."""
+        return ControllerSetup(
+            T=float(s.T), gains=s.gains, surface_model=s.surface_model,
+            volt_per_torque=tuple(float(v) for v in self.chain.volt_per_torque),
+            robot=self.robot.parameters.name,
+        )  # fmt: skip
 
     def _python_controller(self) -> Controller:
         """The engine's controller as a sim.control.controller object, fresh (the start of
@@ -410,8 +447,15 @@ class Engine:
         while done < n:
             k0 = self.k
             k1 = k0 + n - done
+            if self.external is not None:
+                k1 = k0 + 1  # one sample per call: V comes from outside
+                self._ask_external(k0)
             D = self.desired(k0, k1)
-            noise = self._sensors(self.settings).noise(self._smem, k1 - k0)
+            noise = (  # kind 2: drawn and used in _ask_external
+                self._ext[:1]
+                if self.external
+                else self._sensors(self.settings).noise(self._smem, k1 - k0)
+            )
             O = recorder.reserve(k1 - k0)  # the engine writes the rows in place
             self._ps[4] = 0.0
             k_end, code = run_chunk(
@@ -421,7 +465,7 @@ class Engine:
                 self._smem.state, noise, self.plant_chain.lower, self.plant_chain.upper,
                 limits.PHI_LIMIT, limits.COND_LIMIT, limits.V_LIMIT, D, self.q, self.dq,
                 self.w, self._ps, self._V, self._cst, O, self._info, self._events, self._po,
-                self._co,
+                self._co, self._ext,
             )  # fmt: skip
             k_end, code = int(k_end), int(code)
             self._log_events()
@@ -439,6 +483,18 @@ class Engine:
             self.k = k_end
             done += k_end - k0
         return done
+
+    def _ask_external(self, k: int) -> None:
+        """Sample k of a controller of one's own: the sensors measure (the loop's own
+        sensors_measure, its noise drawn as run_chunk's), the controller gives V; both go to
+        run_chunk in self._ext. ControllerFailed (sim.control.user) propagates."""
+        s = self.settings
+        noise = self._sensors(s).noise(self._smem, 1)
+        qm = self._ext[:6]
+        lam_m = sensors_measure(self._sp, self._smem.state, self.q, self._ps[1], noise[0], qm)
+        self._ext[6] = lam_m
+        V = self.external.sample(k * s.T, qm.copy(), float(lam_m), self.desired(k, k + 1)[0])
+        self._ext[7:13] = V
 
     def _log_events(self) -> None:
         for m in range(min(int(self._ps[4]), MAX_EVENTS)):
@@ -467,6 +523,8 @@ class Engine:
             self._smem = self._sensors(new).resume(self._smem, self._sensors(old))
         self.settings = new
         self._pack(new)
+        if self.external is not None and ("gains" in changed or "surface_model" in changed):
+            self.external.update(self.controller_setup(new))
         return changed
 
     # --- reading the state ----------------------------------------------------------------------

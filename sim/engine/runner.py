@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sim.control.user import ControllerFailed, SampledController
 from sim.engine.limits import (
     COND_LIMIT,
     PHI_LIMIT,
@@ -66,7 +67,7 @@ __all__ = [
 
 def run(
     preset: Preset | str,
-    controller: str = "paper",
+    controller: str | SampledController = "paper",
     progress: Callable[[int, int], None] | None = None,
     robot: A465 | None = None,
     plant_robot: A465 | None = None,
@@ -76,14 +77,19 @@ def run(
 
     A run that leaves the region where the paper's analysis holds (sim.engine.limits) ends
     with status "diverged" and a "diverged" event naming the reason; the samples before it
-    are kept.
+    are kept. `controller` may be a controller of one's own (sim.control.user: a
+    LocalController, or app.controllers' sandbox); its name is the run's controller, and a
+    ControllerFailed it raises propagates (the samples before it are in exc.trace).
     """
     p = get_preset(preset) if isinstance(preset, str) else preset
     if overrides:
         p = with_overrides(p, overrides)
+    name = controller if isinstance(controller, str) else controller.name
+    if p.controller != name and not isinstance(controller, str):
+        p = replace(p, controller=name)
     engine = Engine(p, controller, robot=robot, plant_robot=plant_robot)
     settings = {"overrides": overrides, "duration": p.duration, "T": p.T}
-    return _record(engine, Timeline(p), controller, settings, progress)
+    return _record(engine, Timeline(p), name, settings, progress)
 
 
 def run_timeline(
@@ -134,6 +140,7 @@ def _record(
     start = time.perf_counter()
     status = "finished"
     logged: list[Event] = []
+    failure: ControllerFailed | None = None
     try:
         for k_stop, t in [*stops, (n, None)]:
             while engine.k < k_stop:
@@ -147,8 +154,12 @@ def _record(
     except DivergenceError as exc:
         status = "diverged"
         logged.append(Event(exc.t, "diverged", {"reason": exc.reason}))
+    except ControllerFailed as exc:
+        status = "failed"
+        logged.append(Event(exc.t, "failed", {"reason": exc.reason}))
+        failure = exc
     wall = time.perf_counter() - start
-    return Trace(
+    trace = Trace(
         preset=p.name,
         controller=controller,
         T=p.T,
@@ -158,6 +169,10 @@ def _record(
         wall_time=wall,
         status=status,
     )
+    if failure is not None:  # the caller shows the traceback next to the run
+        failure.trace = trace  # type: ignore[attr-defined]
+        raise failure
+    return trace
 
 
 # The metrics of a run: sim.study.metrics.run_metrics (one vocabulary, one unit per name).
