@@ -258,13 +258,19 @@ class LocalController:
             dlam_d=float(D[D_DLAM]), fk=kin.fk, jacobian=kin.jacobian, surface=sm,
         )  # fmt: skip
 
+    def prepare(self, robot: str) -> None:
+        """Build the kinematics of that parameter set (outside the student's time budget)."""
+        if self._kin is None or self._robot != robot:
+            kin = _Kinematics(RobotKinematics(A465(parameters=robot)))
+            kin.jacobian(np.zeros(6))  # the first call loads compiled code
+            kin.fk(np.zeros(6))
+            self._kin, self._robot = kin, robot
+
     def start(
         self, setup: ControllerSetup, q0: Vector, V_hold: Vector | None, D0: Vector
     ) -> None:
         self._setup = setup
-        if self._kin is None or self._robot != setup.robot:
-            self._kin = _Kinematics(RobotKinematics(A465(parameters=setup.robot)))
-            self._robot = setup.robot
+        self.prepare(setup.robot)
         first = self.inputs(0.0, q0, float(np.asarray(D0)[D_LAM]), D0)
         V = None if V_hold is None else _frozen(V_hold)
         self._call(0.0, "reset", lambda: self._reset(setup, first, V))
@@ -307,10 +313,15 @@ def check_voltages(t: float, V: Any) -> Vector:
     return out
 
 
+#: Frames of the project's own code are left out of a student's traceback.
+_OWN_CODE = tuple(str(Path(__file__).resolve().parents[2] / d) + "/" for d in ("sim", "app"))
+
+
 def student_traceback(exc: BaseException) -> str:
-    """The traceback of exc without the frames of sim itself (what the student wrote)."""
+    """The traceback of exc without the frames of ForceLab itself (what the student wrote,
+    and the libraries it called)."""
     frames = [
-        f for f in traceback.extract_tb(exc.__traceback__) if "/sim/control/user.py" not in f[0]
+        f for f in traceback.extract_tb(exc.__traceback__) if not f[0].startswith(_OWN_CODE)
     ]
     lines = traceback.format_list(frames) + traceback.format_exception_only(type(exc), exc)
     return "Traceback (most recent call last):\n" + "".join(lines)
