@@ -68,11 +68,27 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from sim.control.controller import CONTROLLER_NAMES
+    from sim.control.user import ControllerFailed
     from sim.engine.runner import run
     from sim.experiments import PresetError, get_preset, with_overrides
     from sim.study.metrics import run_metrics
 
-    overrides = {"controller": args.controller, **dict(args.set or [])}  # --set wins
+    box = None
+    name = args.controller
+    if name not in CONTROLLER_NAMES:  # a controller of one's own: FILE.py:Class, sandboxed
+        from app.controllers.sandbox import Limits, Sandbox
+        from sim.control.user import parse_spec, source_of
+
+        try:
+            path, cls = parse_spec(name)
+            source = source_of(path, cls)
+        except (ValueError, OSError) as exc:
+            print(f"forcelab run: --controller {name}: {exc}", file=sys.stderr)
+            return 2
+        box = Sandbox(source, Limits(cpu_per_sample=args.cpu_per_sample), stderr=None)
+        name = source.name
+    overrides = {"controller": name, **dict(args.set or [])}  # --set wins
     try:
         preset = with_overrides(get_preset(args.preset), overrides)
     except (PresetError, ValueError) as exc:
@@ -91,9 +107,26 @@ def _cmd_run(args: argparse.Namespace) -> int:
         bar.update(done - bar.n)
 
     try:
-        trace = run(preset, controller=preset.controller, progress=progress)
+        trace = run(preset, controller=box or preset.controller, progress=progress)
+    except ControllerFailed as exc:  # the student's controller: its traceback, exit code 3
+        bar.close()
+        print(f"forcelab run: {exc}", file=sys.stderr)
+        if exc.detail:
+            print(exc.detail.rstrip(), file=sys.stderr)
+        failed = getattr(exc, "trace", None)
+        if failed is not None:
+            failed.to_csv(out / "trace.csv")
+            print(f"wrote the {len(failed)} samples before it to {out / 'trace.csv'}")
+        return 3
     finally:
         bar.close()
+        if box is not None:
+            box.close()
+    if box is not None:
+        trace.settings["controller_source"] = {
+            "file": str(box.source.path), "class": box.source.cls, "sha256": box.source.sha256,
+            "network": box.network,
+        }  # fmt: skip
     trace.to_csv(out / "trace.csv")
     m = run_metrics(trace)
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
@@ -227,6 +260,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         max_sessions_per_address=args.sessions_per_address,
         run_budget_s=args.run_budget,
         lessons_dir=args.lessons,
+        controllers_dir=args.controllers,
     )
     return 0
 
@@ -364,8 +398,17 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument(
         "--controller",
         default="paper",
-        choices=("paper", "ref10", "quat2", "model_based"),
-        help="the paper's control-observer (default) or a baseline",
+        metavar="NAME|FILE.py:Class",
+        help="paper (the paper's control-observer, default), ref10, quat2, model_based, or "
+        "a controller of one's own, FILE.py:Class (lessons/controllers/template.py), run in a "
+        "sandboxed process",
+    )
+    p_run.add_argument(
+        "--cpu-per-sample",
+        type=float,
+        default=0.2,
+        metavar="SECONDS",
+        help="a controller of one's own: the CPU time one step() may use (default 0.2 s)",
     )
     p_run.add_argument("--out", required=True, help="directory for trace.csv and metrics.json")
     p_run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -402,6 +445,15 @@ def build_parser() -> argparse.ArgumentParser:
     p_sweep.set_defaults(func=_cmd_sweep)
     p_serve = sub.add_parser(
         "serve", help="the live lab, the API and its docs in the browser, on one port"
+    )
+    p_serve.add_argument(
+        "--controllers",
+        type=_lessons_dir,
+        default=None,
+        metavar="DIR",
+        help="a folder of controllers of one's own (FILE.py with UserController classes, "
+        "lessons/controllers/template.py): the lab's Controller list offers them, read again "
+        "when a file changes; each runs in a sandboxed process",
     )
     p_serve.add_argument(
         "--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine)"

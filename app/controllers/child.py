@@ -56,8 +56,8 @@ import numpy as np  # noqa: E402
 
 from sim.control.user import (  # noqa: E402
     ControllerFailed,
-    LocalController,
     ControllerSource,
+    LocalController,
     load_controller,
 )
 

@@ -86,9 +86,7 @@ class Sandbox:
     # --- the process -----------------------------------------------------------------------
     def _spawn(self) -> None:
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(
-            p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p
-        )
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
         env["PYTHONDONTWRITEBYTECODE"] = "1"
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "app.controllers.child"],
@@ -206,9 +204,7 @@ class Sandbox:
         return kind
 
     # --- sim.control.user.SampledController --------------------------------------------------
-    def start(
-        self, setup: ControllerSetup, q0: Vector, V_hold: Vector | None, D0: Vector
-    ) -> None:
+    def start(self, setup: ControllerSetup, q0: Vector, V_hold: Vector | None, D0: Vector) -> None:
         self._t = 0.0
         args = (setup, np.asarray(q0), None if V_hold is None else np.asarray(V_hold), D0)
         if self._call("start", args, "reset()") != b"O":

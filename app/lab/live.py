@@ -11,12 +11,14 @@ Engine.apply, which applies what changed from the next sample on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sim.control.controller import CONTROLLER_NAMES, Gains
+from sim.control.user import ControllerFailed, SampledController, is_user_name
 from sim.engine.limits import DivergenceError
 from sim.engine.loop import LIVE_FIELDS, Engine, events_of
 from sim.engine.runner import change_events
@@ -36,6 +38,9 @@ from sim.spec import (
 Vector = NDArray[np.float64]
 
 GAIN_FIELDS = tuple(f.name for f in fields(Gains))
+#: A controller of one's own by its run name (user:<file>:<Class>@<hash>): its sandbox, or
+#: PresetError if the lab does not offer it (app.controllers.library.ControllerLibrary.get).
+ControllerResolver = Callable[[str], SampledController]
 #: Longest live run [samples]: its recording is about 0.7 kB per sample, so at most ~70 MB a
 #: session. sec5 as printed (8 s at T = 0.1 ms) is 80 000; longer runs stop here as finished.
 MAX_LIVE_SAMPLES = 100_000
@@ -51,12 +56,14 @@ class LoopFailed(RuntimeError):
     `preceded` says what the student changed last before the failure (see last_change).
     """
 
-    def __init__(self, t: float, reason: str, preceded: str = "") -> None:
+    def __init__(self, t: float, reason: str, preceded: str = "", detail: str = "") -> None:
         text = f"the loop failed at t = {t:.4f} s: {reason}"
         super().__init__(f"{text}; the last change before it: {preceded}" if preceded else text)
         self.t = t
         self.reason = reason
         self.preceded = preceded
+        #: a controller of one's own: the traceback of its failure (sim.control.user)
+        self.detail = detail
 
 
 #: Events that record what the student did with time, not a change of the loop's settings.
@@ -111,13 +118,21 @@ def _readonly(a: Vector) -> Vector:
 class LiveRun:
     """The live closed loop of one session, with the settings a student has changed."""
 
-    def __init__(self, preset: str = "exp1", controller: str = "paper", robot: A465 | None = None):
+    def __init__(
+        self,
+        preset: str = "exp1",
+        controller: str = "paper",
+        robot: A465 | None = None,
+        controllers: ControllerResolver | None = None,
+    ):
         self.robot = robot if robot is not None else A465()
+        #: controllers of one's own by name (app.controllers.library), None: none offered
+        self.controllers = controllers
         # The printed Section 4.1 gains run the Section 4 presets on the plausible plant
         # (docs/plant_parameters.md): the lab opens with them; its own set (for the printed
         # plant) is a click away.
         self.gain_set = "paper"
-        self._controller = _check_controller(controller)
+        self._controller = self._check_controller(controller)
         self.base = self._base(preset)
         self.preset = self.base
         self.world_version = 0
@@ -128,7 +143,7 @@ class LiveRun:
     # --- the run ---------------------------------------------------------------------------
     def _start(self, first: Event) -> None:
         """A new run at t = 0 with the current settings."""
-        self.engine = Engine(self.preset, self.controller, robot=self.robot)
+        self.engine = Engine(self.preset, self._controller_of(self.controller), robot=self.robot)
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self._events: list[Event] = [first]
         self.timeline = Timeline(self.preset)  # the run: its settings at t = 0, then changes
@@ -150,6 +165,20 @@ class LiveRun:
             path=_readonly(path),
             force_scale=ARROW_LENGTH_AT_MAX_FORCE / max(lam_max, 1.0),
         )
+
+    def _check_controller(self, name: str) -> str:
+        if is_user_name(name):
+            self._controller_of(name)  # PresetError if it is not (or no longer) offered
+            return name
+        return _check_controller(name)
+
+    def _controller_of(self, name: str) -> str | SampledController:
+        """A built-in controller's name, or the sandbox of a controller of one's own."""
+        if not is_user_name(name):
+            return name
+        if self.controllers is None:
+            raise PresetError("this lab offers no controllers of one's own (serve --controllers)")
+        return self.controllers(name)
 
     @property
     def t(self) -> float:
@@ -216,6 +245,10 @@ class LiveRun:
                 return self.engine.advance(n, self.recorder)
         except DivergenceError as exc:
             raise self._failed(exc.t, exc.reason) from exc
+        except ControllerFailed as exc:  # a controller of one's own: this run stops, with why
+            failed = self._failed(exc.t, exc.reason)
+            failed.detail = exc.detail
+            raise failed from exc
 
     def _failed(self, t: float, reason: str) -> LoopFailed:
         """LoopFailed at sample time t; the loop's clock is set to that sample."""
@@ -265,7 +298,7 @@ class LiveRun:
         if self.k == 0 or restarts(self.preset, new) or not set(changed) <= set(LIVE_FIELDS):
             detail = {k: v for k, (_, v) in diff(self.preset, new).items() if k != "task"}
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
-            self._controller = new.controller
+            self._controller = self._check_controller(new.controller)
             self.preset = new
             self._start(Event(0.0, "settings", detail))
             return True

@@ -26,6 +26,7 @@ from typing import Any
 
 import viser
 
+from app.controllers.library import ControllerLibrary
 from app.lab.live import LiveRun
 from app.lab.messages import Inbox
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
@@ -186,10 +187,13 @@ class Loop:
         preset: str = DEFAULT_PRESET,
         name: str = "forcelab-worker",
         owner: str = "",
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.inbox = Inbox()
         self.slot = SnapshotSlot()
-        self.live = LiveRun(preset)
+        self.live = LiveRun(
+            preset, controllers=controllers.resolver() if controllers is not None else None
+        )
 
         def save(trace: Trace) -> str:
             assert executor is not None
@@ -269,6 +273,7 @@ class Session:
         attempts: Attempts | None = None,
         teacher: bool = False,
         lesson_library: LessonLibrary | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.client = client
         #: The lessons this server shows (None: the built-in lessons/; app.lessons.library).
@@ -282,7 +287,10 @@ class Session:
         self.lecture = lecture
         self.owns_loop = lecture is None
         self.loop = (
-            Loop(executor, preset, f"forcelab-worker-{cid}", owner=identity)
+            Loop(
+                executor, preset, f"forcelab-worker-{cid}", owner=identity,
+                controllers=controllers,
+            )  # fmt: skip
             if lecture is None
             else (lecture.loop)
         )
@@ -302,6 +310,7 @@ class Session:
             gate=gate,
             check_token=self.check_token if lecture is not None else None,
             on_teacher=self._became_teacher if lecture is not None else None,
+            controllers=controllers if lecture is None else None,
         )
         if self._teacher and lecture is not None:
             lecture.make_teacher(cid)

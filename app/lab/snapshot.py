@@ -95,6 +95,7 @@ class Snapshot:
     saved_run: str  # id of the last run saved from this session ('' if none)
     metrics: LiveMetrics | None = None  # lesson metrics (None: no lesson asks for any)
     saved_serial: int = -1  # which run of the session saved_run holds (LiveRun.run_serial)
+    failure_detail: str = ""  # a controller of one's own that failed: its traceback
 
 
 def _ro(a: object) -> Vector:
@@ -154,6 +155,7 @@ def make_snapshot(
     saved_run: str = "",
     metrics: LiveMetrics | None = None,
     saved_serial: int = -1,
+    failure_detail: str = "",
 ) -> Snapshot:
     """Copy what the display needs out of the live run (call from the worker thread only)."""
     state = live.engine.plant_state()
@@ -192,6 +194,7 @@ def make_snapshot(
         saved_run=saved_run,
         metrics=metrics,
         saved_serial=saved_serial,
+        failure_detail=failure_detail,
     )
 
 

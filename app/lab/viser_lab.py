@@ -20,6 +20,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import viser
 
+from app.controllers.library import ControllerLibrary
 from app.lab.session import (
     DISPLAY_HZ,
     LECTURE_MIN_HZ,
@@ -91,10 +92,13 @@ class Lab:
         teacher_token: str | None = None,
         max_per_address: int = MAX_SESSIONS_PER_ADDRESS,
         lessons: LessonLibrary | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.executor = executor
         #: The lessons every session shows (None: the built-in lessons/).
         self.lessons = lessons
+        #: The controllers of one's own every session may choose (None: none).
+        self.controllers = controllers
         self.max_per_address = max_per_address
         self.teacher_token = teacher_token
         #: Wrong teacher tokens, throttled per connection and per address (session.Attempts).
@@ -195,6 +199,7 @@ class Lab:
                 attempts=self.attempts,
                 teacher=visitor.teacher,
                 lesson_library=self.lessons,
+                controllers=self.controllers,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)

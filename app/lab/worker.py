@@ -68,6 +68,7 @@ class Worker(threading.Thread):
         self.status: Status = "paused"
         self.message = ""
         self.failure = ""  # why the run failed ('' unless status is "failed")
+        self.failure_detail = ""  # the traceback of a controller of one's own that failed
         self.saved_run = ""
         self._saved_key: tuple[int, int, int] | None = None
         self.cost = 0.0  # [s] wall time per sample, smoothed
@@ -230,6 +231,7 @@ class Worker(threading.Thread):
             f"{exc}. The trace up to it is kept: Save run stores it; Reset (or Play) starts "
             "the run again."
         )
+        self.failure_detail = exc.detail  # a controller of one's own: its traceback
         self.meter.clear()
         self.live.note("failed", reason=exc.reason)
         self._save(auto=True)
@@ -239,7 +241,7 @@ class Worker(threading.Thread):
             self.live.note("play")
         self.status = "playing"
         self.message = ""
-        self.failure = ""
+        self.failure = self.failure_detail = ""
         if self._play_mark is None:
             self._play_mark = (self.clock(), self.live.t)
         self.pacer.anchor(self.clock(), self.live.t)
@@ -271,7 +273,7 @@ class Worker(threading.Thread):
     def _after_restart(self, note: str) -> None:
         was_playing = self.status == "playing"
         self.status = "paused"
-        self.failure = ""
+        self.failure = self.failure_detail = ""
         self._wall_run = 0.0
         self._played_wall = self._played_sim = 0.0
         self._play_mark = None
@@ -324,6 +326,7 @@ class Worker(threading.Thread):
             rate=self.meter.rate() if self.status == "playing" else None,
             message=self.message,
             failure=self.failure,
+            failure_detail=self.failure_detail,
             saved_run=self.saved_run,
             metrics=self._live_metrics(),
             saved_serial=-1 if self._saved_key is None else self._saved_key[0],

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from app.controllers.library import ControllerLibrary
 from app.lab import messages as m
 from app.lab.live import World
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
@@ -38,7 +39,7 @@ from app.runs.replay import (
     run_label,
 )
 from app.ui.scene import LabScene
-from app.ui.text import md_body, md_text, plain_text
+from app.ui.text import md_body, md_lines, md_text, plain_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
@@ -303,9 +304,12 @@ class LabPanel:
         gate: Callable[[], str | None] | None = None,
         check_token: Callable[[str], bool] | None = None,
         on_teacher: Callable[[], None] | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.client = client
         self.inbox = inbox
+        #: controllers of one's own offered in the Controller list (serve --controllers DIR)
+        self.controllers = controllers
         self.scene = scene
         self.gate = gate
         self.check_token = check_token
@@ -814,12 +818,24 @@ class LabPanel:
         set_value(self.p_amp, float(p.perturbation.amplitude[0]))
         set_value(self.p_freq, float(p.perturbation.frequency))
 
+    def _controller_options(self, current: str = "") -> None:
+        """The Controller list: the built-in ones, then the files of serve --controllers DIR as
+        they are now (read again when a file changed), and the run's own if it is gone."""
+        names: tuple[str, ...] = CONTROLLER_NAMES
+        if self.controllers is not None:
+            names = (*names, *self.controllers.current().names)
+        if current and current not in names:
+            names = (*names, current)
+        if tuple(self.controller.options) != names:
+            self.controller.options = names
+
     def _show_settings(self, snap: Snapshot) -> None:
         p = snap.preset
         set_value(self.preset, snap.base_preset)
         self.title.content = (
             f"*{PRESETS[snap.base_preset].title}* ({PRESETS[snap.base_preset].section})"
         )
+        self._controller_options(snap.controller)
         set_value(self.controller, snap.controller)
         set_value(self.gain_set, p.gain_set)
         label = _t_label(p.T)
@@ -852,6 +868,8 @@ class LabPanel:
                 self._shown_gain[name] = value
 
     def show(self, snap: Snapshot) -> None:
+        if self.controllers is not None:  # a file of the folder may have changed
+            self._controller_options(snap.controller)
         """Status, settings (when they changed) and the live traces (unless replaying)."""
         if snap.settings_version != self._settings_version:
             self._settings_version = snap.settings_version
@@ -873,6 +891,8 @@ class LabPanel:
         note = md_body(snap.message)
         if snap.failure:
             note = f"⚠ **{md_body(snap.failure)}**" + (f"  \n{note}" if note else "")
+            if snap.failure_detail:  # a controller of one's own: its traceback, escaped
+                note += "\n\n" + md_lines(snap.failure_detail)
         if snap.saved_run:
             run = snap.saved_run
             note += (

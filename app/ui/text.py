@@ -53,4 +53,16 @@ def md_body(value: str) -> str:
     return value.replace("<", "&lt;")
 
 
-__all__ = ["md_body", "md_text", "plain_text"]
+def md_lines(value: object, max_lines: int = 40, limit: int = 300) -> str:
+    """Lines of text (a traceback) shown literally in Markdown: each line as md_text does it,
+    its indentation kept (as no-break spaces), joined by hard line breaks; the last max_lines
+    lines, each cut at `limit` characters."""
+    lines = str(value).splitlines()[-max_lines:]
+    out = []
+    for line in lines:
+        body = line.lstrip(" ")
+        out.append("\u00a0" * (len(line) - len(body)) + md_text(body, limit))
+    return "  \n".join(out)
+
+
+__all__ = ["md_body", "md_lines", "md_text", "plain_text"]

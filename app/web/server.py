@@ -22,6 +22,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 
+from app.controllers.library import ControllerLibrary
 from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import MAX_ARCHIVE_BYTES
 from app.runs.jobs import MAX_CONCURRENT_RUNS, RUN_BUDGET_S, RunExecutor
@@ -61,6 +62,7 @@ def create_app(
     max_sessions_per_address: int | None = None,
     run_budget_s: float = RUN_BUDGET_S,
     lessons_dir: Path | str | None = None,
+    controllers_dir: Path | str | None = None,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -76,6 +78,10 @@ def create_app(
 
     lessons_dir: the folder of lessons the lab and GET /api/lessons show, in place of the
     built-in lessons/ (app.lessons.library: read again when its files change).
+
+    controllers_dir: a folder of controllers of one's own the lab offers in its Controller list
+    (app.controllers.library: read again when its files change; each runs sandboxed). Code is
+    only ever taken from that folder, never from a browser.
     """
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
@@ -92,6 +98,9 @@ def create_app(
             teacher_token=teacher_token,
             max_per_address=max_sessions_per_address or MAX_SESSIONS_PER_ADDRESS,
             lessons=library,
+            controllers=(
+                ControllerLibrary(Path(controllers_dir)) if controllers_dir is not None else None
+            ),
         )
 
     @asynccontextmanager
@@ -149,6 +158,7 @@ def serve(
     max_sessions_per_address: int | None = None,
     run_budget_s: float | None = None,
     lessons_dir: Path | str | None = None,
+    controllers_dir: Path | str | None = None,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
 
@@ -185,6 +195,7 @@ def serve(
         max_sessions_per_address=max_sessions_per_address,
         run_budget_s=run_budget_s if run_budget_s is not None else RUN_BUDGET_S,
         lessons_dir=lessons_dir,
+        controllers_dir=controllers_dir,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store

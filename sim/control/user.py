@@ -195,9 +195,7 @@ class UserController:
     #: Shown in the lab's list and in a run's name (default: the class name).
     title: ClassVar[str] = ""
 
-    def reset(
-        self, setup: ControllerSetup, first: ControllerInputs, V_hold: Vector | None
-    ) -> None:
+    def reset(self, setup: ControllerSetup, first: ControllerInputs, V_hold: Vector | None) -> None:
         """A new run at t = 0: clear every integral. `first` is what the sensors read of the
         arm held at rest before the run (lam = lambda_d(0)); V_hold is the input the plant
         holds before the first sample (start = "rest", sim.engine.initial), None when the run
@@ -266,9 +264,7 @@ class LocalController:
             kin.fk(np.zeros(6))
             self._kin, self._robot = kin, robot
 
-    def start(
-        self, setup: ControllerSetup, q0: Vector, V_hold: Vector | None, D0: Vector
-    ) -> None:
+    def start(self, setup: ControllerSetup, q0: Vector, V_hold: Vector | None, D0: Vector) -> None:
         self._setup = setup
         self.prepare(setup.robot)
         first = self.inputs(0.0, q0, float(np.asarray(D0)[D_LAM]), D0)
@@ -320,9 +316,7 @@ _OWN_CODE = tuple(str(Path(__file__).resolve().parents[2] / d) + "/" for d in ("
 def student_traceback(exc: BaseException) -> str:
     """The traceback of exc without the frames of ForceLab itself (what the student wrote,
     and the libraries it called)."""
-    frames = [
-        f for f in traceback.extract_tb(exc.__traceback__) if not f[0].startswith(_OWN_CODE)
-    ]
+    frames = [f for f in traceback.extract_tb(exc.__traceback__) if not f[0].startswith(_OWN_CODE)]
     lines = traceback.format_list(frames) + traceback.format_exception_only(type(exc), exc)
     return "Traceback (most recent call last):\n" + "".join(lines)
 

@@ -392,9 +392,9 @@ class Engine:
         if not ok:
             raise ContactError(self._info[0], self._info[1], self._info[2])
         save_outputs(B, self._po)
-        if self.external is not None:
-            held = self.initial.V_array if getattr(s, "start", "zero") == "rest" else None
-            self.external.start(self.controller_setup(s), self.q0, held, self.desired(0, 1)[0])
+        # a controller of one's own is reset at the first advance (a failure of its reset is
+        # then a failure of the run, with the run in place)
+        self._external_pending = self.external is not None
 
     def controller_setup(self, s: Any) -> ControllerSetup:
         """What a controller of one's own is told at a reset or a change (sim.control.user)."""
@@ -449,6 +449,9 @@ class Engine:
             k1 = k0 + n - done
             if self.external is not None:
                 k1 = k0 + 1  # one sample per call: V comes from outside
+                if self._external_pending:
+                    self._external_pending = False
+                    self._start_external()
                 self._ask_external(k0)
             D = self.desired(k0, k1)
             noise = (  # kind 2: drawn and used in _ask_external
@@ -484,6 +487,12 @@ class Engine:
             done += k_end - k0
         return done
 
+    def _start_external(self) -> None:
+        s = self.settings
+        held = self.initial.V_array if getattr(s, "start", "zero") == "rest" else None
+        assert self.external is not None
+        self.external.start(self.controller_setup(s), self.q0, held, self.desired(0, 1)[0])
+
     def _ask_external(self, k: int) -> None:
         """Sample k of a controller of one's own: the sensors measure (the loop's own
         sensors_measure, its noise drawn as run_chunk's), the controller gives V; both go to
@@ -493,6 +502,7 @@ class Engine:
         qm = self._ext[:6]
         lam_m = sensors_measure(self._sp, self._smem.state, self.q, self._ps[1], noise[0], qm)
         self._ext[6] = lam_m
+        assert self.external is not None
         V = self.external.sample(k * s.T, qm.copy(), float(lam_m), self.desired(k, k + 1)[0])
         self._ext[7:13] = V
 
@@ -523,7 +533,11 @@ class Engine:
             self._smem = self._sensors(new).resume(self._smem, self._sensors(old))
         self.settings = new
         self._pack(new)
-        if self.external is not None and ("gains" in changed or "surface_model" in changed):
+        if (
+            self.external is not None
+            and not self._external_pending
+            and ("gains" in changed or "surface_model" in changed)
+        ):
             self.external.update(self.controller_setup(new))
         return changed
 
