@@ -136,11 +136,11 @@ def main() -> None:
 
     what = [""]
 
-    def guarded(f: Any, scale: float = 1.0) -> Any:
+    def guarded(scale: float, f: Any, *a: Any) -> Any:
         what[0] = f"{budget[0] * scale * 1e3:g} ms for one call"
         signal.setitimer(signal.ITIMER_PROF, budget[0] * scale)
         try:
-            return f()
+            return f(*a)
         finally:
             signal.setitimer(signal.ITIMER_PROF, 0.0)
 
@@ -157,25 +157,23 @@ def main() -> None:
                     _disable_sockets()
                 _limit(memory, cpu_total)
                 source = ControllerSource(path, cls, sha)
-                local = LocalController(
-                    guarded(lambda: load_controller(source), SETUP_SCALE), source.name
-                )
+                local = LocalController(guarded(SETUP_SCALE, load_controller, source), source.name)
                 local.prepare("printed")
                 proto_out.write(b"O" + _NETWORK.encode().ljust(16))
             elif op == "start":
                 assert local is not None
                 setup, q0, V_hold, D0 = args
                 local.prepare(setup.robot)
-                guarded(lambda: local.start(setup, q0, V_hold, D0), SETUP_SCALE)
+                guarded(SETUP_SCALE, local.start, setup, q0, V_hold, D0)
                 proto_out.write(b"O")
             elif op == "update":
                 assert local is not None
-                guarded(lambda: local.update(args))
+                guarded(SETUP_SCALE, local.update, args)
                 proto_out.write(b"O")
             elif op == "sample":
                 assert local is not None
                 t, q, lam, D = args
-                V = guarded(lambda: local.sample(t, q, lam, D))
+                V = guarded(1.0, local.sample, t, q, lam, D)
                 proto_out.write(b"V" + np.asarray(V, dtype="<f8").tobytes())
             else:
                 error(f"unknown request {op!r}")

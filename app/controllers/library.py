@@ -94,12 +94,12 @@ class ControllerLibrary:
     def __init__(
         self,
         directory: Path,
-        limits: Limits = Limits(),
+        limits: Limits | None = None,
         poll_s: float = POLL_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.directory = Path(directory)
-        self.limits = limits
+        self.limits = limits if limits is not None else Limits()
         self.poll_s = poll_s
         self.clock = clock
         self._lock = threading.Lock()

@@ -73,11 +73,14 @@ class Sandbox:
     """One controller of one's own in its process (module docstring)."""
 
     def __init__(
-        self, source: ControllerSource, limits: Limits = Limits(), stderr: Any = subprocess.DEVNULL
+        self,
+        source: ControllerSource,
+        limits: Limits | None = None,
+        stderr: Any = subprocess.DEVNULL,
     ) -> None:
         self.source = source
         self.name = source.name
-        self.limits = limits
+        self.limits = limits if limits is not None else Limits()
         self.stderr = stderr
         self.network = ""
         self._proc: subprocess.Popen[bytes] | None = None
