@@ -8,10 +8,11 @@ What step() may read is ControllerInputs (sim/control/user.py: the sampled q, th
 lambda, phi and J_phix of the surface model, the kinematics fk and J, T and the desired values);
 it returns the six motor voltages. Asking for anything else (H, C, g, q dot) is refused.
 
-As it stands the observer is missing (x_hat = x, x_hat_dot = xa_dot): the loop runs, but
-without an estimate of the velocity eq. (40) has no damping from it, and the force and
-position errors are larger than the paper's. Complete the TODO with eqs. (23)-(24); the worked
-answer is lessons/controllers/paper.py, which agrees with the lab's compiled controller.
+As it stands the observer is missing (x_hat = x, x_hat_dot = xa_dot, so z = 0): eq. (40)
+then acts on the measured pose alone. On exp1 it still runs (3 s: a settled position error of
+1.87 mm against 1.79 mm with the observer, measured on 21 Dec); look at z and z dot in the lab
+to see what the observer estimates. Complete the TODO with eqs. (23)-(24); the worked answer is
+lessons/controllers/paper.py, which agrees with the lab's compiled controller.
 
 Discretisation (as the compiled controller, sim/control/observer.py): every integral is a
 forward-Euler sum evaluated before its update, I(kT) = I((k-1)T) + T f((k-1)T); phi_o, the
