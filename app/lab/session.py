@@ -288,7 +288,10 @@ class Session:
         self.owns_loop = lecture is None
         self.loop = (
             Loop(
-                executor, preset, f"forcelab-worker-{cid}", owner=identity,
+                executor,
+                preset,
+                f"forcelab-worker-{cid}",
+                owner=identity,
                 controllers=controllers,
             )  # fmt: skip
             if lecture is None

@@ -272,7 +272,7 @@ class LocalController:
         self._call(0.0, "reset", lambda: self._reset(setup, first, V))
 
     def _reset(self, setup: ControllerSetup, first: ControllerInputs, V: Vector | None) -> None:
-        self.controller.setup = setup  # type: ignore[attr-defined]
+        self.controller.setup = setup
         self.controller.reset(setup, first, V)
 
     def update(self, setup: ControllerSetup) -> None:
