@@ -353,11 +353,28 @@ def _cmd_lesson(args: argparse.Namespace) -> int:
     except LessonError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    box = None
+    if args.controller:  # the steps that ask for the student's controller run this one
+        from app.controllers.sandbox import Sandbox
+        from sim.control.user import parse_spec, source_of
+
+        try:
+            box = Sandbox(source_of(*parse_spec(args.controller)), stderr=None)
+        except (ValueError, OSError) as exc:
+            print(f"error: --controller {args.controller}: {exc}", file=sys.stderr)
+            return 2
     failed = []
     for lesson in chosen:
         print(f"\nlesson {lesson.number} ({lesson.id}): {lesson.title}")
-        report = check_lesson(lesson)
+        try:
+            report = check_lesson(lesson, student=box)
+        finally:
+            if box is not None:
+                box.close()
         print(report.table())
+        for s in report.steps:
+            if s.detail:  # the student's controller failed in this step
+                print(f"{s.step}: {s.status}\n{s.detail.rstrip()}")
         if report.broken_negatives:
             verdict = (
                 "BROKEN: a negative control passes without the lesson's cause (steps "
@@ -534,6 +551,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_lesson.add_argument("action", choices=("list", "check"))
     p_lesson.add_argument("lesson", nargs="*", help="lesson ids or numbers, or all (check)")
     p_lesson.add_argument("--dir", default=None, help="a folder of lessons (default: lessons/)")
+    p_lesson.add_argument(
+        "--controller",
+        default=None,
+        metavar="FILE.py:Class",
+        help='your own controller, for the steps that ask for it (controller = "student")',
+    )
     p_lesson.set_defaults(func=_cmd_lesson)
     return parser
 

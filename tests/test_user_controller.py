@@ -138,3 +138,63 @@ def test_the_lab_runs_a_choice_of_the_folder_and_reloads_a_changed_file(tmp_path
     (tmp_path / "paper.py").write_text(PAPER.read_text() + "\n# edited\n")
     again = library.current().names
     assert paper not in again and any(":Paper@" in n for n in again)
+
+
+LESSON = """+++
+id = "mine"
+number = 1
+title = "The paper's controller, and yours"
+section = "Section 3"
+figures = []
+objectives = ["Write eq. (40) and its observer."]
+
+[[steps]]
+id = "paper"
+title = "The paper's"
+text = "Set up, then Play."
+run = 0.5
+[steps.setup]
+preset = "exp1"
+[[steps.checkpoints]]
+label = "force error below 3 N"
+metric = "rms_force_error"
+from = 0.0
+below = 3.0
+
+[[steps]]
+id = "yours"
+title = "Yours, with the same checkpoint"
+text = "Choose your controller in the Controller list, set up, then Play."
+run = 0.5
+[steps.setup]
+preset = "exp1"
+controller = "student"
+[[steps.checkpoints]]
+label = "force error below 3 N"
+metric = "rms_force_error"
+from = 0.0
+below = 3.0
++++
+A lesson with a step for the student's controller.
+"""
+
+
+def test_a_lesson_step_checks_the_students_controller(tmp_path: Path) -> None:
+    from app.lessons.lesson import check_lesson, load_lesson
+
+    path = tmp_path / "01-mine.md"
+    path.write_text(LESSON)
+    lesson = load_lesson(path)
+    assert lesson.steps[1].setup is not None and lesson.steps[1].setup.student
+    answer = check_lesson(lesson, student=local(PAPER, "Paper"))
+    assert [s.status for s in answer.steps] == ["finished", "finished"]
+    assert answer.passed
+    paper, yours = (s.results[0].value for s in answer.steps)
+    assert yours == pytest.approx(paper, abs=LAMBDA_TOL)  # the same run, the same measure
+    zeros = check_lesson(lesson, student=local(BROKEN, "Zero"))
+    assert zeros.steps[0].results[0].passed and not zeros.steps[1].results[0].passed
+    raises = check_lesson(lesson, student=local(BROKEN, "Raises"))
+    assert raises.steps[1].status.startswith("failed: ")
+    assert "a bug of mine" in raises.steps[1].detail
+    none = check_lesson(lesson)
+    assert none.steps[1].status == "needs your controller"

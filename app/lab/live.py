@@ -128,6 +128,10 @@ class LiveRun:
         self.robot = robot if robot is not None else A465()
         #: controllers of one's own by name (app.controllers.library), None: none offered
         self.controllers = controllers
+        #: the last controller of one's own this run used: a lesson step's "student"
+        self.student_controller = ""
+        #: the traceback of the last failure of a controller of one's own (lesson checks)
+        self.failure_detail = ""
         # The printed Section 4.1 gains run the Section 4 presets on the plausible plant
         # (docs/plant_parameters.md): the lab opens with them; its own set (for the printed
         # plant) is a click away.
@@ -169,6 +173,7 @@ class LiveRun:
     def _check_controller(self, name: str) -> str:
         if is_user_name(name):
             self._controller_of(name)  # PresetError if it is not (or no longer) offered
+            self.student_controller = name
             return name
         return _check_controller(name)
 

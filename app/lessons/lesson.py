@@ -32,6 +32,7 @@ from app.lab.live import LiveRun, LoopFailed
 from app.lab.snapshot import SnapshotSlot
 from app.lab.worker import Worker
 from sim.control.controller import GainError
+from sim.control.user import SampledController, is_user_name
 from sim.experiments import GAIN_NAMES, PRESETS, PresetError, get_preset, with_overrides
 from sim.spec import SETTINGS, RunSettings, describe, diff
 from sim.study.metrics import METRICS, window_metrics
@@ -49,6 +50,11 @@ PREDICT_KEYS = {"question", "choices", "answer", "explain"}
 CHECKPOINT_KEYS = {"label", "metric", "from", "to", "below", "above", "relative_to", "ref_window"}
 
 
+#: A step's `controller = "student"`: the controller the student chose (a controller of one's
+#: own, sim.control.user), checked by the same checkpoints as the paper's.
+STUDENT = "student"
+
+
 class LessonError(ValueError):
     """A lesson file that cannot be used; the message names the file, the step and the key."""
 
@@ -62,9 +68,21 @@ class Setup:
     preset: str
     change: Mapping[str, Any] = field(default_factory=dict)
 
-    def settings(self) -> RunSettings:
-        """The settings this set-up gives (validates every value: PresetError / GainError)."""
-        return with_overrides(get_preset(self.preset), dict(self.change))
+    @property
+    def student(self) -> bool:
+        """The step runs the student's own controller (controller = "student")."""
+        return self.change.get("controller") == STUDENT
+
+    def _change(self, student: str = "") -> dict[str, Any]:
+        change = dict(self.change)
+        if self.student:  # validated with the paper's controller until the student's is known
+            change["controller"] = student or "paper"
+        return change
+
+    def settings(self, student: str = "") -> RunSettings:
+        """The settings this set-up gives (validates every value: PresetError / GainError);
+        student: the run name of the student's controller, for a step that asks for it."""
+        return with_overrides(get_preset(self.preset), self._change(student))
 
     def preset_after(self) -> RunSettings:
         return self.settings()
@@ -72,22 +90,29 @@ class Setup:
     def differences(self, now: RunSettings, base: str) -> list[str]:
         """What of a run's settings (in force now, loaded from preset `base`) is not this
         set-up, one sentence per setting ([] when the run is this step's)."""
-        want = self.settings()
+        mine_now = now.controller if is_user_name(now.controller) else ""
+        want = self.settings(mine_now)
         out = []
+        if self.student and not mine_now:
+            out.append(
+                f"controller {now.controller} (the step's: your own, chosen in the Controller list)"
+            )
         if base != self.preset:
             out.append(f"preset {base} (the step's: {self.preset})")
         for name, (theirs, mine) in diff(want, now).items():
             if name in GAIN_NAMES and now.controller == "model_based":
                 continue  # it has no such gains
+            if name == "controller" and self.student:
+                continue  # said above
             if name in SETTINGS:
                 out.append(f"{describe(name, mine)} (the step's: {describe(name, theirs)})")
             elif name == "task":
                 out.append("the path differs from the step's")
         return out
 
-    def messages(self) -> list[m.Event]:
-        """The lab's messages for this set-up, in order."""
-        return [m.LoadPreset(self.preset), m.ChangeSettings(dict(self.change))]
+    def messages(self, student: str = "") -> list[m.Event]:
+        """The lab's messages for this set-up, in order (student: as in settings)."""
+        return [m.LoadPreset(self.preset), m.ChangeSettings(self._change(student))]
 
 
 @dataclass(frozen=True)
@@ -530,10 +555,11 @@ class NegativeReport:
 class StepReport:
     step: str
     ran: float  # [s] of simulated time reached
-    status: str  # "finished", "diverged" or "no run"
+    status: str  # "finished", "diverged", "no run", "needs your controller", "failed: why"
     results: list[CheckpointResult]
     wall_time: float
     negative: NegativeReport | None = None
+    detail: str = ""  # the student's controller failed: its traceback
 
 
 @dataclass
@@ -582,10 +608,10 @@ class LessonReport:
         return "\n".join(lines)
 
 
-def apply_setup(worker: Worker, inbox: m.Inbox, setup: Setup) -> None:
+def apply_setup(worker: Worker, inbox: m.Inbox, setup: Setup, student: str = "") -> None:
     """Post the set-up's messages and let the worker apply them, as the lab does; then check
     that the run is what the set-up asks for (LessonError if not)."""
-    for event in setup.messages():
+    for event in setup.messages(student):
         inbox.post(event)
     worker._apply(inbox.take())
     live = worker.live
@@ -597,12 +623,17 @@ def apply_setup(worker: Worker, inbox: m.Inbox, setup: Setup) -> None:
 
 
 def run_step(live: LiveRun, seconds: float) -> str:
-    """Advance the live run by `seconds` of simulated time; 'finished' or 'diverged'."""
+    """Advance the live run by `seconds` of simulated time; 'finished', 'diverged', or
+    'failed: <why>' when a controller of one's own failed (its traceback: live.failure_detail)."""
     n = int(round(seconds / live.T))
+    live.failure_detail = ""
     try:
         while n > 0 and not live.finished:
             n -= live.advance(min(n, 20_000))
-    except LoopFailed:
+    except LoopFailed as exc:
+        if exc.detail or is_user_name(live.controller) and "your controller" in exc.reason:
+            live.failure_detail = exc.detail
+            return f"failed: {exc.reason}"
         return "diverged"
     return "finished"
 
@@ -612,12 +643,25 @@ def measure(live: LiveRun, windows: Iterable[tuple[float, float]], diverged: boo
     return {w: window_metrics(data, w[0], w[1], diverged) for w in windows}
 
 
-def check_lesson(lesson: Lesson, progress: Callable[[str], None] | None = None) -> LessonReport:
-    """Play every step as scripted (set up, run, measure) and evaluate its checkpoints."""
+def check_lesson(
+    lesson: Lesson,
+    progress: Callable[[str], None] | None = None,
+    student: SampledController | None = None,
+) -> LessonReport:
+    """Play every step as scripted (set up, run, measure) and evaluate its checkpoints.
+
+    student: the student's controller (e.g. app.controllers.sandbox.Sandbox) for the steps
+    that ask for it; without one those steps do not run (status "needs your controller")."""
     start = time.perf_counter()
     inbox = m.Inbox()
     first = next((s.setup.preset for s in lesson.steps if s.setup is not None), "exp1")
-    live = LiveRun(first)
+
+    def resolve(name: str) -> SampledController:
+        if student is None or name != student.name:
+            raise PresetError(f"no controller {name!r} is given to this check")
+        return student
+
+    live = LiveRun(first, controllers=resolve)
     worker = Worker(live, inbox, SnapshotSlot(), speed=None, name=f"lesson-check-{lesson.id}")
     windows = lesson.windows()
     results: dict[str, dict[tuple[float, float], dict[str, float]]] = {}
@@ -629,9 +673,16 @@ def check_lesson(lesson: Lesson, progress: Callable[[str], None] | None = None) 
         if step.setup is None or step.run <= 0.0:
             reports.append(StepReport(step.id, 0.0, "no run", [], time.perf_counter() - t0))
             continue
-        apply_setup(worker, inbox, step.setup)
+        if step.setup.student and student is None:
+            reports.append(
+                StepReport(step.id, 0.0, "needs your controller", [], time.perf_counter() - t0)
+            )
+            continue
+        mine = student.name if student is not None and step.setup.student else ""
+        apply_setup(worker, inbox, step.setup, mine)
         status = run_step(worker.live, step.run)
-        measured = measure(worker.live, windows, status == "diverged")
+        detail = worker.live.failure_detail
+        measured = measure(worker.live, windows, status != "finished")
         results[step.id] = measured
         evaluated = evaluate(step, measured, results)
         done = [r for r in evaluated if r is not None]
@@ -644,13 +695,13 @@ def check_lesson(lesson: Lesson, progress: Callable[[str], None] | None = None) 
         if step.negative is not None:  # the same step without its cause: it must fail
             if progress is not None:
                 progress(f"{step.id} (negative control)")
-            apply_setup(worker, inbox, step.negative.setup)
+            apply_setup(worker, inbox, step.negative.setup, mine)
             neg_status = run_step(worker.live, step.run)
-            neg_measured = measure(worker.live, windows, neg_status == "diverged")
+            neg_measured = measure(worker.live, windows, neg_status != "finished")
             neg_done = [r for r in evaluate(step, neg_measured, results) if r is not None]
             negative = NegativeReport(step.negative.removed, neg_status, neg_done)
         reports.append(
-            StepReport(step.id, ran, status, done, time.perf_counter() - t0, negative)
+            StepReport(step.id, ran, status, done, time.perf_counter() - t0, negative, detail)
         )
     return LessonReport(lesson, reports, time.perf_counter() - start)
 

@@ -291,7 +291,16 @@ class LessonPanel:
                     "Lecture mode: the teacher sets up each step on the shared run; follow along."
                 )
                 return
-            for event in step.setup.messages():
+            mine = ""
+            if step.setup.student:  # the step runs the controller the student chose
+                mine = self.worker.live.student_controller
+                if not mine:
+                    self.state_md.content = (
+                        "This step runs **your own controller**: choose it in the *Run* "
+                        "folder's Controller list first, then press Set up this step."
+                    )
+                    return
+            for event in step.setup.messages(mine):
                 self.inbox.post(event)
             self.state_md.content = "Set up: press **Play** in the *Run* folder."
             if self.camera is not None:
