@@ -123,10 +123,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if box is not None:
             box.close()
     if box is not None:
-        trace.settings["controller_source"] = {
-            "file": str(box.source.path), "class": box.source.cls, "sha256": box.source.sha256,
-            "network": box.network,
-        }  # fmt: skip
+        from app.lab.live import controller_source
+
+        trace.settings.update(controller_source(box))
     trace.to_csv(out / "trace.csv")
     m = run_metrics(trace)
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")

@@ -198,3 +198,17 @@ def test_a_lesson_step_checks_the_students_controller(tmp_path: Path) -> None:
     assert "a bug of mine" in raises.steps[1].detail
     none = check_lesson(lesson)
     assert none.steps[1].status == "needs your controller"
+
+
+def test_a_live_trace_names_the_file_and_its_hash(tmp_path: Path) -> None:
+    (tmp_path / "broken.py").write_text(BROKEN.read_text())
+    library = ControllerLibrary(tmp_path, poll_s=0.0)
+    zero = next(n for n in library.current().names if ":Zero@" in n)
+    live = LiveRun("exp1", controllers=library.resolver())
+    live.change({"controller": zero, "duration": 0.05})
+    live.advance(2)
+    source = live.trace().settings["controller_source"]
+    assert source["class"] == "Zero" and source["file"].endswith("broken.py")
+    assert zero.endswith("@" + source["sha256"][:12])
+    assert live.trace().controller == zero
+    live.engine.external.close()  # type: ignore[union-attr]

@@ -326,6 +326,9 @@ class LiveRun:
         Raises PresetError / GainError (nothing changes) for a value its rule refuses."""
         return self.apply(with_overrides(self.preset, settings))
 
+    def _controller_source(self) -> dict[str, object]:
+        return controller_source(self.engine.external)
+
     # --- the record -------------------------------------------------------------------------
     def trace(self, wall_time: float = 0.0) -> Trace:
         """The run so far as a sim Trace (copies: the loop may go on)."""
@@ -342,9 +345,24 @@ class LiveRun:
                 "duration": self.preset.duration,
                 "T": self.preset.T,
                 "timeline": self.timeline.to_json(),
+                **self._controller_source(),
             },
             wall_time=wall_time,
         )
+
+
+def controller_source(controller: object) -> dict[str, object]:
+    """What a trace says of a controller of one's own: its file, class and the sha256 of the
+    file's text (app.controllers.sandbox.Sandbox.source); {} for a built-in controller."""
+    source = getattr(controller, "source", None)
+    if source is None:
+        return {}
+    return {
+        "controller_source": {
+            "file": str(source.path), "class": source.cls, "sha256": source.sha256,
+            "network": getattr(controller, "network", ""),
+        }
+    }  # fmt: skip
 
 
 def _check_controller(name: str) -> str:
