@@ -24,7 +24,9 @@ BROKEN = Path(__file__).parent / "user_controllers" / "broken.py"
 #: against the kernel's LU, sums in another order): per sample they differ by rounding, ~1e-15
 #: relative in V. The closed loop is stable, so the runs stay within rounding amplified by the
 #: contact's stiffness: 3e-10 N of lambda was measured over 2 s of exp1. 1e-6 N is far above that
-#: and far below any effect of an equation (a force error the lessons check is >= 1e-2 N).
+#: and far below any effect of an equation: one term of eq. (24) 0.1 % off (1.001 kd z) moves
+#: lambda by 1.3e-4 N and q by 3e-7 rad within 1 s (measured); a force error the lessons check
+#: is >= 1e-2 N.
 LAMBDA_TOL = 1e-6  # [N]
 Q_TOL = 1e-10  # [rad]
 
