@@ -78,13 +78,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
     name = args.controller
     if name not in CONTROLLER_NAMES:  # a controller of one's own: FILE.py:Class, sandboxed
         from app.controllers.sandbox import Limits, Sandbox
-        from sim.control.user import parse_spec, source_of
+        from sim.control.user import is_user_name, parse_spec, source_of
 
         try:
             path, cls = parse_spec(name)
             source = source_of(path, cls)
         except (ValueError, OSError) as exc:
             print(f"forcelab run: --controller {name}: {exc}", file=sys.stderr)
+            return 2
+        if not is_user_name(source.name):
+            print(
+                f"forcelab run: --controller {name}: a file name of letters, digits, '.', '_' "
+                "and '-' only",
+                file=sys.stderr,
+            )
             return 2
         box = Sandbox(source, Limits(cpu_per_sample=args.cpu_per_sample), stderr=None)
         name = source.name

@@ -29,12 +29,13 @@ the panel shows a box for it when its group has a generic form (the Sensors fold
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
 
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
-from sim.control.user import USER_PREFIX
+from sim.control.user import USER_NAME
 from sim.engine.sensors import DELAY_MAX, Sensors
 from sim.model.friction import (
     CONTACT_FRICTION_PRESETS,
@@ -204,9 +205,9 @@ class Setting:
     validated: bool = True
     step: float | None = None  # a sensible step for a form (panel sliders)
     label: str = ""  # how a form names it ('' : the name), the unit is added
-    #: A choice that also takes any name with this prefix (the controller: a controller of
-    #: one's own is named user:<file>:<Class>@<hash>, sim.control.user).
-    open_prefix: str = ""
+    #: A choice that also takes any name matching this pattern (the controller: a controller
+    #: of one's own is named user:<file>:<Class>@<hash>, sim.control.user.USER_NAME).
+    open_pattern: str = ""
 
     @property
     def symbol(self) -> str:
@@ -247,8 +248,9 @@ class Setting:
     def check(self, value: Any) -> Any:
         """The value as this setting holds it (float, int, str or tuple), or SettingError."""
         if self.kind == "choice":
-            if self.open_prefix and isinstance(value, str) and value.startswith(self.open_prefix):
-                return value
+            if self.open_pattern and isinstance(value, str):
+                if re.fullmatch(self.open_pattern, value):
+                    return value
             if not isinstance(value, str) or value not in self.choices:
                 raise SettingError(self.name, value, self.rule)
             return value
@@ -475,7 +477,7 @@ def _settings() -> dict[str, Setting]:
     table = [
         S("controller", "choice", "", "the controller: the paper's control-observer or a "
           "baseline", "controller", *_field("controller"), equation="eqs. (12)-(45)",
-          choices=CONTROLLER_NAMES, restart=True, open_prefix=USER_PREFIX),
+          choices=CONTROLLER_NAMES, restart=True, open_pattern=USER_NAME),
         S("gains", "choice", "", "the gain set: as printed or the lab's for T = 10 ms",
           "controller", lambda s: s.gain_set, _gain_set_put, equation="Section 4.1",
           choices=GAIN_SETS, restart=True),

@@ -451,3 +451,10 @@ def test_the_websocket_is_relayed_and_a_closed_socket_ends_its_session(
         assert session["status"] == "paused"
         assert session["t"] == 0.0
     wait_sessions(http, 0)  # the tab is closed: its loop ends
+
+
+def test_a_controller_of_ones_own_is_not_run_by_the_api(http: httpx.Client) -> None:
+    name = "user:mine.py:Mine@0123456789ab"  # a valid name: the API still takes no code
+    r = http.post("/api/runs", json={"preset": "exp1", "set": {"controller": name}})
+    assert r.status_code == 422, r.text
+    assert "takes no code" in r.json()["detail"]

@@ -25,7 +25,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.controllers.sandbox import Limits, Sandbox
-from sim.control.user import ControllerSource, SampledController, controllers_in, source_of
+from sim.control.user import (
+    ControllerSource,
+    SampledController,
+    controllers_in,
+    is_user_name,
+    source_of,
+)
 from sim.experiments import PresetError
 
 POLL_S = 1.0
@@ -84,6 +90,9 @@ def load_catalogue(directory: Path, stamp: Stamp | None = None) -> ControllerCat
             except OSError as exc:
                 problems.append((name, str(exc)))
                 continue
+            if not is_user_name(src.name):
+                problems.append((name, "a file name of letters, digits, '.', '_' and '-' only"))
+                break
             sources[src.name] = src
     return ControllerCatalogue(directory, sources, tuple(problems), stamp)
 

@@ -53,6 +53,7 @@ from app.runs.store import (
     write_npz,
 )
 from sim.control.controller import CONTROLLER_NAMES
+from sim.control.user import is_user_name
 from sim.engine.runner import SCALAR_COLUMNS, VECTOR_COLUMNS
 from sim.experiments import PRESETS
 from sim.spec import PresetError, Timeline
@@ -214,7 +215,7 @@ def _record(doc: Any) -> RunRecord:
         raise BundleError("run.json: settings is missing or not a dict")
     if doc["preset"] not in PRESETS:
         raise BundleError(f"run.json: unknown preset {doc['preset'][:40]!r}")
-    if doc["controller"] not in CONTROLLER_NAMES:
+    if doc["controller"] not in CONTROLLER_NAMES and not is_user_name(doc["controller"]):
         raise BundleError(f"run.json: unknown controller {doc['controller'][:40]!r}")
     if doc["status"] != "done":
         raise BundleError(

@@ -540,6 +540,12 @@ def make_router(
             )
         asked = {"controller": body.controller, **body.set}  # one change of the run model
         preset = validate_settings(PRESETS[body.preset], asked)
+        if preset.controller not in CONTROLLER_NAMES:  # a controller of one's own: no code here
+            raise HTTPException(
+                status_code=422,
+                detail="a controller of one's own runs in the lab (serve --controllers DIR) or "
+                "with forcelab run --controller FILE.py:Class; the API takes no code",
+            )
         try:
             run_id = executor.submit(
                 preset, preset.controller, dict(body.set), owner=who(request)[0]

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import re
 import sys
 import traceback
 from collections.abc import Callable
@@ -52,6 +53,9 @@ Vector = NDArray[np.float64]
 
 #: The name a run gives a controller of one's own: user:<file>:<Class>@<hash of its source>.
 USER_PREFIX = "user:"
+#: Such a name in full (what a setting, a timeline or a bundle may hold): a file name of
+#: letters, digits, ".", "_", "-", a Python class name, the first 12 hex digits of a sha256.
+USER_NAME = r"user:[A-Za-z0-9._-]{1,100}\.py:[A-Za-z_][A-Za-z0-9_]{0,99}@[0-9a-f]{12}"
 
 #: What a controller may read each sample (ControllerInputs' fields, in the paper's notation).
 READINGS: dict[str, str] = {
@@ -404,7 +408,8 @@ def controllers_in(path: Path) -> list[str]:
 
 
 def is_user_name(name: str) -> bool:
-    return isinstance(name, str) and name.startswith(USER_PREFIX)
+    """A controller of one's own's run name (USER_NAME), not a built-in controller's."""
+    return isinstance(name, str) and re.fullmatch(USER_NAME, name) is not None
 
 
 __all__ = [

@@ -11,7 +11,9 @@ One sample k (t = k T), in `run_chunk`:
      force sensor report them;
   2. controller: sim.control.observer.observer_step (the paper's control-observer, eqs.
      12-45) or sim.control.baselines.model_based_step, with the desired values of sample k
-     (the task's kernel, sim.model.trajectory, computed per block before the call);
+     (the task's kernel, sim.model.trajectory, computed per block before the call); or a
+     controller of one's own (sim.control.user, kind 2): the engine measures with the same
+     sensors_measure, asks it for V, and run_chunk does the rest for that one sample;
   3. the divergence checks of sim.engine.limits (NaN, |phi|, cond(J), joint limits, |V|), in
      that order; a failing sample is not recorded;
   4. the row of sample k in the OUT layout of sim.engine.trace;
