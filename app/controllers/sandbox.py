@@ -60,7 +60,10 @@ class Limits:
     cpu_per_sample: float = 0.2
     memory: int = 512 << 20
     cpu_total: int = 3600
-    start_timeout: float = 60.0
+    #: long: the first start after an install (or an edit of a kernel) compiles the
+    #: kinematics' kernels in the child (minutes on a loaded machine); the student's code in
+    #: it is held by the CPU budget, not by this
+    start_timeout: float = 300.0
     wall_factor: float = 5.0
     wall_slack: float = 2.0
 
