@@ -11,12 +11,14 @@ Engine.apply, which applies what changed from the next sample on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sim.control.controller import CONTROLLER_NAMES, Gains
+from sim.control.user import ControllerFailed, SampledController, is_user_name
 from sim.engine.limits import DivergenceError
 from sim.engine.loop import LIVE_FIELDS, Engine, EngineState, events_of
 from sim.engine.runner import change_events, schedule_events
@@ -38,6 +40,9 @@ from sim.spec import (
 Vector = NDArray[np.float64]
 
 GAIN_FIELDS = tuple(f.name for f in fields(Gains))
+#: A controller of one's own by its run name (user:<file>:<Class>@<hash>): its sandbox, or
+#: PresetError if the lab does not offer it (app.controllers.library.ControllerLibrary.get).
+ControllerResolver = Callable[[str], SampledController]
 #: Longest live run [samples]: its recording is about 0.7 kB per sample, so at most ~70 MB a
 #: session. sec5 as printed (8 s at T = 0.1 ms) is 80 000; longer runs stop here as finished.
 MAX_LIVE_SAMPLES = 100_000
@@ -53,12 +58,14 @@ class LoopFailed(RuntimeError):
     `preceded` says what the student changed last before the failure (see last_change).
     """
 
-    def __init__(self, t: float, reason: str, preceded: str = "") -> None:
+    def __init__(self, t: float, reason: str, preceded: str = "", detail: str = "") -> None:
         text = f"the loop failed at t = {t:.4f} s: {reason}"
         super().__init__(f"{text}; the last change before it: {preceded}" if preceded else text)
         self.t = t
         self.reason = reason
         self.preceded = preceded
+        #: a controller of one's own: the traceback of its failure (sim.control.user)
+        self.detail = detail
 
 
 #: Events that record what the student did with time, not a change of the loop's settings.
@@ -137,13 +144,25 @@ class LiveState:
 class LiveRun:
     """The live closed loop of one session, with the settings a student has changed."""
 
-    def __init__(self, preset: str = "exp1", controller: str = "paper", robot: A465 | None = None):
+    def __init__(
+        self,
+        preset: str = "exp1",
+        controller: str = "paper",
+        robot: A465 | None = None,
+        controllers: ControllerResolver | None = None,
+    ):
         self.robot = robot if robot is not None else A465()
+        #: controllers of one's own by name (app.controllers.library), None: none offered
+        self.controllers = controllers
+        #: the last controller of one's own this run used: a lesson step's "student"
+        self.student_controller = ""
+        #: the traceback of the last failure of a controller of one's own (lesson checks)
+        self.failure_detail = ""
         # The printed Section 4.1 gains run the Section 4 presets on the plausible plant
         # (docs/plant_parameters.md): the lab opens with them; its own set (for the printed
         # plant) is a click away.
         self.gain_set = "paper"
-        self._controller = _check_controller(controller)
+        self._controller = self._check_controller(controller)
         self.base = self._base(preset)
         self.preset = self.base
         self.world_version = 0
@@ -154,7 +173,7 @@ class LiveRun:
     # --- the run ---------------------------------------------------------------------------
     def _start(self, first: Event) -> None:
         """A new run at t = 0 with the current settings."""
-        self.engine = Engine(self.preset, self.controller, robot=self.robot)
+        self.engine = Engine(self.preset, self._controller_of(self.controller), robot=self.robot)
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self._events: list[Event] = [first]
         self.timeline = Timeline(self.preset)  # the run: its settings at t = 0, then changes
@@ -180,6 +199,21 @@ class LiveRun:
             path=_readonly(path),
             force_scale=ARROW_LENGTH_AT_MAX_FORCE / max(lam_max, 1.0),
         )
+
+    def _check_controller(self, name: str) -> str:
+        if is_user_name(name):
+            self._controller_of(name)  # PresetError if it is not (or no longer) offered
+            self.student_controller = name
+            return name
+        return _check_controller(name)
+
+    def _controller_of(self, name: str) -> str | SampledController:
+        """A built-in controller's name, or the sandbox of a controller of one's own."""
+        if not is_user_name(name):
+            return name
+        if self.controllers is None:
+            raise PresetError("this lab offers no controllers of one's own (serve --controllers)")
+        return self.controllers(name)
 
     @property
     def t(self) -> float:
@@ -255,6 +289,10 @@ class LiveRun:
                     done += self.engine.advance(step, self.recorder)
             except DivergenceError as exc:
                 raise self._failed(exc.t, exc.reason) from exc
+            except ControllerFailed as exc:  # a controller of one's own: this run stops, why
+                failed = self._failed(exc.t, exc.reason)
+                failed.detail = exc.detail
+                raise failed from exc
 
     def _scheduled_sample(self) -> int | None:
         """The sample of the schedule's next event (None: none left within this run)."""
@@ -309,7 +347,12 @@ class LiveRun:
         """A live run that goes on from `state`: the same settings, timeline and recording so
         far, and an engine whose next sample is the one the captured run would compute next
         (plant, held input, the controller's integrals and observer, the sensors' memory)."""
+        if is_user_name(state.preset.controller):  # its memory is in its own process
+            raise PresetError("a run of a controller of one's own cannot be branched")
         live = cls.__new__(cls)
+        live.controllers = None
+        live.student_controller = ""
+        live.failure_detail = ""
         live.robot = state.robot
         live.gain_set = state.gain_set
         live._controller = state.preset.controller
@@ -364,7 +407,7 @@ class LiveRun:
                 if k != "task"
             }
             self.gain_set = new.gain_set if new.lab_gains is not None else self.gain_set
-            self._controller = new.controller
+            self._controller = self._check_controller(new.controller)
             self.preset = new
             self._start(Event(0.0, "settings", detail))
             return True
@@ -387,6 +430,9 @@ class LiveRun:
         Raises PresetError / GainError (nothing changes) for a value its rule refuses."""
         return self.apply(with_overrides(self.preset, settings))
 
+    def _controller_source(self) -> dict[str, object]:
+        return controller_source(self.engine.external)
+
     # --- the record -------------------------------------------------------------------------
     def trace(self, wall_time: float = 0.0) -> Trace:
         """The run so far as a sim Trace (copies: the loop may go on)."""
@@ -403,9 +449,24 @@ class LiveRun:
                 "duration": self.preset.duration,
                 "T": self.preset.T,
                 "timeline": self.timeline.to_json(),
+                **self._controller_source(),
             },
             wall_time=wall_time,
         )
+
+
+def controller_source(controller: object) -> dict[str, object]:
+    """What a trace says of a controller of one's own: its file, class and the sha256 of the
+    file's text (app.controllers.sandbox.Sandbox.source); {} for a built-in controller."""
+    source = getattr(controller, "source", None)
+    if source is None:
+        return {}
+    return {
+        "controller_source": {
+            "file": str(source.path), "class": source.cls, "sha256": source.sha256,
+            "network": getattr(controller, "network", ""),
+        }
+    }  # fmt: skip
 
 
 #: The longest text an event's detail holds (a bundle's run.json refuses longer ones).

@@ -11,7 +11,9 @@ One sample k (t = k T), in `run_chunk`:
      force sensor report them;
   2. controller: sim.control.observer.observer_step (the paper's control-observer, eqs.
      12-45) or sim.control.baselines.model_based_step, with the desired values of sample k
-     (the task's kernel, sim.model.trajectory, computed per block before the call);
+     (the task's kernel, sim.model.trajectory, computed per block before the call); or a
+     controller of one's own (sim.control.user, kind 2): the engine measures with the same
+     sensors_measure, asks it for V, and run_chunk does the rest for that one sample;
   3. the divergence checks of sim.engine.limits (NaN, |phi|, cond(J), joint limits, |V|), in
      that order; a failing sample is not recorded;
   4. the row of sample k in the OUT layout of sim.engine.trace;
@@ -48,6 +50,7 @@ from sim.control.controller import (
     ModelBasedController,
     output_from,
 )
+from sim.control.external import external_step
 from sim.control.observer import (
     CO_WIDTH,
     S_COND,
@@ -62,6 +65,7 @@ from sim.control.observer import (
     observer_step,
     save_out,
 )
+from sim.control.user import ControllerSetup, SampledController, is_user_name
 from sim.engine import limits
 from sim.engine.dynamics import Chain, axis_rotation
 from sim.engine.initial import initial_state
@@ -149,14 +153,16 @@ class RestartNeeded(ValueError):
 def run_chunk(
     k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
     cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w, ps,
-    Vh, cst, O, info, events, po, co,
+    Vh, cst, O, info, events, po, co, ext,
 ):  # fmt: skip
     """Samples k0..k1-1 (see the module docstring). Returns (samples done, stop code).
 
     State carried between calls (arrays, updated in place): q, dq, w, ps = [t, lambda, phi,
     in contact, events], Vh (the input held), cst (the controller's), smem (the sensors'),
     po (the plant's outputs, sim.engine.plant.PO_*), co (the last controller output,
-    sim.control.observer.CO_*). The scratch is allocated here: passing it in costs more per
+    sim.control.observer.CO_*). kind 2 (a controller of one's own, sim.control.user): one
+    sample, whose measured q, lambda and V the caller gives in ext = [q (6), lambda, V (6)]. The
+    scratch is allocated here: passing it in costs more per
     call (numba types every argument) than making it.
     """
     n = q.shape[0]
@@ -175,8 +181,15 @@ def run_chunk(
     while k < k1:
         r = k - k0
         t = k * T
-        lam_m = sensors_measure(sp, smem, q, ps[1], noise[r], qm)
-        if kind == 0:
+        if kind == 2:  # measured by the caller with the same sensors_measure, V from outside
+            for i in range(n):
+                qm[i] = ext[i]
+            lam_m = ext[n]
+        else:
+            lam_m = sensors_measure(sp, smem, q, ps[1], noise[r], qm)
+        if kind == 2:
+            ok = external_step(crob, T, qm, lam_m, D, r, ext[n + 1 :], cst, out, W)
+        elif kind == 0:
             ok = observer_step(
                 g, paper_observer, second_order, crob, smodel, vpt, T, t, qm, lam_m, D, r, cst,
                 out, W,
@@ -332,11 +345,22 @@ class Engine:
     def __init__(
         self,
         settings: Any,
-        controller: str = "paper",
+        controller: str | SampledController = "paper",
         robot: A465 | None = None,
         plant_robot: A465 | None = None,
     ) -> None:
-        self.controller = check_controller(controller)
+        # a controller of one's own (sim.control.user) is an object the engine asks for V at
+        # every sample (kind 2); the rest of the loop is the same kernels
+        self.external: SampledController | None = None
+        if not isinstance(controller, str):
+            self.external = controller
+            controller = controller.name
+        elif is_user_name(controller):
+            raise ValueError(
+                f"controller {controller!r} is a file of one's own: give the engine its object "
+                "(forcelab run --controller FILE.py:Class)"
+            )
+        self.controller = controller if self.external else check_controller(controller)
         self.robot = robot if robot is not None else A465()
         # by default the plant simulates the settings' parameter set (RunSettings.plant)
         self.plant_robot = (
@@ -345,7 +369,10 @@ class Engine:
         self.chain = Chain(self.robot)
         self.plant_chain = self.chain if self.plant_robot is self.robot else Chain(self.plant_robot)
         self.q0 = initial_configuration(settings, self.robot)
-        self._kind, self._paper_observer, self._second_order = CONTROLLERS[controller]
+        self._kind, self._paper_observer, self._second_order = (
+            (2, True, False) if self.external else CONTROLLERS[controller]
+        )
+        self._ext = np.zeros(13)  # kind 2: [q measured, lambda measured, V] of one sample
         # the model-free controllers get the geometry only; the model-based baseline the whole
         # model it believes (by default the plant's own: exact; see believed_chain)
         self._belief: tuple[str, float] | None = None
@@ -396,7 +423,8 @@ class Engine:
         self._ps = np.array([0.0, 0.0, 0.0, 1.0, 0.0])  # t, lambda, phi, in contact, events
         self._cst: ControllerState = controller_state(self.q0)
         #: V held before the first sample and sigma(0) of eq. (31) (sim.engine.initial)
-        self.initial = initial_state(s, self.plant_robot, self._python_controller(), self.q0)
+        ctrl = None if self.external else self._python_controller()
+        self.initial = initial_state(s, self.plant_robot, ctrl, self.q0)
         self._cst.sigma[:] = self.initial.sigma_array
         self._smem = self._sensors(s).start()
         self._desired: tuple[Any, float, int, Vector] | None = None
@@ -413,6 +441,17 @@ class Engine:
         if not ok:
             raise ContactError(self._info[0], self._info[1], self._info[2])
         save_outputs(B, self._po)
+        # a controller of one's own is reset at the first advance (a failure of its reset is
+        # then a failure of the run, with the run in place)
+        self._external_pending = self.external is not None
+
+    def controller_setup(self, s: Any) -> ControllerSetup:
+        """What a controller of one's own is told at a reset or a change (sim.control.user)."""
+        return ControllerSetup(
+            T=float(s.T), gains=s.gains, surface_model=s.surface_model,
+            volt_per_torque=tuple(float(v) for v in self.chain.volt_per_torque),
+            robot=self.robot.parameters.name,
+        )  # fmt: skip
 
     def _python_controller(self) -> Controller:
         """The engine's controller as a sim.control.controller object, fresh (the start of
@@ -468,8 +507,18 @@ class Engine:
         while done < n:
             k0 = self.k
             k1 = k0 + n - done
+            if self.external is not None:
+                k1 = k0 + 1  # one sample per call: V comes from outside
+                if self._external_pending:
+                    self._external_pending = False
+                    self._start_external()
+                self._ask_external(k0)
             D = self.desired(k0, k1)
-            noise = self._sensors(self.settings).noise(self._smem, k1 - k0)
+            noise = (  # kind 2: drawn and used in _ask_external
+                self._ext[:1]
+                if self.external
+                else self._sensors(self.settings).noise(self._smem, k1 - k0)
+            )
             O = recorder.reserve(k1 - k0)  # the engine writes the rows in place
             self._ps[4] = 0.0
             k_end, code = run_chunk(
@@ -479,7 +528,7 @@ class Engine:
                 self._smem.state, noise, self.plant_chain.lower, self.plant_chain.upper,
                 limits.PHI_LIMIT, limits.COND_LIMIT, limits.V_LIMIT, D, self.q, self.dq,
                 self.w, self._ps, self._V, self._cst, O, self._info, self._events, self._po,
-                self._co,
+                self._co, self._ext,
             )  # fmt: skip
             k_end, code = int(k_end), int(code)
             self._log_events()
@@ -497,6 +546,25 @@ class Engine:
             self.k = k_end
             done += k_end - k0
         return done
+
+    def _start_external(self) -> None:
+        s = self.settings
+        held = self.initial.V_array if getattr(s, "start", "zero") == "rest" else None
+        assert self.external is not None
+        self.external.start(self.controller_setup(s), self.q0, held, self.desired(0, 1)[0])
+
+    def _ask_external(self, k: int) -> None:
+        """Sample k of a controller of one's own: the sensors measure (the loop's own
+        sensors_measure, its noise drawn as run_chunk's), the controller gives V; both go to
+        run_chunk in self._ext. ControllerFailed (sim.control.user) propagates."""
+        s = self.settings
+        noise = self._sensors(s).noise(self._smem, 1)
+        qm = self._ext[:6]
+        lam_m = sensors_measure(self._sp, self._smem.state, self.q, self._ps[1], noise[0], qm)
+        self._ext[6] = lam_m
+        assert self.external is not None
+        V = self.external.sample(k * s.T, qm.copy(), float(lam_m), self.desired(k, k + 1)[0])
+        self._ext[7:13] = V
 
     def _log_events(self) -> None:
         for m in range(min(int(self._ps[4]), MAX_EVENTS)):
@@ -525,6 +593,12 @@ class Engine:
             self._smem = self._sensors(new).resume(self._smem, self._sensors(old))
         self.settings = new
         self._pack(new)
+        if (
+            self.external is not None
+            and not self._external_pending
+            and ("gains" in changed or "surface_model" in changed)
+        ):
+            self.external.update(self.controller_setup(new))
         return changed
 
     # --- reading the state ----------------------------------------------------------------------
