@@ -89,3 +89,16 @@ def test_a_branch_keeps_the_schedule_where_the_shared_run_is() -> None:
     np.testing.assert_allclose(
         branch.recorder.table[40:80], shared.recorder.table[40:80], rtol=RTOL, atol=ATOL
     )
+
+
+def test_a_run_of_a_controller_of_ones_own_is_not_branched() -> None:
+    """Its memory (observer, integrals) lives in its sandbox process, which Engine.capture does
+    not reach: a branch would start it afresh and differ from the shared run at once."""
+    from dataclasses import replace
+
+    from sim.spec import PresetError
+
+    state = _shared(25).capture()
+    own = replace(state, preset=replace(state.preset, controller="user:mine.py:Mine@0123456789ab"))
+    with pytest.raises(PresetError, match="cannot be branched"):
+        LiveRun.branched(own)
