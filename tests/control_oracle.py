@@ -125,7 +125,8 @@ class OracleObserver:
             "V": V, "x": x, "x_a": x_a, "x_hat": x_hat, "dx": dx, "z": z,
             "x_hat_dot": x_hat_dot, "xa_dot": xa_dot, "s": s, "sigma": st.sigma.copy(),
             "s_o": s_o, "delta_F": st.delta_F, "eta": eta, "eps": eps,
-            "cond_J": float(np.linalg.cond(J)),
+            "cond_J": float(np.linalg.cond(J)), "s_d": s_d, "s1": s1, "x_bar": x_bar,
+            "x_bar_dot": x_bar_dot,
         }  # fmt: skip
         st.int_xhat_dot = st.int_xhat_dot + T * x_hat_dot  # eq. (23)
         st.int_z = st.int_z + T * z  # eq. (24)

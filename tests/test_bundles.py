@@ -27,7 +27,8 @@ from app.runs.export import FPS, MAX_PLOT_POINTS, cluster, replay_html
 from app.runs.figures import FIGURES, Other, aligned, render
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunRecord, RunStore, json_safe
-from sim.engine.runner import Event, Trace, run
+from sim.engine.runner import SCALAR_COLUMNS, VECTOR_COLUMNS, Event, Trace, run
+from sim.engine.trace import ADDED_COLUMNS
 from sim.experiments import PRESETS, with_overrides
 from sim.model.robot import A465, LINK_NAMES
 
@@ -179,6 +180,36 @@ def test_an_older_bundle_with_its_csv_is_still_read(
     arrays = store.load_arrays(a.id)
     for key in arrays:
         np.testing.assert_array_equal(got.arrays[key], arrays[key])
+
+
+def test_a_bundle_from_before_the_sliding_mode_columns_imports_with_them_nan(
+    stored: tuple[RunStore, RunRecord, RunRecord], archive: bytes
+) -> None:
+    """A bundle made before sim.engine.trace.ADDED_COLUMNS (s, s_d, s1, sigma, x_bar, x_bar_dot)
+    has neither those arrays nor those CSV columns: it still imports, with them NaN; one that
+    lacks only some of them is refused."""
+    store, a, _ = stored
+    members = members_of(archive)
+    with np.load(io.BytesIO(members["trace.npz"])) as npz:
+        arrays: dict[str, Any] = {k: npz[k] for k in npz.files if k not in ADDED_COLUMNS}
+    header = list(SCALAR_COLUMNS) + [
+        c for key, cols in VECTOR_COLUMNS.items() if key not in ADDED_COLUMNS for c in cols
+    ]
+    members["trace.npz"] = npz_bytes(arrays)
+    members["trace.csv"] = (",".join(header) + "\n").encode()  # FORMAT 1's CSV, its header
+    rec = import_bundle(store, io.BytesIO(zip_of(members)))
+    got = store.load_arrays(rec.id)
+    n = len(arrays["t"])
+    for key in ADDED_COLUMNS:
+        assert got[key].shape == (n, 6) and np.all(np.isnan(got[key])), key
+    for key in arrays:
+        np.testing.assert_array_equal(got[key], arrays[key])
+    store.delete(rec.id)
+    with np.load(io.BytesIO(members_of(archive)["trace.npz"])) as npz:
+        partial = {k: npz[k] for k in npz.files if k != "sigma"}
+    members["trace.npz"] = npz_bytes(partial)
+    del members["trace.csv"]
+    refused(store, zip_of(members), r"missing columns \['sigma'\]")
 
 
 def test_an_import_is_a_new_run_with_the_same_trace(

@@ -54,6 +54,7 @@ from app.runs.store import (
 )
 from sim.control.controller import CONTROLLER_NAMES
 from sim.engine.runner import SCALAR_COLUMNS, VECTOR_COLUMNS
+from sim.engine.trace import ADDED_COLUMNS, complete_columns
 from sim.experiments import PRESETS
 from sim.spec import PresetError, Timeline
 
@@ -311,7 +312,8 @@ def _arrays(raw: bytes) -> dict[str, np.ndarray]:
     except Exception as exc:
         raise BundleError(f"trace.npz is not a numpy archive of arrays: {exc}") from exc
     expected = {"T", *SCALAR_COLUMNS, *VECTOR_COLUMNS}
-    if set(arrays) != expected:
+    # a bundle made before ADDED_COLUMNS existed lacks them: read as NaN (complete_columns)
+    if set(arrays) != expected and set(arrays) != expected - set(ADDED_COLUMNS):
         missing = sorted(expected - set(arrays))
         extra = sorted(set(arrays) - expected)
         raise BundleError(f"trace.npz: missing columns {missing}, unexpected {extra}")
@@ -335,7 +337,7 @@ def _arrays(raw: bytes) -> dict[str, np.ndarray]:
         schema.check_arrays(arrays)
     except schema.SchemaError as exc:
         raise BundleError(str(exc)) from None
-    return {k: v.astype(np.float64) for k, v in arrays.items()}
+    return complete_columns({k: v.astype(np.float64) for k, v in arrays.items()})
 
 
 def read_bundle(source: Path | IO[bytes]) -> Bundle:
@@ -394,7 +396,10 @@ def read_bundle(source: Path | IO[bytes]) -> Bundle:
         except (zipfile.BadZipFile, OSError, EOFError) as exc:
             raise BundleError(f"a damaged member: {exc}") from exc
     expected = list(SCALAR_COLUMNS) + [c for cols in VECTOR_COLUMNS.values() for c in cols]
-    if header is not None and header != expected:
+    before = list(SCALAR_COLUMNS) + [
+        c for key, cols in VECTOR_COLUMNS.items() if key not in ADDED_COLUMNS for c in cols
+    ]  # the header of a trace recorded before ADDED_COLUMNS
+    if header is not None and header not in (expected, before):
         raise BundleError("trace.csv does not have the columns of sim.engine.runner's trace")
     return Bundle(record, arrays)
 

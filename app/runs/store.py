@@ -54,6 +54,7 @@ import numpy as np
 
 from sim.engine.plant import Sensors
 from sim.engine.runner import Trace
+from sim.engine.trace import complete_columns
 from sim.experiments import PRESETS, with_overrides
 from sim.spec import PresetError, RunSettings, Timeline, make_surface
 
@@ -579,7 +580,8 @@ class RunStore:
 
     def load_arrays(self, run_id: str) -> dict[str, np.ndarray]:
         with np.load(self.trace_npz(run_id)) as npz:
-            return {k: npz[k] for k in npz.files}
+            arrays = {k: npz[k] for k in npz.files}
+        return complete_columns(arrays)  # a run stored before ADDED_COLUMNS: those NaN
 
 
 #: Bounds of a stored time [s since 1970]: any that time.localtime can format (an import is held

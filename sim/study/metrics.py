@@ -8,7 +8,7 @@ metrics.json, the API's and the store's metrics, the export page).
 One pure function of the recorded arrays (sim.engine.runner's Trace.data, or the live recorder's
 arrays up to the current sample), so the headless lesson check and the live lab measure the
 same thing. Each name has one unit, the one a student reads on the plots (METRICS: N, mm,
-mrad, s); `run_metrics` adds the same names with `_settled` (from the preset's settle time on)
+mrad, s, ...); `run_metrics` adds the same names with `_settled` (from the preset's settle time on)
 and the run's own figures (duration, wall time, real-time factor of the computation).
 
 "p90" is the 90th percentile of |error| over the window: the lab's reading of the paper's "for
@@ -18,6 +18,8 @@ most of the time" (docs/reproduction.md). Errors:
 * position error     |Δx_1..3|, the position part of Δx  (eq. 12)
 * orientation error  the angle of the unit quaternion of dR_n = R_d^T R_n (Remark 3.2)
 * observer error     |z_1..3|, the position part of z    (eq. 13)
+* chattering         s1 = s − s_d (eq. 32) and σ (eq. 31), the position axes 1..3; the
+                     sample-to-sample change of V
 """
 
 from __future__ import annotations
@@ -52,6 +54,14 @@ METRICS: dict[str, tuple[str, str]] = {
     "p90_observer_error": ("mm", "90th percentile of |z_1..3|"),
     "max_abs_phi": ("mm", "largest |φ(x)|: how far the tool is off the surface, eq. (5)"),
     "mean_friction_force": ("N", "mean |f_f|, the tangential contact friction force"),
+    "s1_sign_changes_rate": ("1/s", "sign changes of s1 = s − s_d (eq. 32) per second, the "
+                             "mean over the position axes 1..3: how fast the sign(s1) of "
+                             "eq. (31) switches (at most 1/T)"),
+    "rms_s1": ("mm/s", "RMS of |s1_1..3|, the position part of s1 = s − s_d (eq. 32)"),
+    "rms_sigma": ("s", "RMS of |σ_1..3|, the position part of σ = ∫(K_β s1 + sign(s1)) dt "
+                  "(eq. 31)"),
+    "rms_dV": ("mV", "RMS of |V(k) − V(k−1)|, the change of the six input voltages from one "
+               "sample to the next: the chattering that reaches the motors"),
     "diverged": ("", "1 if the run diverged (left the surface, a joint limit, ...), else 0"),
     "reached": ("s", "the last time the run reached within the window"),
     "samples": ("", "how many samples lie in the window"),
@@ -112,6 +122,7 @@ def window_metrics(
     obs = np.linalg.norm(data["z"][sel, :3], axis=1) * 1e3
     phi = np.abs(data["phi"][sel]) * 1e3
     ff = np.linalg.norm(data["f_f"][sel], axis=1)
+    sliding = _sliding(data, sel, t)
     return {
         "rms_force_error": _rms(dlam),
         "max_force_error": _max(dlam),
@@ -129,9 +140,34 @@ def window_metrics(
         "p90_observer_error": _p90(obs),
         "max_abs_phi": _max(phi),
         "mean_friction_force": float(np.mean(ff)) if ff.size else math.nan,
+        **sliding,
         "diverged": float(diverged),
         "reached": float(t[sel][-1]) if dlam.size else math.nan,
         "samples": float(np.count_nonzero(sel)),
+    }
+
+
+def _sliding(data: Mapping[str, Vector], sel: NDArray[np.bool_], t: Vector) -> dict[str, float]:
+    """The chattering metrics of METRICS over the window (NaN where the trace has no sliding
+    variables: the model-based baseline, or a trace recorded before they were)."""
+    nan = {k: math.nan for k in ("s1_sign_changes_rate", "rms_s1", "rms_sigma", "rms_dV")}
+    n = int(np.count_nonzero(sel))
+    if "s1" not in data or n < 2:
+        return nan
+    s1 = np.asarray(data["s1"])[sel, :3]
+    if not np.all(np.isfinite(s1)):
+        return nan
+    ts = t[sel]
+    span = float(ts[-1] - ts[0]) * n / (n - 1)  # n samples cover n T seconds
+    # a change of sign between two samples; an exact 0 counts with the positive side
+    changes = np.count_nonzero(np.diff(np.signbit(s1), axis=0), axis=0)
+    sigma = np.linalg.norm(np.asarray(data["sigma"])[sel, :3], axis=1)
+    dV = np.linalg.norm(np.diff(np.asarray(data["V"])[sel], axis=0), axis=1) * 1e3
+    return {
+        "s1_sign_changes_rate": float(np.mean(changes)) / span,
+        "rms_s1": _rms(np.linalg.norm(s1, axis=1) * 1e3),
+        "rms_sigma": _rms(sigma),
+        "rms_dV": _rms(dV),
     }
 
 
