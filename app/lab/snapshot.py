@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.lab.live import LiveRun, World
+from app.lab.sliding import SlidingWindow, sliding_window
 from app.runs.replay import classify_stick, friction_mu
 from sim.control.controller import Gains
 from sim.engine.runner import Event
@@ -95,6 +96,7 @@ class Snapshot:
     saved_run: str  # id of the last run saved from this session ('' if none)
     metrics: LiveMetrics | None = None  # lesson metrics (None: no lesson asks for any)
     saved_serial: int = -1  # which run of the session saved_run holds (LiveRun.run_serial)
+    sliding: SlidingWindow | None = None  # every sample of the last ones: the sliding views
 
 
 def _ro(a: object) -> Vector:
@@ -192,6 +194,9 @@ def make_snapshot(
         saved_run=saved_run,
         metrics=metrics,
         saved_serial=saved_serial,
+        sliding=sliding_window(
+            live.recorder.data, live.recorder.k, live.T, live.gains.vec("lambda_x"), WINDOW
+        ),
     )
 
 

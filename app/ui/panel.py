@@ -38,6 +38,7 @@ from app.runs.replay import (
     run_label,
 )
 from app.ui.scene import LabScene
+from app.ui.sliding_plots import SlidingPlots
 from app.ui.text import md_body, md_text, plain_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
@@ -503,6 +504,7 @@ class LabPanel:
                 "z = x − x̂, observation error (eq. 13)",
                 *(_series(f"z{i + 1} [{'mm' if i < 3 else 'mrad'}]", colors[i]) for i in range(6)),
             )
+        self.sliding = SlidingPlots(gui)  # s, s_d, s1, sigma and the phase portrait
         # What the controls show of the server's settings: a control is only rewritten when
         # the server's value differs from what it last showed (never while a student types).
         self._shown_gain: dict[str, float | tuple[float, ...]] = {}
@@ -912,6 +914,7 @@ class LabPanel:
         )
 
     def _show_plots(self, snap: Snapshot) -> None:
+        self.sliding.show(snap.sliding)
         w = snap.window
         if len(w.t) >= 2:
             s = w.series
