@@ -36,10 +36,12 @@ LESSONS = load_lessons()
 
 
 def test_the_issue_lessons_exist_in_order() -> None:
-    assert [lesson.number for lesson in LESSONS.values()] == list(range(9))
+    assert [lesson.number for lesson in LESSONS.values()] == list(range(10))
     for lesson in LESSONS.values():
         assert lesson.section and lesson.objectives and lesson.body.strip()
-        assert lesson.figures or lesson.number == 7  # lesson 7 reproduces a claim, not a figure
+        # lesson 7 reproduces a claim, not a figure; lesson 9 shows s and sigma (eqs. 16, 31),
+        # which the paper never plots
+        assert lesson.figures or lesson.number in (7, 9)
 
 
 @pytest.mark.parametrize("lesson_id", list(LESSONS))
