@@ -53,7 +53,9 @@ def test_the_recorded_sliding_variables_are_the_oracles(preset_name: str, n: int
         np.testing.assert_allclose(data[key], ref, rtol=0, atol=1e-9 * scale, err_msg=key)
     # the stages hang together: s1 = s - s_d (eq. 32), s_d(0) = s(0) (eq. 30)
     np.testing.assert_allclose(data["s_d"][0], data["s"][0], rtol=1e-12)
-    np.testing.assert_allclose(data["s1"], data["s"] - data["s_d"], atol=1e-12 * np.abs(data["s"]).max())
+    np.testing.assert_allclose(
+        data["s1"], data["s"] - data["s_d"], atol=1e-12 * np.abs(data["s"]).max()
+    )
     # sigma integrates K_beta s1 + sign(s1) by forward Euler (eq. 31)
     kb = preset.gains.vec("k_beta")
     step = preset.T * (kb * data["s1"][:-1] + np.sign(data["s1"][:-1]))

@@ -48,20 +48,31 @@ METRICS: dict[str, tuple[str, str]] = {
     "rms_orientation_error": ("mrad", "RMS of the orientation error angle of dR_n"),
     "max_orientation_error": ("mrad", "largest orientation error angle of dR_n"),
     "p90_orientation_error": ("mrad", "90th percentile of the orientation error angle"),
-    "orientation_decay_rate": ("1/s", "the rate r of tan(θ/4) ∝ exp(−r t) fitted to the "
-                               "orientation error angle θ: eq. (45) gives r = k_ε/2"),
+    "orientation_decay_rate": (
+        "1/s",
+        "the rate r of tan(θ/4) ∝ exp(−r t) fitted to the "
+        "orientation error angle θ: eq. (45) gives r = k_ε/2",
+    ),
     "rms_observer_error": ("mm", "RMS of |z_1..3|, the observer error of eq. (13)"),
     "p90_observer_error": ("mm", "90th percentile of |z_1..3|"),
     "max_abs_phi": ("mm", "largest |φ(x)|: how far the tool is off the surface, eq. (5)"),
     "mean_friction_force": ("N", "mean |f_f|, the tangential contact friction force"),
-    "s1_sign_changes_rate": ("1/s", "sign changes of s1 = s − s_d (eq. 32) per second, the "
-                             "mean over the position axes 1..3: how fast the sign(s1) of "
-                             "eq. (31) switches (at most 1/T)"),
+    "s1_sign_changes_rate": (
+        "1/s",
+        "sign changes of s1 = s − s_d (eq. 32) per second, the "
+        "mean over the position axes 1..3: how fast the sign(s1) of "
+        "eq. (31) switches (at most 1/T)",
+    ),
     "rms_s1": ("mm/s", "RMS of |s1_1..3|, the position part of s1 = s − s_d (eq. 32)"),
-    "rms_sigma": ("s", "RMS of |σ_1..3|, the position part of σ = ∫(K_β s1 + sign(s1)) dt "
-                  "(eq. 31)"),
-    "rms_dV": ("mV", "RMS of |V(k) − V(k−1)|, the change of the six input voltages from one "
-               "sample to the next: the chattering that reaches the motors"),
+    "rms_sigma": (
+        "s",
+        "RMS of |σ_1..3|, the position part of σ = ∫(K_β s1 + sign(s1)) dt (eq. 31)",
+    ),
+    "rms_dV": (
+        "mV",
+        "RMS of |V(k) − V(k−1)|, the change of the six input voltages from one "
+        "sample to the next: the chattering that reaches the motors",
+    ),
     "diverged": ("", "1 if the run diverged (left the surface, a joint limit, ...), else 0"),
     "reached": ("s", "the last time the run reached within the window"),
     "samples": ("", "how many samples lie in the window"),
