@@ -57,7 +57,7 @@ class SlidingPlots:
                 (
                     T_SERIES,
                     {"label": "s", "stroke": "#1f77b4", "width": 1.5},
-                    {"label": "s_d", "stroke": "#2ca02c", "dash": [6.0, 4.0]},
+                    {"label": "s_d", "stroke": "#2ca02c", "dash": (6.0, 4.0)},
                 ),
                 title="s (eq. 16) and s_d = s(0) e^(−k₁t) (eq. 30)",
                 scales=TIME_SCALES,
@@ -69,7 +69,7 @@ class SlidingPlots:
                 (
                     T_SERIES,
                     {"label": "s₁", "stroke": "#d62728"},
-                    {"label": "0", "stroke": "#7f7f7f", "dash": [2.0, 3.0]},
+                    {"label": "0", "stroke": "#7f7f7f", "dash": (2.0, 3.0)},
                 ),
                 title="s₁ = s − s_d (eq. 32)",
                 scales=TIME_SCALES,
@@ -96,7 +96,7 @@ class SlidingPlots:
                         "width": 0,
                         "points": {"show": True, "size": 3, "fill": "#ff7f0e"},
                     },
-                    {"label": "s = 0: x̄̇ = −Λ_x x̄", "stroke": "#000000", "dash": [6.0, 4.0]},
+                    {"label": "s = 0: x̄̇ = −Λ_x x̄", "stroke": "#000000", "dash": (6.0, 4.0)},
                 ),
                 title="phase portrait x̄ against x̄̇",
                 scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},
