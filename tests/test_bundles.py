@@ -309,8 +309,8 @@ def test_import_refuses_an_npz_whose_arrays_unpack_too_large(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """The sizes trace.npz's members declare are bounded before one is decompressed: a real
-    array followed by 80 MB of zeros (80 kB compressed; numpy alone would read the array and
-    never look at the rest) is refused, and so is a real trace under a lower limit."""
+    array followed by more than MAX_NPZ_BYTES of zeros (about 100 kB compressed; numpy alone
+    would read the array and never look at the rest) is refused, and so is a real trace under a lower limit."""
     store, _, _ = stored
     members = members_of(archive)
     with np.load(io.BytesIO(members["trace.npz"])) as npz:
@@ -320,8 +320,8 @@ def test_import_refuses_an_npz_whose_arrays_unpack_too_large(
         for key, value in arrays.items():
             with inner.open(f"{key}.npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, value)
-                if key == "q":
-                    for _ in range(80):
+                if key == "q":  # more zeros than MAX_NPZ_BYTES: the row's width sets it
+                    for _ in range(bundle_module.MAX_NPZ_BYTES // (1 << 20) + 1):
                         fh.write(bytes(1 << 20))
     padded = buf.getvalue()
     assert len(padded) < len(members["trace.npz"]) + 200_000  # a small file ...

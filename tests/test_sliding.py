@@ -111,3 +111,33 @@ def test_a_trace_recorded_before_the_sliding_columns_reads_them_nan() -> None:
     for key in ADDED_COLUMNS:
         assert full[key].shape == (10, 6) and np.all(np.isnan(full[key]))
     assert math.isnan(window_metrics(full)["s1_sign_changes_rate"])
+
+
+def test_the_live_snapshot_carries_every_sample_of_the_last_ones() -> None:
+    """app.lab.sliding: the sliding views are never decimated (sign(s1) switches from one
+    sample to the next): every one of the last SLIDING_SAMPLES, newest last, read-only."""
+    from app.lab.live import LiveRun
+    from app.lab.sliding import SLIDING_SAMPLES
+    from app.lab.snapshot import make_snapshot
+    from app.ui.sliding_plots import sign_changes
+
+    live = LiveRun("sec5")
+    live.advance(1)
+    assert make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None).sliding is None
+    live.advance(9 * SLIDING_SAMPLES - 1)  # to t = 0.9 s: axis 1 slides from about 0.7 s
+    w = make_snapshot(live, seq=2, status="paused", speed=1.0, rate=None).sliding
+    assert w is not None and len(w.t) == SLIDING_SAMPLES
+    d = live.recorder.data
+    k = live.recorder.k
+    np.testing.assert_array_equal(w.t, d["t"][k - SLIDING_SAMPLES : k])
+    np.testing.assert_array_equal(w.series["s1"], d["s1"][k - SLIDING_SAMPLES : k])
+    np.testing.assert_array_equal(w.lambda_x, live.gains.vec("lambda_x"))
+    with pytest.raises(ValueError):
+        w.series["sigma"][0, 0] = 0.0
+    # the panel's count is the metric's: sign changes of s1 on one axis
+    s1 = w.series["s1"][:, 0]
+    last = {key: arr[k - SLIDING_SAMPLES : k] for key, arr in d.items()}
+    last["s1"] = np.repeat(s1[:, None], 6, axis=1)  # that axis on all three position axes
+    m = window_metrics(last)
+    assert sign_changes(s1) > 10  # sec5 slides on axis 1 by then (lesson 9)
+    assert m["s1_sign_changes_rate"] * SLIDING_SAMPLES * live.T == pytest.approx(sign_changes(s1))
