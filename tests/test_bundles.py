@@ -185,9 +185,9 @@ def test_an_older_bundle_with_its_csv_is_still_read(
 def test_a_bundle_from_before_the_sliding_mode_columns_imports_with_them_nan(
     stored: tuple[RunStore, RunRecord, RunRecord], archive: bytes
 ) -> None:
-    """A bundle made before sim.engine.trace.ADDED_COLUMNS (s, s_d, s1, sigma, x_bar, x_bar_dot)
-    has neither those arrays nor those CSV columns: it still imports, with them NaN; one that
-    lacks only some of them is refused."""
+    """A bundle made before sim.engine.trace.ADDED_COLUMNS (s, s_d, s1, sigma) has neither those
+    arrays nor those CSV columns: it still imports, with them NaN; one that lacks only some of
+    them is refused."""
     store, a, _ = stored
     members = members_of(archive)
     with np.load(io.BytesIO(members["trace.npz"])) as npz:
@@ -310,7 +310,8 @@ def test_import_refuses_an_npz_whose_arrays_unpack_too_large(
 ) -> None:
     """The sizes trace.npz's members declare are bounded before one is decompressed: a real
     array followed by more than MAX_NPZ_BYTES of zeros (about 100 kB compressed; numpy alone
-    would read the array and never look at the rest) is refused, and so is a real trace under a lower limit."""
+    would read the array and never look at the rest) is refused, and so is a real trace under a
+    lower limit."""
     store, _, _ = stored
     members = members_of(archive)
     with np.load(io.BytesIO(members["trace.npz"])) as npz:

@@ -1,4 +1,4 @@
-"""The recorded sliding-mode variables (s, s_d, s1, sigma, x_bar, x_bar_dot) and their metrics.
+"""The recorded sliding-mode variables (s, s_d, s1, sigma; x_bar and its rate) and their metrics.
 
 The engine's row (sim/engine/loop.py) records what the kernel computed at each sample; the
 oracle (tests/control_oracle.py, eqs. 12-45 in numpy) is fed the same measured q and lambda
@@ -22,9 +22,17 @@ from sim.model.robot import RobotKinematics
 from sim.study.metrics import METRICS, window_metrics
 from tests.control_oracle import OracleObserver
 
-#: recorded key -> the oracle's name
-RECORDED = {"s": "s", "s_d": "s_d", "s1": "s1", "sigma": "sigma", "x_bar": "x_bar",
-            "x_bar_dot": "x_bar_dot"}  # fmt: skip
+#: what the trace records (or gives: x_bar = dx - z, its rate dxdot - zdot), by the oracle's
+#: names
+RECORDED = ("s", "s_d", "s1", "sigma", "x_bar", "x_bar_dot")
+
+
+def recorded(data: dict[str, np.ndarray], key: str) -> np.ndarray:
+    if key == "x_bar":  # xhat - x_a = (x - x_a) - (x - xhat), eqs. (12)-(14)
+        return data["dx"] - data["z"]
+    if key == "x_bar_dot":  # xhat_dot - xa_dot, from the true velocity's two differences
+        return data["dxdot"] - data["zdot"]
+    return data[key]
 
 
 @pytest.mark.parametrize(("preset_name", "n"), [("sec5", 400), ("exp2", 150)])
@@ -43,14 +51,14 @@ def test_the_recorded_sliding_variables_are_the_oracles(preset_name: str, n: int
     for k in range(n):
         t = float(data["t"][k])
         b = oracle.step(t, data["q"][k], float(data["lambda"][k]), preset.task(t))
-        for key, name in RECORDED.items():
-            got[key].append(np.asarray(b[name], dtype=float))
+        for key in RECORDED:
+            got[key].append(np.asarray(b[key], dtype=float))
     for key in RECORDED:
         ref = np.array(got[key])
         # s_d and s1 are parts of s (eq. 32): their rounding is that of s
         scale = float(np.max(np.abs(got["s" if key in ("s_d", "s1") else key])))
         assert scale > 0.0, key
-        np.testing.assert_allclose(data[key], ref, rtol=0, atol=1e-9 * scale, err_msg=key)
+        np.testing.assert_allclose(recorded(data, key), ref, rtol=0, atol=1e-9 * scale, err_msg=key)
     # the stages hang together: s1 = s - s_d (eq. 32), s_d(0) = s(0) (eq. 30)
     np.testing.assert_allclose(data["s_d"][0], data["s"][0], rtol=1e-12)
     np.testing.assert_allclose(

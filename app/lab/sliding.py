@@ -19,13 +19,16 @@ Vector = NDArray[np.float64]
 
 #: Samples shown by the sliding-mode views (every one of them).
 SLIDING_SAMPLES = 1000
-#: The recorded groups the views show (sim.engine.trace.VECTOR_COLUMNS keys), 6 columns each.
-SLIDING_KEYS = ("s", "s_d", "s1", "sigma", "x_bar", "x_bar_dot")
+#: The recorded groups the views show (sim.engine.trace.VECTOR_COLUMNS keys), 6 columns each;
+#: and x_bar = xhat - x_a (eq. 14) = dx - z, with its rate xhat_dot - xa_dot = dxdot - zdot
+#: (the trace records each once).
+SLIDING_KEYS = ("s", "s_d", "s1", "sigma")
 
 
 @dataclass(frozen=True)
 class SlidingWindow:
-    """Every sample of the last SLIDING_SAMPLES: t [s] and each of SLIDING_KEYS (n, 6)."""
+    """Every sample of the last SLIDING_SAMPLES: t [s], each of SLIDING_KEYS, x_bar and
+    x_bar_dot (n, 6)."""
 
     t: Vector
     series: dict[str, Vector]
@@ -46,8 +49,8 @@ def sliding_window(
     k0 = max(0, k_end - n)
     if k_end - k0 < 2:
         return None
-    return SlidingWindow(
-        t=_ro(data["t"][k0:k_end]),
-        series={key: _ro(data[key][k0:k_end]) for key in SLIDING_KEYS},
-        lambda_x=_ro(lambda_x),
-    )
+    part = slice(k0, k_end)
+    series = {key: _ro(data[key][part]) for key in SLIDING_KEYS}
+    series["x_bar"] = _ro(data["dx"][part] - data["z"][part])  # xhat - x_a, eq. (14)
+    series["x_bar_dot"] = _ro(data["dxdot"][part] - data["zdot"][part])  # xhat dot - xa dot
+    return SlidingWindow(t=_ro(data["t"][part]), series=series, lambda_x=_ro(lambda_x))

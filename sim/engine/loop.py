@@ -103,8 +103,6 @@ from sim.engine.trace import (
     O_SIGMA,
     O_T,
     O_V,
-    O_XBAR,
-    O_XBARDOT,
     O_Z,
     O_ZDOT,
     Event,
@@ -243,20 +241,16 @@ def run_chunk(
             xd = B.v[i] if i < 3 else B.omega[i - 3]  # true [pdot; omega] (simulation only)
             O[r, O_DXDOT + i] = xd - out.xa_dot[i]  # Delta x dot, Fig. 22
             O[r, O_ZDOT + i] = xd - out.x_hat_dot[i]  # z dot, Fig. 23
-            if kind == 0:  # the sliding variables, eqs. (14), (16), (30)-(32)
+            if kind == 0:  # the sliding variables, eqs. (16), (30)-(32)
                 O[r, O_S + i] = out.s[i]
                 O[r, O_S1 + i] = W.s1[i]
                 O[r, O_SD + i] = cst.s0[i] * ex  # s_d = s(0) exp(-k1 t), eq. (30)
                 O[r, O_SIGMA + i] = out.sigma[i]  # before its update: what eq. (29) used
-                O[r, O_XBAR + i] = W.x_bar[i]
-                O[r, O_XBARDOT + i] = out.x_hat_dot[i] - out.xa_dot[i]
             else:  # the model-based baseline has no sliding variable
                 O[r, O_S + i] = math.nan
                 O[r, O_S1 + i] = math.nan
                 O[r, O_SD + i] = math.nan
                 O[r, O_SIGMA + i] = math.nan
-                O[r, O_XBAR + i] = math.nan
-                O[r, O_XBARDOT + i] = math.nan
         for i in range(n):
             O[r, O_V + i] = V[i]
             O[r, O_Q + i] = q[i]

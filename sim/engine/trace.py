@@ -31,20 +31,19 @@ VECTOR_COLUMNS: dict[str, tuple[str, ...]] = {
     "dR": tuple(f"dR{i}{j}" for i in range(1, 4) for j in range(1, 4)),  # dR_n = R_d^T R_n
     "Rn": tuple(f"Rn{i}{j}" for i in range(1, 4) for j in range(1, 4)),
     "Rd": tuple(f"Rd{i}{j}" for i in range(1, 4) for j in range(1, 4)),
-    # the sliding-mode variables of Section 3, per axis i = 1..6 of x = [p; phi_o]: rows 1-3
-    # in m/s, rows 4-6 in rad/s (sigma: K_beta s1 + sign(s1) integrated, so in s), the values
-    # sample k computes (sigma before its update, as eq. 29 uses it); NaN for the model-based
-    # baseline, which has no sliding variable
+    # the sliding-mode variables of Section 3, per axis i = 1..6 of x = [p; phi_o]: s, s_d
+    # and s1 in m/s (axes 1-3) and rad/s (axes 4-6); sigma, K_beta s1 + sign(s1) integrated,
+    # in s. The values sample k computes (sigma before its update, as eq. 29 uses it); NaN for
+    # the model-based baseline, which has no sliding variable. (x_bar = xhat - x_a of eq. 14
+    # is dx - z, and its rate dxdot - zdot: not recorded twice.)
     "s": tuple(f"s_{i}" for i in range(1, 7)),  # s, eq. (16)
     "s_d": tuple(f"sd_{i}" for i in range(1, 7)),  # s_d = s(0) exp(-k1 t), eq. (30)
     "s1": tuple(f"s1_{i}" for i in range(1, 7)),  # s1 = s - s_d, eq. (32)
     "sigma": tuple(f"sigma_{i}" for i in range(1, 7)),  # eq. (31) [s]
-    "x_bar": tuple(f"xbar_{i}" for i in range(1, 7)),  # x_bar = xhat - x_a, eq. (14) [m, rad]
-    "x_bar_dot": tuple(f"xbardot_{i}" for i in range(1, 7)),  # xhat dot - xa dot [m/s, rad/s]
 }
 #: Columns added after traces were first stored (21 Dec 2026, the sliding-mode views): a trace,
 #: bundle or stored run without them is read with them NaN (`complete_columns`).
-ADDED_COLUMNS = ("s", "s_d", "s1", "sigma", "x_bar", "x_bar_dot")
+ADDED_COLUMNS = ("s", "s_d", "s1", "sigma")
 
 
 def _layout() -> dict[str, tuple[int, int]]:
@@ -77,7 +76,6 @@ O_P, O_PD, O_DX, O_Z, O_DXDOT = (
 O_ZDOT, O_V, O_Q, O_FF = OUT["zdot"][0], OUT["V"][0], OUT["q"][0], OUT["f_f"][0]
 O_DR, O_RN, O_RD = OUT["dR"][0], OUT["Rn"][0], OUT["Rd"][0]
 O_S, O_SD, O_S1, O_SIGMA = OUT["s"][0], OUT["s_d"][0], OUT["s1"][0], OUT["sigma"][0]
-O_XBAR, O_XBARDOT = OUT["x_bar"][0], OUT["x_bar_dot"][0]
 
 
 def complete_columns(data: dict[str, Any]) -> dict[str, Any]:
