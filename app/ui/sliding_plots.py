@@ -96,9 +96,9 @@ class SlidingPlots:
                         "width": 0,
                         "points": {"show": True, "size": 3, "fill": "#ff7f0e"},
                     },
-                    {"label": "s = 0: x̄̇ = −Λ_x x̄", "stroke": "#000000", "dash": (6.0, 4.0)},
+                    {"label": "s = 0: dx̄/dt = −Λ_x x̄", "stroke": "#000000", "dash": (6.0, 4.0)},
                 ),
-                title="phase portrait x̄ against x̄̇",
+                title="phase portrait x̄ against dx̄/dt",
                 scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},
                 height=HEIGHT + 60,
                 visible=False,
@@ -148,7 +148,8 @@ class SlidingPlots:
         xs = xb[order]
         lam = float(w.lambda_x[i])
         self.plot_phase.title = (
-            f"axis {AXES[i]}: x̄ [{xu}] against x̄̇ [{vu}]; dashed: x̄̇ = −Λ_x x̄, Λ_x = {lam:.4g}/s"
+            f"axis {AXES[i]}: phase portrait, x̄ [{xu}] against dx̄/dt [{vu}]; "
+            f"dashed: s = 0, Λ_x = {lam:.4g}/s"
         )
         self.plot_phase.data = (xs, xbd[order], -lam * xs)
         n = len(t)

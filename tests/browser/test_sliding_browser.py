@@ -3,8 +3,8 @@ portrait of the running loop, every sample; another axis redraws them.
 
 As a student: open /lab/, press Play (exp1), open the Sliding mode folder, tick "Show
 sliding-mode plots" and read the four charts (viser's uPlot test point gives their titles and
-data); choose axis 2 and see the titles and the data follow. Screenshot at 1366x768 in
-tmp/artifacts/sliding-plots.png.
+data); choose axis 2 and see the titles and the data follow. Screenshots at 1366x768 in
+tmp/artifacts/sliding-plots.png (s, s1, sigma) and sliding-phase.png (the phase portrait).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def sliding_charts(page: Page, axis: str) -> dict[str, dict[str, Any]] | None:
         "s": f"axis {axis}: s (eq. 16)",
         "s1": f"axis {axis}: s₁ = s − s_d",
         "sigma": f"axis {axis}: σ",
-        "phase": f"axis {axis}: x̄",
+        "phase": f"axis {axis}: phase portrait",
     }
     got: dict[str, dict[str, Any]] = {}
     for c in charts(page):
@@ -116,6 +116,9 @@ def test_the_sliding_mode_plots_switch_on_and_carry_the_runs_samples(server: str
             time.sleep(1.0)  # let uPlot finish drawing before the picture (not a wait on data)
             ARTIFACTS.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=ARTIFACTS / "sliding-plots.png")
+            page.locator(".u-title", has_text="phase portrait").first.scroll_into_view_if_needed()
+            time.sleep(1.0)
+            page.screenshot(path=ARTIFACTS / "sliding-phase.png")
         except BaseException:
             ARTIFACTS.mkdir(parents=True, exist_ok=True)
             for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
