@@ -1240,6 +1240,7 @@ class ReplayPanel:
             self.comparison = comparison
             self.live_panel.replaying = True
             self.live_panel.live_traces.visible = False
+            self.live_panel.sliding.folder.visible = False  # the live run's, like its traces
             self._world_version -= 1  # negative: never a live world's version
             self._world = a.world(self._world_version)
             self._make_plots(comparison, t)
@@ -1296,6 +1297,7 @@ class ReplayPanel:
             self.plots = []
             self.traces.visible = False
             self.live_panel.live_traces.visible = True
+            self.live_panel.sliding.folder.visible = True
             self.live_panel.replaying = False
             self.scene.show_ghost(None, None)
         for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
