@@ -30,14 +30,16 @@ and starts the controller's integral at sigma(0), so that lambda(0) = lambda_d(0
 
 from __future__ import annotations
 
+import copy
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from sim.control.baselines import ModelBasedParams, model_based_step
+from sim.control.baselines import ModelBased, model_based_step
 from sim.control.controller import (
     CONTROLLER_NAMES,
     Controller,
@@ -79,7 +81,7 @@ from sim.engine.plant import (
     state_from,
     substeps,
 )
-from sim.engine.sensors import Sensors, sensors_measure
+from sim.engine.sensors import SensorMemory, Sensors, sensors_measure
 from sim.engine.trace import (
     O_COND,
     O_DELTA_F,
@@ -120,8 +122,8 @@ CONTROLLERS: dict[str, tuple[int, bool, bool]] = {  # keys: CONTROLLER_NAMES
     "quat2": (0, True, True),
     "model_based": (1, True, False),
 }
-#: The model-based baseline's gains (sim.control.baselines).
-MODEL_BASED = ModelBasedParams(kx=400.0, kv=40.0, k_f=0.5, k_i=20.0)
+#: The model-based baseline's default gains and beliefs (RunSettings.model_based overrides).
+MODEL_BASED = ModelBased()
 assert set(CONTROLLERS) == set(CONTROLLER_NAMES)
 CHUNK = 1000  # samples per compiled call in run() (progress is reported between chunks)
 #: Samples of desired values computed at once for the short calls of the live lab.
@@ -132,7 +134,7 @@ RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start", "orientation_error0"
 #: each with the kind of the event that logs such a change: the gains, the controller's model
 #: of the surface, or the plant (the true surface, friction, sensors, contact, integration).
 LIVE_FIELDS = {
-    "gains": "gains", "surface": "plant", "surface_model": "surface_model",
+    "gains": "gains", "model_based": "gains", "surface": "plant", "surface_model": "surface_model",
     "friction": "plant", "joint_friction": "plant", "perturbation": "plant",
     "max_step": "plant", "alpha": "plant", "beta": "plant", "sensors": "plant",
     "contact": "plant",
@@ -278,6 +280,20 @@ def plant_robot_for(settings: Any, robot: A465) -> A465:
     return A465(parameters=plant)
 
 
+def believed_chain(baseline: ModelBased, plant_robot: A465) -> Chain:
+    """The chain the model-based baseline computes with: the parameter set it believes
+    ("plant": the plant's own, an exact model) with every link's mass and inertia about its
+    centre of mass times mass_scale (the motors' rotor inertias are the data sheet's, kept)."""
+    if baseline.model == "plant" or baseline.model == plant_robot.parameters.name:
+        chain = Chain(plant_robot)
+    else:
+        chain = Chain(A465(parameters=baseline.model))
+    if baseline.mass_scale != 1.0:
+        chain.mass = chain.mass * baseline.mass_scale
+        chain.Ic = chain.Ic * baseline.mass_scale
+    return chain
+
+
 def initial_configuration(settings: Any, robot: A465) -> Vector:
     """q(0) with the tool on the path start, at the desired orientation turned by the setting
     orientation_error0 about the surface normal there (0: no initial orientation error; the
@@ -295,6 +311,29 @@ def check_controller(name: str) -> str:
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
     return name
+
+
+@dataclass(frozen=True)
+class EngineState:
+    """Everything the next sample of an Engine depends on besides its settings (copies): the
+    plant's q, q̇, friction state and contact flags, the input V held (zero-order hold), the
+    controller's integrals and memories (ControllerState: sigma of eq. 31, the observer's x̂ of
+    eqs. 23-24, ...), the sensors' filter, delay ring and noise generator, and the last outputs.
+    Engine.capture() takes one between two chunks; Engine.restore() puts it in another engine of
+    the same settings and controller, whose next sample is then the captured engine's."""
+
+    k: int
+    q: Vector
+    dq: Vector
+    w: Vector
+    ps: Vector
+    V: Vector
+    controller: ControllerState
+    sensors: SensorMemory
+    po: Vector
+    co: Vector
+    started: bool
+    events: tuple[PlantEvent, ...]
 
 
 class Engine:
@@ -323,9 +362,10 @@ class Engine:
         self.q0 = initial_configuration(settings, self.robot)
         self._kind, self._paper_observer, self._second_order = CONTROLLERS[controller]
         # the model-free controllers get the geometry only; the model-based baseline the whole
-        # model of the plant it drives
-        self._crob = self.plant_chain.params() if self._kind == 1 else self.chain.kinematics()
-        self._cviscous = self.plant_chain.viscous if self._kind == 1 else self.chain.viscous
+        # model it believes (by default the plant's own: exact; see believed_chain)
+        self._belief: tuple[str, float] | None = None
+        self._crob = self.chain.kinematics()
+        self._cviscous = self.chain.viscous
         self._info = np.zeros(3)
         self._events = np.zeros((MAX_EVENTS, 4))
         self.settings = settings
@@ -347,6 +387,13 @@ class Engine:
             unilateral=getattr(s, "contact", "bilateral") == "unilateral",
         )  # fmt: skip
         self._g = s.gains.params()
+        baseline = getattr(s, "model_based", MODEL_BASED)
+        self._mb = baseline.params()
+        if self._kind == 1 and self._belief != (baseline.model, baseline.mass_scale):
+            self._believed = believed_chain(baseline, self.plant_robot)
+            self._crob = self._believed.params()
+            self._cviscous = self._believed.viscous
+            self._belief = (baseline.model, baseline.mass_scale)
         self._smodel = s.surface_model.params()
         self._sp = self._sensors(s).params(s.T)
         self._nsub = substeps(s.T, s.max_step)
@@ -387,7 +434,18 @@ class Engine:
         sim.engine.initial steps it once at t = 0, same kernels as the engine)."""
         s = self.settings
         if self._kind == 1:
-            return ModelBasedController(self.plant_robot, s.surface_model, s.T)
+            mb = getattr(s, "model_based", MODEL_BASED)
+            return ModelBasedController(
+                self.plant_robot,
+                s.surface_model,
+                s.T,
+                mb.kx,
+                mb.kv,
+                mb.k_f,
+                mb.k_i,
+                mb.k_xi,
+                believed=self._believed,
+            )
         return ForceControlObserver(
             self.robot, s.surface_model, s.gains, s.T, self.chain.volt_per_torque,
             observer="paper" if self._paper_observer else "ref10",
@@ -431,7 +489,7 @@ class Engine:
             self._ps[4] = 0.0
             k_end, code = run_chunk(
                 k0, k1, self.settings.T, self._nsub, self._h, self._P, self._kind,
-                self._g, MODEL_BASED, self._paper_observer, self._second_order, self._crob,
+                self._g, self._mb, self._paper_observer, self._second_order, self._crob,
                 self._smodel, self.chain.volt_per_torque, self._cviscous, self._sp,
                 self._smem.state, noise, self.plant_chain.lower, self.plant_chain.upper,
                 limits.PHI_LIMIT, limits.COND_LIMIT, limits.V_LIMIT, D, self.q, self.dq,
@@ -496,6 +554,35 @@ class Engine:
     @property
     def gains(self) -> Any:
         return self.settings.gains
+
+    # --- the state between two samples (a lecture's branch, app.lab.live) -------------------
+    def capture(self) -> EngineState:
+        """The state the next sample starts from (deep copies: this engine may go on)."""
+        return EngineState(
+            k=self.k, q=self.q.copy(), dq=self.dq.copy(), w=self.w.copy(), ps=self._ps.copy(),
+            V=self._V.copy(), controller=ControllerState(*(a.copy() for a in self._cst)),
+            sensors=SensorMemory(self._smem.state.copy(), copy.deepcopy(self._smem.rng)),
+            po=self._po.copy(), co=self._co.copy(), started=self._started,
+            events=tuple(self.events),
+        )  # fmt: skip
+
+    def restore(self, state: EngineState) -> None:
+        """Go on from `state` (taken from an engine of the same settings and controller): the
+        next sample is the one the captured engine would have computed next."""
+        if len(state.controller.sigma) != len(self._cst.sigma):
+            raise ValueError("the state is of another controller")
+        self.k = int(state.k)
+        for mine, theirs in (
+            (self.q, state.q), (self.dq, state.dq), (self.w, state.w), (self._ps, state.ps),
+            (self._V, state.V), (self._po, state.po), (self._co, state.co),
+        ):  # fmt: skip
+            mine[:] = theirs
+        for mine, theirs in zip(self._cst, state.controller, strict=True):
+            mine[...] = theirs
+        self._smem = SensorMemory(state.sensors.state.copy(), copy.deepcopy(state.sensors.rng))
+        self._started = state.started
+        self.events = list(state.events)
+        self._desired = None
 
 
 def events_of(engine: Engine) -> list[Event]:

@@ -99,6 +99,10 @@ EVENT_KINDS = frozenset(
         "load", "reset", "gain_set", "controller", "sampling_time", "surface", "settings",
         # a live run's changes at the next sample (app.lab.live)
         "gains", "plant", "surface_model",
+        # a live run that goes on from a lecture's shared run (app.lab.live.LiveRun.branched)
+        "branch",
+        # a schedule's event in force from this sample (sim.spec.Scheduled; live and headless)
+        "schedule",
         # the session's marks (app.lab.worker; sim.spec.TIMELINE_MARKS)
         "play", "pause", "finished", "failed",
     }
