@@ -37,10 +37,12 @@ LESSONS = load_lessons()
 
 def test_the_issue_lessons_exist_in_order() -> None:
     numbers = [lesson.number for lesson in LESSONS.values()]
-    assert numbers == sorted(numbers) and set(range(9)) | {10} <= set(numbers)
+    assert numbers == sorted(numbers) and set(range(11)) <= set(numbers)
     for lesson in LESSONS.values():
         assert lesson.section and lesson.objectives and lesson.body.strip()
-        assert lesson.figures or lesson.number == 7  # lesson 7 reproduces a claim, not a figure
+        # lesson 7 reproduces a claim, not a figure; lesson 9 shows s and sigma (eqs. 16, 31),
+        # which the paper never plots
+        assert lesson.figures or lesson.number in (7, 9)
 
 
 @pytest.mark.parametrize("lesson_id", list(LESSONS))

@@ -40,6 +40,7 @@ from app.runs.replay import (
     load_run,
 )
 from app.ui.scene import LabScene
+from app.ui.sliding_plots import SlidingPlots
 from app.ui.text import md_body, md_lines, md_text, plain_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
@@ -529,6 +530,7 @@ class LabPanel:
                 "z = x − x̂, observation error (eq. 13)",
                 *(_series(f"z{i + 1} [{'mm' if i < 3 else 'mrad'}]", colors[i]) for i in range(6)),
             )
+        self.sliding = SlidingPlots(gui)  # s, s_d, s1, sigma and the phase portrait
         # What the controls show of the server's settings: a control is only rewritten when
         # the server's value differs from what it last showed (never while a student types).
         self._shown_gain: dict[str, float | tuple[float, ...]] = {}
@@ -973,6 +975,7 @@ class LabPanel:
         )
 
     def _show_plots(self, snap: Snapshot) -> None:
+        self.sliding.show(snap.sliding)
         w = snap.window
         if len(w.t) >= 2:
             s = w.series
@@ -1295,6 +1298,7 @@ class ReplayPanel:
             self.comparison = comparison
             self.live_panel.replaying = True
             self.live_panel.live_traces.visible = False
+            self.live_panel.sliding.folder.visible = False  # the live run's, like its traces
             self._world_version -= 1  # negative: never a live world's version
             self._world = a.world(self._world_version)
             self._make_plots(comparison, t)
@@ -1351,6 +1355,7 @@ class ReplayPanel:
             self.plots = []
             self.traces.visible = False
             self.live_panel.live_traces.visible = True
+            self.live_panel.sliding.folder.visible = True
             self.live_panel.replaying = False
             self.scene.show_ghost(None, None)
         for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
