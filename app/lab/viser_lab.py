@@ -20,6 +20,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import viser
 
+from app.controllers.library import ControllerLibrary
 from app.lab.session import (
     DISPLAY_HZ,
     LECTURE_MIN_HZ,
@@ -91,10 +92,13 @@ class Lab:
         teacher_token: str | None = None,
         max_per_address: int = MAX_SESSIONS_PER_ADDRESS,
         lessons: LessonLibrary | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.executor = executor
         #: The lessons every session shows (None: the built-in lessons/).
         self.lessons = lessons
+        #: The controllers of one's own every session may choose (None: none).
+        self.controllers = controllers
         self.max_per_address = max_per_address
         self.teacher_token = teacher_token
         #: Wrong teacher tokens, throttled per connection and per address (session.Attempts).
@@ -195,6 +199,7 @@ class Lab:
                 attempts=self.attempts,
                 teacher=visitor.teacher,
                 lesson_library=self.lessons,
+                controllers=self.controllers,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)
@@ -263,6 +268,15 @@ class Lab:
         with self._lock:
             sessions = dict(self.sessions)
         return {cid: s.latest() for cid, s in sessions.items()}
+
+    def session_list(self) -> list[Session]:
+        """The sessions now, in the order they connected (app.web.classview)."""
+        with self._lock:
+            return [self.sessions[cid] for cid in sorted(self.sessions)]
+
+    def teacher_identities(self) -> set[str]:
+        """The identities of the pages open now that gave the teacher token."""
+        return {s.identity for s in self.session_list() if s.identity and s.teacher}
 
     def sessions_of(self, identity: str) -> set[int]:
         """The session numbers (as snapshots() gives them) that `identity` may see in detail:

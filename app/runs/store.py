@@ -44,7 +44,7 @@ import threading
 import time
 import uuid
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -54,6 +54,7 @@ import numpy as np
 
 from sim.engine.plant import Sensors
 from sim.engine.runner import Trace
+from sim.engine.trace import complete_columns
 from sim.experiments import PRESETS, with_overrides
 from sim.spec import SETTINGS, PresetError, RunSettings, Timeline, diff, make_surface
 
@@ -547,6 +548,21 @@ class RunStore:
             row = db.execute("SELECT * FROM runs WHERE id = ?", (run_id,)).fetchone()
         return None if row is None else self._decode(row)
 
+    def newest_of(self, owners: Iterable[str]) -> dict[str, RunRecord]:
+        """The newest run of each of these owners (identities) that has one (at most 500
+        owners asked at once: the class view's, app.web.classview)."""
+        wanted = sorted({o for o in owners if o})[:500]
+        if not wanted:
+            return {}
+        marks = ", ".join("?" * len(wanted))
+        with self._connect() as db:
+            rows = db.execute(
+                f"SELECT * FROM runs WHERE owner IN ({marks}) AND created = "
+                "(SELECT MAX(created) FROM runs AS r WHERE r.owner = runs.owner)",
+                wanted,
+            ).fetchall()
+        return {rec.owner: rec for rec in map(self._decode, rows)}
+
     def list(self, limit: int = 50, name: str | None = None) -> list[RunRecord]:
         """The latest runs, newest first; with `name`, those whose name holds it (any case)."""
         with self._connect() as db:
@@ -652,7 +668,8 @@ class RunStore:
 
     def load_arrays(self, run_id: str) -> dict[str, np.ndarray]:
         with np.load(self.trace_npz(run_id)) as npz:
-            return {k: npz[k] for k in npz.files}
+            arrays = {k: npz[k] for k in npz.files}
+        return complete_columns(arrays)  # a run stored before ADDED_COLUMNS: those NaN
 
 
 #: Bounds of a stored time [s since 1970]: any that time.localtime can format (an import is held
