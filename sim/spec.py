@@ -29,6 +29,7 @@ the panel shows a box for it when its group has a generic form (the Sensors fold
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any, Literal
@@ -41,6 +42,8 @@ from sim.control.controller import (
     Gains,
     ModelBased,
 )
+from sim.control.user import USER_NAME
+from sim.engine.plant import INTEGRATORS
 from sim.engine.sensors import DELAY_MAX, Sensors
 from sim.model.friction import (
     CONTACT_FRICTION_PRESETS,
@@ -156,6 +159,9 @@ class RunSettings:
     #: Changes at set times, the same for every student (a lesson's or a teacher's schedule):
     #: each applied at the sample k = round(t / T), in the run's timeline and events.
     schedule: tuple[Scheduled, ...] = ()
+    #: The plant's integrator between samples (sim.engine.plant: "rk4" Runge-Kutta 4, "ab2"
+    #: Adams-Bashforth 2, one evaluation per step; tests/test_plant.py checks both).
+    integrator: str = "rk4"
 
     def __post_init__(self) -> None:
         for setting in SETTINGS.values():
@@ -216,6 +222,9 @@ class Setting:
     validated: bool = True
     step: float | None = None  # a sensible step for a form (panel sliders)
     label: str = ""  # how a form names it ('' : the name), the unit is added
+    #: A choice that also takes any name matching this pattern (the controller: a controller
+    #: of one's own is named user:<file>:<Class>@<hash>, sim.control.user.USER_NAME).
+    open_pattern: str = ""
 
     @property
     def symbol(self) -> str:
@@ -262,6 +271,9 @@ class Setting:
     def check(self, value: Any) -> Any:
         """The value as this setting holds it (float, int, str or tuple), or SettingError."""
         if self.kind == "choice":
+            if self.open_pattern and isinstance(value, str):
+                if re.fullmatch(self.open_pattern, value):
+                    return value
             if not isinstance(value, str) or value not in self.choices:
                 raise SettingError(self.name, value, self.rule)
             return value
@@ -623,7 +635,7 @@ def _settings() -> dict[str, Setting]:
     table = [
         S("controller", "choice", "", "the controller: the paper's control-observer or a "
           "baseline", "controller", *_field("controller"), equation="eqs. (12)-(45)",
-          choices=CONTROLLER_NAMES, restart=True),
+          choices=CONTROLLER_NAMES, restart=True, open_pattern=USER_NAME),
         S("gains", "choice", "", "the gain set: as printed or the lab's for T = 10 ms",
           "controller", lambda s: s.gain_set, _gain_set_put, equation="Section 4.1",
           choices=GAIN_SETS, restart=True),
@@ -633,8 +645,11 @@ def _settings() -> dict[str, Setting]:
         S("duration", "number", "s", "how long the run lasts", "sampling",
           lambda s: s.duration, lambda s, v: replace(s, duration_override=v), lo=0.0,
           hi=3600.0, positive=True, restart=True),
-        S("max_step", "number", "s", "the plant's longest Runge-Kutta step",
+        S("max_step", "number", "s", "the plant's longest integration step",
           "plant", *_field("max_step"), lo=1e-9, hi=1.0, positive=True, restart=True),
+        S("integrator", "choice", "", "the plant's integrator: rk4 (Runge-Kutta 4) or ab2 "
+          "(Adams-Bashforth 2, one evaluation per step)", "plant", *_field("integrator"),
+          choices=INTEGRATORS, restart=True),
         S("alpha", "number", "1/s", "Baumgarte's damping of the constraint", "plant",
           *_field("alpha"), "eq. (54)", lo=0.0, hi=1e8, positive=True, restart=True),
         S("beta", "number", "1/s^2", "Baumgarte's stiffness of the constraint", "plant",

@@ -30,6 +30,7 @@ from typing import Any
 
 import viser
 
+from app.controllers.library import ControllerLibrary
 from app.lab import messages as m
 from app.lab.live import LiveRun, LiveState
 from app.lab.messages import Inbox
@@ -43,6 +44,7 @@ from app.ui.panel import LabPanel, ReplayPanel
 from app.ui.scene import LabScene
 from app.ui.text import md_text
 from sim.engine.runner import Trace
+from sim.spec import PresetError
 
 log = logging.getLogger(__name__)
 
@@ -198,10 +200,17 @@ class Loop:
         name: str = "forcelab-worker",
         owner: str = "",
         live: LiveRun | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.inbox = Inbox()
         self.slot = SnapshotSlot()
-        self.live = live if live is not None else LiveRun(preset)
+        self.live = (
+            live
+            if live is not None
+            else LiveRun(
+                preset, controllers=controllers.resolver() if controllers is not None else None
+            )
+        )
 
         def save(trace: Trace) -> str:
             assert executor is not None
@@ -306,6 +315,7 @@ class Session:
         attempts: Attempts | None = None,
         teacher: bool = False,
         lesson_library: LessonLibrary | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.client = client
         self.executor = executor
@@ -320,7 +330,13 @@ class Session:
         self.lecture = lecture
         self.owns_loop = lecture is None
         self.loop = (
-            Loop(executor, preset, f"forcelab-worker-{cid}", owner=identity)
+            Loop(
+                executor,
+                preset,
+                f"forcelab-worker-{cid}",
+                owner=identity,
+                controllers=controllers,
+            )  # fmt: skip
             if lecture is None
             else (lecture.loop)
         )
@@ -342,6 +358,7 @@ class Session:
             gate=gate,
             check_token=self.check_token if lecture is not None else None,
             on_teacher=self._became_teacher if lecture is not None else None,
+            controllers=controllers if lecture is None else None,
         )
         if self._teacher and lecture is not None:
             lecture.make_teacher(cid)
@@ -463,6 +480,9 @@ class Session:
             live = LiveRun.branched(box[0])
             loop = Loop(self.executor, name=f"forcelab-branch-{self.client.client_id}",
                         owner=self.identity, live=live)  # fmt: skip
+        except PresetError as exc:  # what cannot be copied (a controller of one's own)
+            lecture.branches.release()
+            return str(exc)
         except Exception:
             lecture.branches.release()
             raise

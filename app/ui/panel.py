@@ -21,6 +21,7 @@ from typing import Any
 
 import viser
 
+from app.controllers.library import ControllerLibrary
 from app.lab import messages as m
 from app.lab.live import World
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
@@ -40,7 +41,8 @@ from app.runs.replay import (
 from app.ui.plots import LEGEND, T_SERIES, PlotsPanel, mark_series, series_style, y_scales
 from app.ui.plots import PLOT_HEIGHT as PLOT_HEIGHT
 from app.ui.scene import LabScene
-from app.ui.text import md_body, md_text
+from app.ui.sliding_plots import SlidingPlots
+from app.ui.text import md_body, md_lines, md_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
@@ -301,9 +303,12 @@ class LabPanel:
         gate: Callable[[], str | None] | None = None,
         check_token: Callable[[str], bool] | None = None,
         on_teacher: Callable[[], None] | None = None,
+        controllers: ControllerLibrary | None = None,
     ) -> None:
         self.client = client
         self.inbox = inbox
+        #: controllers of one's own offered in the Controller list (serve --controllers DIR)
+        self.controllers = controllers
         self.scene = scene
         self.gate = gate
         self.check_token = check_token
@@ -499,9 +504,12 @@ class LabPanel:
                 "it: an axis-angle arrow at the tool (10 cm per mrad)",
             )
             self.orient_md = gui.add_markdown("")
-        # The plots: their own panel between the scene and this one (app/ui/plots.py).
+        # The plots: their own panel, docked left of the scene (app/ui/plots.py); the Sliding
+        # mode group (app/ui/sliding_plots.py) is one of its tabs.
         self.plots = PlotsPanel(client)
         self.plots.on_mode = self._replot
+        with self.plots.tab("Sliding mode"):
+            self.sliding = SlidingPlots(gui)  # s, s_d, s1, sigma and the phase portrait
         # What the controls show of the server's settings: a control is only rewritten when
         # the server's value differs from what it last showed (never while a student types).
         self._shown_gain: dict[str, float | tuple[float, ...]] = {}
@@ -819,12 +827,24 @@ class LabPanel:
         set_value(self.p_amp, float(p.perturbation.amplitude[0]))
         set_value(self.p_freq, float(p.perturbation.frequency))
 
+    def _controller_options(self, current: str = "") -> None:
+        """The Controller list: the built-in ones, then the files of serve --controllers DIR as
+        they are now (read again when a file changed), and the run's own if it is gone."""
+        names: tuple[str, ...] = CONTROLLER_NAMES
+        if self.controllers is not None:
+            names = (*names, *self.controllers.current().names)
+        if current and current not in names:
+            names = (*names, current)
+        if tuple(self.controller.options) != names:
+            self.controller.options = names
+
     def _show_settings(self, snap: Snapshot) -> None:
         p = snap.preset
         set_value(self.preset, snap.base_preset)
         self.title.content = (
             f"*{PRESETS[snap.base_preset].title}* ({PRESETS[snap.base_preset].section})"
         )
+        self._controller_options(snap.controller)
         set_value(self.controller, snap.controller)
         set_value(self.gain_set, p.gain_set)
         label = _t_label(p.T)
@@ -858,6 +878,8 @@ class LabPanel:
                 self._shown_gain[name] = value
 
     def show(self, snap: Snapshot) -> None:
+        if self.controllers is not None:  # a file of the folder may have changed
+            self._controller_options(snap.controller)
         """Status, settings (when they changed) and the live traces (unless replaying)."""
         if snap.settings_version != self._settings_version:
             self._settings_version = snap.settings_version
@@ -879,6 +901,8 @@ class LabPanel:
         note = md_body(snap.message)
         if snap.failure:
             note = f"⚠ **{md_body(snap.failure)}**" + (f"  \n{note}" if note else "")
+            if snap.failure_detail:  # a controller of one's own: its traceback, escaped
+                note += "\n\n" + md_lines(snap.failure_detail)
         if snap.saved_run:
             run = snap.saved_run
             note += (
@@ -918,6 +942,7 @@ class LabPanel:
         )
 
     def _show_plots(self, snap: Snapshot, force: bool = False) -> None:
+        self.sliding.show(snap.sliding)
         w = snap.window
         now = time.monotonic()
         if snap.status == "playing" and not force and now - self._plot_time < 1.0 / PLOT_HZ:
@@ -1248,6 +1273,7 @@ class ReplayPanel:
             self.comparison = comparison
             self.live_panel.replaying = True
             self.live_panel.plots.set_live_visible(False)
+            self.live_panel.sliding.folder.visible = False  # the live run's, like its traces
             self._world_version -= 1  # negative: never a live world's version
             self._world = a.world(self._world_version)
             self._make_plots(comparison, t)
@@ -1302,6 +1328,7 @@ class ReplayPanel:
                 plot.remove()
             self.plots = []
             self.live_panel.plots.set_live_visible(True)
+            self.live_panel.sliding.folder.visible = True
             self.live_panel.replaying = False
             self.scene.show_ghost(None, None)
         for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):

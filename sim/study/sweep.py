@@ -30,13 +30,15 @@ later divergence is better. (A search over the first 4 s only picked gains that 
 the "best reachable" error plotted against T. The best of every candidate tried for each metric
 alone is plotted dotted.
 
-Plant integration: RK4 step min(T, 1 ms) (docs/simulation.md: 1 ms is converged at T = 10 ms).
+Plant integration: RK4 step min(T, 1 ms) (docs/simulation.md: 1 ms is converged at T = 10 ms);
+at T = 0.1 ms Adams-Bashforth 2 as in the sec5 preset (sim.engine.plant.AB2_MAX_STEP).
 Every run is sim.engine.runner.run("sec5", T=..., gains by name, ...), the one engine
 (sim.engine.loop): a run that diverges is a result, an exception is a bug and stops the sweep.
 A full sweep takes a few minutes on two cores.
 
-Parallel: a concurrent.futures.ProcessPoolExecutor (2 workers by default) runs the candidates
-of a stage for every T at once; progress(done, total, label) after each run.
+Parallel: a concurrent.futures.ProcessPoolExecutor (2 workers by default), or any Executor given
+(a dask cluster: app.cluster, `forcelab sweep --scheduler`), runs the candidates of a stage for
+every T at once; progress(done, total, label) after each run.
 """
 
 from __future__ import annotations
@@ -47,8 +49,9 @@ import json
 import math
 import multiprocessing
 import time
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -56,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from sim.control.controller import Gains
+from sim.engine.plant import AB2_MAX_STEP
 from sim.engine.runner import run
 from sim.experiments import get_preset
 from sim.study.measure import amax, divergence_time, force_error, healthy, p90, position_error
@@ -144,6 +148,14 @@ def _key(g: Gains) -> tuple[Any, ...]:
 
 
 # --- one run (in a worker process) ----------------------------------------------------------------
+def plant_overrides(T: float) -> dict[str, Any]:
+    """The plant's integration at T: steps of min(T, 1 ms), Adams-Bashforth 2 where it is
+    within the paper's resolution (steps up to AB2_MAX_STEP = 0.1 ms, as the sec5 preset),
+    Runge-Kutta 4 above (tests/test_plant.py)."""
+    step = min(T, 1e-3)
+    return {"max_step": step, "integrator": "ab2" if step <= AB2_MAX_STEP * (1 + 1e-9) else "rk4"}
+
+
 def gain_overrides(g: Gains) -> dict[str, Any]:
     """The gains as sim.engine.runner.run's overrides, by the paper's names (Kp, xi1, ...)."""
     return {f.name: getattr(g, f.name) for f in fields(g)}
@@ -164,7 +176,7 @@ def evaluate(
         "sec5",
         controller="paper",
         T=T,
-        max_step=min(T, 1e-3),
+        **plant_overrides(T),
         duration=duration,
         **gain_overrides(gains),
     )
@@ -202,6 +214,18 @@ def _warm_up() -> None:
     run("sec5", controller="paper", duration=0.002)
 
 
+@contextmanager
+def _pool(workers: int, executor: Executor | None) -> Iterator[Executor]:
+    """The given executor (left open), or `workers` forked processes that inherit the engine."""
+    if executor is not None:
+        yield executor
+        return
+    _warm_up()
+    ctx = multiprocessing.get_context("fork") if hasattr(__import__("os"), "fork") else None
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+        yield pool
+
+
 # --- the search ----------------------------------------------------------------------------
 @dataclass
 class SweepResult:
@@ -228,8 +252,13 @@ def run_sweep(
     stages: tuple[tuple[str, Callable[[float, Gains], list[Gains]]], ...] = STAGES,
     svg: bool = True,
     fig_dir: Path | str | None = None,
+    executor: Executor | None = None,
 ) -> SweepResult:
-    """The sweep over T (see the module's doc); writes sweep.json, sweep.csv and the figure."""
+    """The sweep over T (see the module's doc); writes sweep.json, sweep.csv and the figure.
+
+    executor: where the runs run (e.g. app.cluster.dask_executor); by default `workers` local
+    processes. The runs and so the numbers are the same on either.
+    """
     from sim.study.figures import save, sweep_figure
 
     start = time.perf_counter()
@@ -254,9 +283,7 @@ def run_sweep(
         if progress is not None:
             progress(done, total, label)
 
-    _warm_up()
-    ctx = multiprocessing.get_context("fork") if hasattr(__import__("os"), "fork") else None
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+    with _pool(workers, executor) as pool:
 
         def batch(jobs: list[tuple[float, Gains]], label: str) -> None:
             futures = {}
