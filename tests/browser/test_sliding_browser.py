@@ -92,7 +92,9 @@ def test_the_sliding_mode_plots_switch_on_and_carry_the_runs_samples(server: str
 
             # hidden until switched on: no sliding chart is shown
             assert not any(c["visible"] and "eq. 32" in c["title"] for c in charts(page))
-            page.get_by_text("Sliding mode", exact=True).click()
+            # the group is a tab of the plots' panel (app/ui/plots.py), its folder inside
+            page.get_by_role("tab", name="Sliding mode").click()
+            page.get_by_text("Sliding mode", exact=True).last.click()
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_text("Show sliding-mode plots", exact=True).click()
             got = wait_until(
