@@ -194,10 +194,12 @@ def test_the_comparison_export_shows_both_runs(
     assert compared_plot.shape == single_plot.shape
     assert (np.abs(compared_plot - single_plot).sum(axis=2) > 60).sum() > 500
 
-    # ... by more line pixels, not only a rescaled axis: b's dashed lines are added to a's
-    def coloured(img: np.ndarray) -> int:
-        return int(((img.max(axis=2) - img.min(axis=2)) > 80).sum())
+    # ... by more line pixels, not only a rescaled axis: b's lines (dotted, thinner and
+    # translucent: sim.study.style.COMPARE) are ink where the single page has none
+    def tinted(img: np.ndarray) -> np.ndarray:
+        return np.asarray((img.max(axis=2) - img.min(axis=2)) > 40)
 
-    assert coloured(compared_plot) > 1.15 * coloured(single_plot)  # measured: 1.24
+    new_ink = int((tinted(compared_plot) & ~tinted(single_plot)).sum())
+    assert new_ink > 200, new_ink  # measured: 470 (of 2443 tinted in the single plot)
     assert not blocked, blocked
     assert all(u.startswith(("file://", "data:")) for u in requests)
