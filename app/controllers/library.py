@@ -12,19 +12,20 @@ A choice's name carries a hash of its file: when the file changes, the lab lists
 and a live run that picks it starts a fresh sandbox on the new code; a run on the old code goes
 on with the sandbox it has until it restarts.
 
-Nothing watches the folder in a thread: current() stats the files at most once every POLL_S.
+Nothing watches the folder in a thread: current() stats the files at most once every POLL_S
+(app.folder_watch).
 Bounded: at most MAX_FILES files of at most MAX_BYTES each (larger ones are a Problem).
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.controllers.sandbox import Limits, Sandbox
+from app.folder_watch import FolderWatch, Stamp, stamp_of
 from sim.control.user import (
     ControllerSource,
     SampledController,
@@ -37,9 +38,6 @@ from sim.experiments import PresetError
 POLL_S = 1.0
 MAX_FILES = 50
 MAX_BYTES = 256 * 1024
-
-Stamp = tuple[tuple[str, int, int], ...]
-
 
 @dataclass(frozen=True)
 class ControllerCatalogue:
@@ -59,21 +57,10 @@ def _files(directory: Path) -> list[Path]:
     return sorted(p for p in directory.glob("*.py") if p.is_file() and not p.name.startswith("_"))
 
 
-def _stamp(directory: Path) -> Stamp:
-    out = []
-    for path in _files(directory)[: MAX_FILES + 1]:
-        try:
-            st = path.stat()
-        except OSError:
-            continue
-        out.append((path.name, st.st_size, st.st_mtime_ns))
-    return tuple(out)
-
-
 def load_catalogue(directory: Path, stamp: Stamp | None = None) -> ControllerCatalogue:
     if not directory.is_dir():
         return ControllerCatalogue(directory, problems=((directory.name, "the folder is gone"),))
-    stamp = _stamp(directory) if stamp is None else stamp
+    stamp = stamp_of(_files(directory), MAX_FILES) if stamp is None else stamp
     sources: dict[str, ControllerSource] = {}
     problems = []
     for name, size, _ in stamp[:MAX_FILES]:
@@ -109,22 +96,11 @@ class ControllerLibrary:
     ) -> None:
         self.directory = Path(directory)
         self.limits = limits if limits is not None else Limits()
-        self.poll_s = poll_s
-        self.clock = clock
-        self._lock = threading.Lock()
-        self._catalogue = load_catalogue(self.directory)
-        self._looked = clock()
+        self._watch = FolderWatch(self.directory, _files, load_catalogue, MAX_FILES, poll_s, clock)
 
     def current(self) -> ControllerCatalogue:
-        with self._lock:
-            now = self.clock()
-            if now - self._looked < self.poll_s:
-                return self._catalogue
-            self._looked = now
-            stamp = _stamp(self.directory) if self.directory.is_dir() else None
-            if stamp != self._catalogue.stamp:
-                self._catalogue = load_catalogue(self.directory, stamp)
-            return self._catalogue
+        """The catalogue; the same object until a file of the folder changes."""
+        return self._watch.current()
 
     def resolver(self) -> Callable[[str], SampledController]:
         """name -> a Sandbox of this run's own (kept per name; one process per live run)."""

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from app.folder_watch import FolderWatch, Stamp, stamp_of
 from app.lessons.lesson import LESSONS_DIR, Lesson, lesson_files, load_lesson
 
 #: Least time between two looks at the folder [s].
@@ -39,9 +40,6 @@ MAX_FILES = 100
 MAX_BYTES = 256 * 1024
 #: Longest message kept of a broken file [characters].
 MAX_MESSAGE = 600
-
-Stamp = tuple[tuple[str, int, int], ...]
-
 
 @dataclass(frozen=True)
 class Problem:
@@ -62,25 +60,13 @@ class Catalogue:
     stamp: Stamp | None = None
 
 
-def _stamp(directory: Path) -> Stamp:
-    """Name, size and modification time (ns) of each lesson file: what a change changes."""
-    out = []
-    for path in lesson_files(directory)[: MAX_FILES + 1]:
-        try:
-            st = path.stat()
-        except OSError:
-            continue  # removed between the listing and the stat: the next look sees it gone
-        out.append((path.name, st.st_size, st.st_mtime_ns))
-    return tuple(out)
-
-
 def load_catalogue(directory: Path, stamp: Stamp | None = None) -> Catalogue:
     """Every lesson of `directory` that loads, and a Problem for each file that does not
-    (`stamp`: the files as _stamp saw them just now, if the caller has looked)."""
+    (`stamp`: the files as the watch saw them just now, if the caller has looked)."""
     if not directory.is_dir():
         return Catalogue(directory, problems=(Problem(directory.name, "the folder is gone"),))
     if stamp is None:
-        stamp = _stamp(directory)
+        stamp = stamp_of(lesson_files(directory), MAX_FILES)
     problems: list[Problem] = []
     loaded: list[Lesson] = []
     for name, size, _ in stamp[:MAX_FILES]:
@@ -120,23 +106,13 @@ class LessonLibrary:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.directory = Path(directory)
-        self.poll_s = poll_s
-        self.clock = clock
-        self._lock = threading.Lock()
-        self._catalogue = load_catalogue(self.directory)
-        self._looked = clock()
+        self._watch = FolderWatch(
+            self.directory, lesson_files, load_catalogue, MAX_FILES, poll_s, clock
+        )
 
     def current(self) -> Catalogue:
         """The catalogue; the same object until a file of the folder changes."""
-        with self._lock:
-            now = self.clock()
-            if now - self._looked < self.poll_s:
-                return self._catalogue
-            self._looked = now
-            stamp = _stamp(self.directory) if self.directory.is_dir() else None
-            if stamp != self._catalogue.stamp:
-                self._catalogue = load_catalogue(self.directory, stamp)
-            return self._catalogue
+        return self._watch.current()
 
 
 _DEFAULT: LessonLibrary | None = None
