@@ -21,6 +21,7 @@ import pytest
 from app.lessons.lesson import Lesson, Setup, Step, load_lesson, load_lessons
 from sim.experiments import get_preset
 from sim.spec import SETTINGS, RunSettings
+from tests.lesson_files import one_step_lesson, write_lesson
 
 LESSONS = load_lessons()
 
@@ -170,30 +171,7 @@ def test_the_reader_finds_what_a_text_states() -> None:
     }
 
 
-GOOD = """\
-+++
-id = "t"
-number = 50
-title = "T"
-section = "Section 4.1"
-figures = []
-objectives = ["o"]
-
-[[steps]]
-id = "a"
-title = "A"
-text = "TEXT"
-run = 1.0
-[steps.setup]
-SETUP
-[[steps.checkpoints]]
-label = "c"
-metric = "rms_force_error"
-from = 0.5
-below = 100.0
-+++
-Body.
-"""
+GOOD = one_step_lesson("TEXT", "SETUP")  # TEXT and SETUP: replaced by each test
 
 
 @pytest.mark.parametrize(
@@ -216,8 +194,7 @@ def test_a_text_that_contradicts_its_run_is_found(
     tmp_path: Path, text: str, wrong: str, right: str, found: str
 ) -> None:
     """Each rule fails a lesson whose text says what its run does not do, and only then."""
-    path = tmp_path / "50-t.md"
-    path.write_text(GOOD.replace("TEXT", text).replace("SETUP", wrong))
+    path = write_lesson(tmp_path, GOOD.replace("TEXT", text).replace("SETUP", wrong))
     problems = contradictions(load_lesson(path))
     assert any(found in p for p in problems), problems
     path.write_text(GOOD.replace("TEXT", text).replace("SETUP", right))
@@ -310,9 +287,9 @@ def test_a_misquotation_is_found(tmp_path: Path, quote: str, found: str | None) 
     paper = paper_text()
     if paper is None:
         pytest.skip("the paper's text is not on this machine")
-    path = tmp_path / "50-t.md"
-    path.write_text(
-        GOOD.replace("TEXT", quote.replace('"', '\\"')).replace("SETUP", 'preset = "exp2"')
+    path = write_lesson(
+        tmp_path,
+        GOOD.replace("TEXT", quote.replace('"', '\\"')).replace("SETUP", 'preset = "exp2"'),
     )
     problems = quotation_problems(load_lesson(path), paper)
     assert (problems == []) if found is None else any(found in p for p in problems), problems

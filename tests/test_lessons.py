@@ -31,6 +31,7 @@ from app.lessons.lesson import (
 )
 from sim.engine.runner import run
 from sim.study.metrics import METRICS, check_metric, window_metrics
+from tests.lesson_files import one_step_lesson, write_lesson
 
 LESSONS = load_lessons()
 
@@ -189,36 +190,11 @@ def test_relative_checkpoint_waits_for_the_earlier_step() -> None:
 
 
 # --- bad lessons are refused ---------------------------------------------------------------
-GOOD = """\
-+++
-id = "t"
-number = 50
-title = "T"
-section = "Section 4.1"
-figures = []
-objectives = ["o"]
-
-[[steps]]
-id = "a"
-title = "A"
-text = "x"
-run = 1.0
-[steps.setup]
-preset = "exp2"
-[[steps.checkpoints]]
-label = "c"
-metric = "rms_force_error"
-from = 0.5
-below = 100.0
-+++
-Body.
-"""
+GOOD = one_step_lesson()
 
 
 def write(tmp_path: Path, text: str) -> Path:
-    path = tmp_path / "50-t.md"
-    path.write_text(textwrap.dedent(text))
-    return path
+    return write_lesson(tmp_path, textwrap.dedent(text))
 
 
 def test_the_good_one_loads(tmp_path: Path) -> None:

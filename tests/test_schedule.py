@@ -34,6 +34,7 @@ from sim.spec import (
     schedule_text,
     scheduled_timeline,
 )
+from tests.lesson_files import one_step_lesson, write_lesson
 
 #: exp2 at T = 10 ms for 0.8 s: 80 samples. 0.304 s lies nearest sample 30, 0.6 s is sample 60.
 SCHEDULE = "0.304: mu=0.5; 0.6: perturbation_amplitude=2, perturbation_frequency=3"
@@ -161,23 +162,10 @@ def test_an_event_at_t0_is_the_runs_start() -> None:
     assert scheduled(live.events) == [(0, {"at": 0.0, "mu": 0.4})]
 
 
-LESSON = """\
-+++
-id = "t"
-number = 50
-title = "T"
-section = "Section 4.1"
-figures = []
-objectives = ["o"]
-
-[[steps]]
-id = "a"
-title = "A"
-text = "x"
-run = 0.8
-[steps.setup]
-preset = "exp2"
-friction = "none"
+LESSON = one_step_lesson(
+    run=0.8,
+    setup='preset = "exp2"\nfriction = "none"',
+    rest="""\
 [[steps.schedule]]
 at = 0.3
 friction = "coulomb"
@@ -190,14 +178,12 @@ above = 1.0
 [steps.negative]
 removed = "the schedule"
 schedule = []
-+++
-Body.
-"""
+""",
+)
 
 
 def test_a_lesson_step_schedules_its_events(tmp_path: Path) -> None:
-    path = tmp_path / "50-t.md"
-    path.write_text(LESSON)
+    path = write_lesson(tmp_path, LESSON)
     step = load_lesson(path).steps[0]
     assert step.setup is not None and step.negative is not None
     s = step.setup.settings()
