@@ -614,8 +614,11 @@ def _field(
 
 
 def _gain_setting(name: str) -> Setting:
-    units = {"Kp": "V s/rad", "lambda_x": "1/s", "lambda_z": "1/s", "k_beta": "1/s", "kd": "1/s",
-             "k1": "1/s", "k_eps": "1/s", "K_D0": "1/s", "K_P0": "1/s^2"}  # fmt: skip
+    # sigma of eq. (31) is in s (the integral of sign(s_1)), s_1 in m/s: K_beta s_1 is a pure
+    # number and K_gamma sigma a velocity (eq. 29). The orientation rows read rad for m.
+    units = {"Kp": "V s/rad", "lambda_x": "1/s", "lambda_z": "1/s", "k_gamma": "m/s^2",
+             "k_beta": "s/m", "kd": "1/s", "k1": "1/s", "k_eps": "1/s", "K_D0": "1/s",
+             "K_P0": "1/s^2"}  # fmt: skip
     vector = name in Gains.VECTOR_GAINS
     return Setting(
         name=name,

@@ -62,8 +62,8 @@ class Gains:
     Kp: tuple[float, ...] = (0.75,) * 6  # eq. (40) [V s/rad]
     lambda_x: tuple[float, ...] = (11000.0,) * 6  # Lambda_x, eq. (16) [1/s]
     lambda_z: tuple[float, ...] = (5000.0,) * 6  # Lambda_z, eq. (24) [1/s]
-    k_gamma: tuple[float, ...] = (1.5,) * 6  # K_gamma, eq. (29)
-    k_beta: tuple[float, ...] = (0.5,) * 6  # K_beta, eq. (31) [1/s]
+    k_gamma: tuple[float, ...] = (1.5,) * 6  # K_gamma, eq. (29) [m/s^2] (rows 4-6: rad/s^2)
+    k_beta: tuple[float, ...] = (0.5,) * 6  # K_beta, eq. (31) [s/m] (rows 4-6: s/rad)
     xi1: float = 20.0  # eq. (40)
     xi2: float = 20.0  # eq. (16)
     kd: float = 5000.0  # eq. (24) [1/s]
