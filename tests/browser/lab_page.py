@@ -84,17 +84,22 @@ def enter(box: Locator, text: str) -> None:
     box.press("Enter")
 
 
-def press_until(page: Page, button: str, done: Callable[[], Any], tries: int = 3) -> None:
+def press_until(
+    page: Page, button: str, done: Callable[[], Any], tries: int = 3, patience: float = 5.0
+) -> None:
     """Click a button until the server shows its effect, as a person clicks again.
 
     The viser client sends GUI messages through one 50 ms throttle that keeps only the latest
     (CLIENT_THROTTLE): a click that follows another message within it (the blur of a text box,
-    say) is dropped. A student sees nothing happen and clicks again; so does this.
+    say) is dropped. A student sees nothing happen and clicks again; so does this, after
+    `patience` seconds. A click whose effect takes longer to show (a controller of one's own
+    starts its process first) needs more patience: a second Play on a run that failed
+    meanwhile starts it again.
     """
     for _ in range(tries):
         time.sleep(4 * CLIENT_THROTTLE)
         page.get_by_role("button", name=button).click()
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + patience
         while time.monotonic() < deadline:
             if done():
                 return

@@ -66,11 +66,12 @@ def test_the_lab_runs_a_students_controller(own_server: tuple[str, Path]) -> Non
             open_lab(page, api, server)
             choose(page, "Controller", paper)
             wait_until("the worked answer chosen", lambda: live(api)["controller"] == paper, 60.0)
-            press_until(page, "Play", lambda: live(api)["t"] > 0.3)
+            # (its process starts first: seconds on a busy machine)
+            press_until(page, "Play", lambda: live(api)["t"] > 0.3, patience=60.0)
             assert live(api)["failure"] == ""
             choose(page, "Controller", raises)
             wait_until("the broken one chosen", lambda: live(api)["controller"] == raises, 60.0)
-            press_until(page, "Play", lambda: live(api)["status"] == "failed")
+            press_until(page, "Play", lambda: live(api)["status"] == "failed", patience=60.0)
             assert "a bug of mine" in live(api)["failure"]
             # its traceback, as text, beside the run
             page.get_by_text('raise ValueError("a bug of mine")', exact=False).first.wait_for()
