@@ -13,6 +13,9 @@
 from __future__ import annotations
 
 import logging
+import sqlite3
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import replace
@@ -41,6 +44,7 @@ from sim.model.robot import A465
 from sim.model.surfaces import CurvedPlate, Plane, Sphere
 from sim.spec import make_surface, surface_choice
 from tests.browser.raw_client import RawClient
+from tests.serving import ROOT
 
 T4 = PRESETS["exp2"].T  # 10 ms
 
@@ -384,6 +388,16 @@ def test_runs_left_running_are_interrupted_on_restart(tmp_path: Path) -> None:
     store = RunStore(tmp_path)
     run_id = store.create("exp1", "paper", {"duration": 1.0})
     store.update(run_id, status="running")
+    # the server that computed it: a process that opened the store and ended
+    script = (
+        "import sys; from app.runs.store import RunStore, process_token\n"
+        "RunStore(sys.argv[1]); print(process_token())"
+    )
+    ended = subprocess.run([sys.executable, "-c", script, str(tmp_path)], cwd=ROOT,
+                           capture_output=True, text=True, check=True)  # fmt: skip
+    gone = ended.stdout.strip()
+    with sqlite3.connect(store.db_path) as db:
+        db.execute("UPDATE runs SET process = ? WHERE id = ?", (gone, run_id))
     again = RunStore(tmp_path)
     rec = again.get(run_id)
     assert rec is not None and rec.status == "interrupted"

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import sqlite3
 import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +16,7 @@ from app.runs import store as store_module
 from app.runs.store import RUN_SEED, RunBusy, RunStore, StoreError, check_name, code_version
 from sim.engine.runner import run
 from sim.experiments import PRESETS, with_overrides
+from tests.serving import ROOT
 
 #: The runs table as the first ForceLab made it (before names, seeds and code versions).
 OLD_SCHEMA = """
@@ -35,7 +39,7 @@ def test_an_old_database_gains_the_new_columns_and_keeps_its_runs(tmp_path: Path
     store = RunStore(tmp_path)
     with sqlite3.connect(store.db_path) as db:
         columns = [row[1] for row in db.execute("PRAGMA table_info(runs)")]
-    assert columns[-4:] == ["name", "seed", "code_version", "owner"]
+    assert columns[-5:] == ["name", "seed", "code_version", "owner", "process"]
     rec = store.get("00aa11bb22cc")
     assert rec is not None
     assert (rec.name, rec.seed, rec.code_version) == ("", None, None)  # unknown for old runs
@@ -161,8 +165,105 @@ def test_a_directory_left_by_a_crashed_delete_is_removed_on_open(tmp_path: Path)
     orphan.mkdir(parents=True)
     (orphan / "trace.csv").write_text("t\n")
     RunStore(tmp_path)
+    assert orphan.exists()  # written a moment ago: another process may be importing into it
+    old = time.time() - store_module.ORPHAN_GRACE_S - 1.0
+    os.utime(orphan, (old, old))  # the crash was longer ago than the grace
+    RunStore(tmp_path)
     assert not orphan.exists()
     assert store.run_dir(kept).exists()
+
+
+def _set_process(store: RunStore, run_id: str, token: str) -> None:
+    with sqlite3.connect(store.db_path) as db:
+        db.execute("UPDATE runs SET process = ? WHERE id = ?", (token, run_id))
+
+
+#: Another process on the same store: opens it, says its token, waits for its stdin to close.
+_OTHER = (
+    "import sys; from app.runs.store import RunStore, process_token\n"
+    "RunStore(sys.argv[1]); print(process_token(), flush=True); sys.stdin.read()\n"
+)
+
+
+def _other_process(data_dir: Path) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _OTHER, str(data_dir)],
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    return proc, proc.stdout.readline().strip()
+
+
+def test_opening_the_store_interrupts_only_the_runs_of_processes_that_ended(
+    tmp_path: Path,
+) -> None:
+    """Several processes share one store (several `forcelab serve` on one data dir): one
+    opening it must not mark the runs another is computing as interrupted, only those whose
+    process is gone (killed: its lock is dropped by the kernel)."""
+    store = RunStore(tmp_path)
+    other, token = _other_process(tmp_path)
+    try:
+        assert token != store_module.process_token()
+        assert store_module.process_alive(tmp_path, token)
+        mine = store.create("exp1", "paper", {})  # this process: alive
+        theirs = store.create("exp1", "paper", {})
+        _set_process(store, theirs, token)
+        store.update(theirs, status="running")
+        RunStore(tmp_path)
+        assert [store.get(r).status for r in (mine, theirs)] == ["queued", "running"]  # type: ignore[union-attr]
+        assert (tmp_path / "procs" / f"{token}.lock").exists()
+    finally:
+        other.kill()  # as a crash: no cleanup
+        other.wait()
+    assert not store_module.process_alive(tmp_path, token)
+    again = RunStore(tmp_path)
+    lost = again.get(theirs)
+    assert lost is not None and lost.status == "interrupted"
+    assert lost.error == "the server stopped"
+    assert again.get(mine).status == "queued"  # type: ignore[union-attr]
+    assert not (tmp_path / "procs" / f"{token}.lock").exists()  # a gone process: forgotten
+    locks = [p.name for p in (tmp_path / "procs").iterdir()]
+    assert locks == [f"{store_module.process_token()}.lock"]
+    assert not store_module.process_alive(tmp_path, "")  # a row of an older ForceLab
+
+
+def test_a_forked_child_is_another_process_and_leaves_the_parents_lock_held(
+    tmp_path: Path,
+) -> None:
+    RunStore(tmp_path)
+    parent = store_module.process_token()
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report, then leave without running the parent's cleanups
+        alive = store_module.process_alive(tmp_path, parent)
+        os.write(write, f"{store_module.process_token()} {alive}".encode())
+        os._exit(0)
+    os.close(write)
+    os.waitpid(pid, 0)
+    child, alive = os.read(read, 100).decode().split()
+    os.close(read)
+    assert child != parent and alive == "True"
+    assert store_module.process_alive(tmp_path, parent)  # the child closed its copy only
+
+
+def test_a_temporary_file_of_a_live_process_is_kept_when_a_store_opens(tmp_path: Path) -> None:
+    store = RunStore(tmp_path)
+    run_id = store.create("exp1", "paper", {})
+    folder = store.run_dir(run_id)
+    folder.mkdir(parents=True)
+    other, token = _other_process(tmp_path)
+    try:
+        theirs = folder / f".trace.npz.{token}.abc123.tmp"  # being written by the other
+        mine = folder / f".trace.csv.{store_module.process_token()}.abc123.tmp"
+        for path in (theirs, mine):
+            path.write_bytes(b"\0" * 10)
+        again = RunStore(tmp_path)
+        assert theirs.exists() and mine.exists() and again.cleaned == 0
+    finally:
+        other.kill()
+        other.wait()
+    again = RunStore(tmp_path)  # its process ended: the file is a crash's
+    assert mine.exists() and not theirs.exists() and again.cleaned == 10
 
 
 def test_save_arrays_round_trips_and_writes_the_csv(tmp_path: Path) -> None:

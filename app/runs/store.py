@@ -6,6 +6,7 @@
                                       and bundles
     DATA_DIR/runs/<id>/<figure>.png   figures, made on first request (and <figure>.svg)
     DATA_DIR/runs/<id>/cache/         bundle.zip and replay.html, keyed by the record's hash
+    DATA_DIR/procs/<token>.lock       one per process using the store, locked while it lives
 
 A run is one bundle: its row (settings, events, metrics, seed, code version, name, status and
 times) and its trace files. The simulation has no random element (the sensors are ideal, as in
@@ -20,16 +21,20 @@ not shared between threads); WAL mode lets readers go on while a run is being st
 The order of writes keeps every crash at the old state or the new one:
   * a run: row inserted (queued), then trace.csv and trace.npz, then the row set to done in one
     transaction; files are served only for a done row, so a crash before that leaves a run
-    marked interrupted at the next start, never a done run with missing files;
+    marked interrupted when a store next opens, never a done run with missing files. Several
+    processes may share one store: a row names the process computing it (process_token), and
+    only a run whose process has ended (its lock in DATA_DIR/procs/ is free) is marked;
   * an import: files first into a fresh directory, then the row inserted as done;
   * a rename: one UPDATE; cached bundles carry a hash of the record in their file name, so a
     bundle made before the rename is never served after it;
   * a delete: the row first (the run is gone for every reader), then its directory; a directory
-    left by a crash between the two has no row and is removed when the store next opens.
+    left by a crash between the two has no row and is removed when a store next opens, once
+    nothing was written in it for ORPHAN_GRACE_S (an import of another process writes there).
 """
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import json
 import logging
@@ -86,7 +91,8 @@ CREATE TABLE IF NOT EXISTS runs (
     name TEXT NOT NULL DEFAULT '',   -- given by the student (rename)
     seed INTEGER,                    -- see the module docstring: runs are deterministic
     code_version TEXT,               -- package version, git commit, dirty or not
-    owner TEXT NOT NULL DEFAULT ''   -- identity of the client that made it ('' = nobody)
+    owner TEXT NOT NULL DEFAULT '',  -- identity of the client that made it ('' = nobody)
+    process TEXT NOT NULL DEFAULT '' -- the process computing it (process_token; '' = unknown)
 );
 """
 
@@ -96,7 +102,13 @@ _ADDED_COLUMNS = (
     ("seed", "INTEGER"),
     ("code_version", "TEXT"),
     ("owner", "TEXT NOT NULL DEFAULT ''"),
+    ("process", "TEXT NOT NULL DEFAULT ''"),
 )
+
+#: [s] A run directory without a row is removed when a store opens only if nothing was written
+#: in it for this long: another process sharing the store may be importing into it (files
+#: first, then the row) right now. A save takes seconds (sec5's trace.npz: 1.4 s).
+ORPHAN_GRACE_S = 300.0
 
 #: The seed every run uses: the sensor-noise generator's (the only random element, unused).
 RUN_SEED = Sensors().seed
@@ -164,6 +176,90 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         return base
     return f"{base} +git {commit[:12]}" + (" dirty" if dirty else "")
+
+
+#: DATA_DIR/procs/<token>.lock: each process that opens the store holds an exclusive flock on
+#: a file of its own for as long as it lives. The kernel drops a flock when its process ends,
+#: however it ends (SIGKILL too; a power cut ends them all), and a lock belongs to no pid, so a
+#: reused pid, another pid namespace (a container on the same volume) or a host name change
+#: cannot make a gone process look alive or a live one gone.
+PROCS_DIR = "procs"
+_TOKEN = re.compile(r"^[0-9a-f]{32}$")
+_presence_lock = threading.Lock()
+_token = uuid.uuid4().hex
+_held: dict[Path, int] = {}  # data dir -> descriptor of this process's locked file there
+
+
+def process_token() -> str:
+    """This process, as the runs it computes and its temporary files record it: a random
+    token (32 hex digits), drawn once per process."""
+    return _token
+
+
+def _forget_after_fork() -> None:
+    """A forked child is another process: its own token; the parent's locks are not its."""
+    global _token, _presence_lock
+    _presence_lock = threading.Lock()
+    _token = uuid.uuid4().hex
+    for fd in _held.values():
+        os.close(fd)  # the parent's descriptor stays open: its lock stays held
+    _held.clear()
+
+
+os.register_at_fork(after_in_child=_forget_after_fork)
+
+
+def hold_presence(data_dir: Path) -> str:
+    """Lock DATA_DIR/procs/<this process's token>.lock for the rest of this process (once per
+    data directory); the token. The file is locked under another name and then renamed, so
+    no other process ever sees it unlocked while this one lives."""
+    data_dir = Path(data_dir).resolve()
+    with _presence_lock:
+        if data_dir not in _held:
+            folder = data_dir / PROCS_DIR
+            folder.mkdir(parents=True, exist_ok=True)
+            fresh = folder / f".{_token}.new"
+            fd = os.open(fresh, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a new file: nobody holds it
+                os.replace(fresh, folder / f"{_token}.lock")
+            except BaseException:
+                os.close(fd)
+                fresh.unlink(missing_ok=True)
+                raise
+            _held[data_dir] = fd
+        return _token
+
+
+def process_alive(data_dir: Path, token: str) -> bool:
+    """Does the process of `token` still hold its lock in data_dir (hold_presence)? An empty
+    token (a row of an older ForceLab) or one without a lock file is a process that is gone."""
+    if not _TOKEN.match(token):
+        return False
+    try:
+        fd = os.open(Path(data_dir) / PROCS_DIR / f"{token}.lock", os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True  # (not readable by this user) cannot tell: not taken as gone
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # held (by this process too): refused
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # and with it the lock, if this call took it
+    return False
+
+
+def forget_gone_processes(data_dir: Path) -> int:
+    """Remove the lock files of the processes that ended (their runs are marked already); the
+    number removed. A token is never drawn again, so a removed file is never wanted back."""
+    removed = 0
+    for path in (Path(data_dir) / PROCS_DIR).glob("*.lock"):
+        if not process_alive(data_dir, path.stem):
+            path.unlink(missing_ok=True)
+            removed += 1
+    return removed
 
 
 @dataclass(frozen=True)
@@ -355,16 +451,27 @@ def json_safe(value: Any) -> Any:
     return str(value)
 
 
+#: write_atomic's temporary files: .<name>.<process token>.<random>.tmp
+_TMP_TAG = re.compile(r"\.([0-9a-f]{32})\.[^.]+\.tmp$")
+
+
+def _written_by_live_process(data_dir: Path, tmp: Path) -> bool:
+    match = _TMP_TAG.search(tmp.name)
+    # a name without a token (an older ForceLab's): a crash's
+    return match is not None and process_alive(data_dir, match.group(1))
+
+
 def clean_leftovers(data_dir: Path) -> int:
-    """Remove the temporary files of write_atomic a crash left (.<name>.<random>.tmp) under
-    data_dir/runs; the number of bytes freed. Called when the store opens, before any write."""
+    """Remove the temporary files of write_atomic a crash left (.<name>.<process>.<random>.tmp)
+    under data_dir/runs; the number of bytes freed. Called when the store opens, before any
+    write. A file whose process still runs (another process on the same store) is kept."""
     freed = 0
     runs = data_dir / "runs"
     if not runs.is_dir():
         return 0
     for tmp in runs.glob("**/.*.tmp"):
         try:
-            if tmp.is_file():
+            if tmp.is_file() and not _written_by_live_process(data_dir, tmp):
                 freed += tmp.stat().st_size
                 tmp.unlink()
         except OSError:
@@ -391,7 +498,9 @@ def write_npz(fh: IO[bytes], arrays: dict[str, Any], level: int = NPZ_LEVEL) -> 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     """Call write(tmp) on a temporary file beside `path`, then rename it onto `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, name = tempfile.mkstemp(
+        dir=path.parent, prefix=f".{path.name}.{process_token()}.", suffix=".tmp"
+    )
     os.close(fd)
     tmp = Path(name)
     try:
@@ -409,6 +518,7 @@ class RunStore:
         self.data_dir = Path(data_dir).resolve()
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.db_path = self.data_dir / DB_NAME
+        hold_presence(self.data_dir)  # before any row or file of this process: its runs live
         self._cache_lock = threading.Lock()
         self._making: dict[Path, threading.Lock] = {}  # one maker per cached file at a time
         with self._connect() as db:
@@ -418,17 +528,30 @@ class RunStore:
             for column, decl in _ADDED_COLUMNS:  # a database of an older ForceLab
                 if column not in have:
                     db.execute(f"ALTER TABLE runs ADD COLUMN {column} {decl}")
-            # Runs that were going when the server stopped will never finish.
-            db.execute(
+            # Runs whose process ended will never finish. Another process sharing this store
+            # (several `forcelab serve` on one data dir: docs/deployment.md) computes its own.
+            going = db.execute(
+                "SELECT id, process FROM runs WHERE status IN ('queued', 'running')"
+            ).fetchall()
+            lost = [r["id"] for r in going if not process_alive(self.data_dir, r["process"])]
+            db.executemany(
                 "UPDATE runs SET status = 'interrupted', error = 'the server stopped' "
-                "WHERE status IN ('queued', 'running')"
+                "WHERE id = ? AND status IN ('queued', 'running')",
+                [(run_id,) for run_id in lost],
             )
             known = {row["id"] for row in db.execute("SELECT id FROM runs")}
         runs = self.data_dir / "runs"
         if runs.is_dir():  # directories a crash left between deleting a row and its files
+            quiet_since = time.time() - ORPHAN_GRACE_S
             for entry in runs.iterdir():
                 if entry.is_dir() and _ID.match(entry.name) and entry.name not in known:
+                    try:
+                        if entry.stat().st_mtime > quiet_since:
+                            continue  # being written now (an import of another process)
+                    except OSError:
+                        continue
                     shutil.rmtree(entry, ignore_errors=True)
+        forget_gone_processes(self.data_dir)
         self.cleaned = clean_leftovers(self.data_dir)
 
     @contextmanager
@@ -461,7 +584,8 @@ class RunStore:
         with self._connect() as db:
             db.execute(
                 "INSERT INTO runs (id, source, preset, controller, settings, status, created, "
-                "name, seed, code_version, owner) VALUES (?, ?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
+                "name, seed, code_version, owner, process) "
+                "VALUES (?, ?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
                 (
                     run_id,
                     source,
@@ -473,6 +597,7 @@ class RunStore:
                     seed,
                     code_version(),
                     owner,
+                    hold_presence(self.data_dir),  # (a forked child: its own lock)
                 ),
             )
         return run_id
