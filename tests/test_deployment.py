@@ -5,19 +5,23 @@ without the proxy (none is installed on this machine): a student's identity cook
 one process, is accepted by the other (both sign with DATA_DIR/secret.key); a run computed by
 one is listed, read and downloaded from the other; ownership holds across them (the owner may
 rename the run on either process, another student may not). The processes run on the same
-host: SQLite's WAL mode, which the store uses, needs that (see docs/deployment.md).
+host: SQLite's WAL mode, which the store uses, needs that (see docs/deployment.md). Processes
+starting together on one empty data directory make one secret.key between them.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
 
-from app.web.guard import COOKIE
+from app.web.guard import COOKIE, SECRET_NAME, load_secret
 from tests.serving import running_server
 
 RUN_TIMEOUT = 120.0  # [s] for a 0.2 s run on a busy machine
@@ -78,3 +82,43 @@ def test_two_lab_processes_share_identities_and_runs(two_labs: tuple[str, str]) 
         assert r.status_code == 403
     with _client(url_a) as a2:
         assert a2.get(f"/api/runs/{run_id}").json()["name"] == "renamed on B"
+
+
+def _race_for_the_secret(barrier: Any, dirs: list[Path], out: Any) -> None:
+    """One process: for each empty directory, wait for all the others, then load its key."""
+    keys = []
+    try:
+        for data in dirs:
+            barrier.wait()
+            keys.append(load_secret(data).hex())
+    except Exception as exc:  # said, not lost in the child: the test fails on it at once
+        barrier.abort()
+        keys.append(f"failed: {exc!r}")
+    out.put(keys)
+
+
+def test_processes_starting_together_on_one_data_dir_share_one_secret(tmp_path: Path) -> None:
+    """Lab processes start at once on one empty data directory: each must end with the same
+    signing key (a second key written over the first would void the cookies signed with it).
+    Six processes (spawned: real ones) race on each of 20 empty directories in turn."""
+    dirs = [tmp_path / f"data{i}" for i in range(20)]
+    ctx = multiprocessing.get_context("spawn")
+    barrier, out = ctx.Barrier(6), ctx.Queue()
+    procs = [ctx.Process(target=_race_for_the_secret, args=(barrier, dirs, out)) for _ in range(6)]
+    for proc in procs:
+        proc.start()
+    try:
+        keys = [out.get(timeout=120) for _ in procs]
+    finally:
+        for proc in procs:
+            proc.join(30)
+            proc.kill()
+    assert not [each[-1] for each in keys if each[-1].startswith("failed")]
+    assert all(proc.exitcode == 0 for proc in procs)
+    for i, data in enumerate(dirs):
+        seen = {each[i] for each in keys}
+        assert len(seen) == 1, f"{data.name}: {len(seen)} different keys"
+        assert (data / SECRET_NAME).read_bytes().hex() in seen
+        assert [p.name for p in data.iterdir()] == [SECRET_NAME]  # no temporary file left
+        assert (data / SECRET_NAME).stat().st_mode & 0o777 == 0o600
+    assert len({each[i] for each in keys for i in range(len(dirs))}) == len(dirs)

@@ -30,6 +30,7 @@ In order, for every HTTP request and websocket handshake:
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import hashlib
 import hmac
 import ipaddress
@@ -38,6 +39,7 @@ import math
 import os
 import re
 import secrets
+import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,23 +83,47 @@ CSP_PAGE = (
 CSP_DATA = "default-src 'none'; style-src 'unsafe-inline'; frame-ancestors 'none'; sandbox"
 
 
-def load_secret(data_dir: Path) -> bytes:
-    """The server's signing key: DATA_DIR/secret.key (made once, mode 0600), so identities
-    survive a restart."""
-    path = Path(data_dir) / SECRET_NAME
+def _key_in(path: Path) -> bytes | None:
+    """The key in `path`, or None if there is none or it is too short to be one (damaged)."""
     try:
         raw = path.read_bytes()
-        if len(raw) >= 32:
-            return raw
     except FileNotFoundError:
-        pass
-    raw = secrets.token_bytes(32)
+        return None
+    return raw if len(raw) >= 32 else None
+
+
+def load_secret(data_dir: Path) -> bytes:
+    """The server's signing key: DATA_DIR/secret.key (made once, mode 0600), so identities
+    survive a restart.
+
+    Processes starting at once on one data directory must end with one key (a second key
+    written over the first would void the cookies signed with it): the maker holds a lock
+    (flock) on the data directory, and looks again once it has it, so the first one makes the
+    key and the others read it. The key appears whole (a temporary file, then os.replace).
+    """
+    path = Path(data_dir) / SECRET_NAME
+    raw = _key_in(path)
+    if raw is not None:
+        return raw
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(raw)
-    os.replace(tmp, path)
+    folder = os.open(path.parent, os.O_RDONLY)
+    try:
+        fcntl.flock(folder, fcntl.LOCK_EX)  # released when closed, or when this process ends
+        raw = _key_in(path)  # made by another process while this one waited?
+        if raw is None:
+            raw = secrets.token_bytes(32)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{SECRET_NAME}.", suffix=".tmp")
+            try:  # (mkstemp: mode 0600)
+                with os.fdopen(fd, "wb") as fh:
+                    fh.write(raw)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                os.replace(tmp, path)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+    finally:
+        os.close(folder)
     return raw
 
 
