@@ -4,7 +4,8 @@ What a reverse proxy with sticky sessions in front of several lab processes reli
 without the proxy (none is installed on this machine): a student's identity cookie, made by
 one process, is accepted by the other (both sign with DATA_DIR/secret.key); a run computed by
 one is listed, read and downloaded from the other; ownership holds across them (the owner may
-rename the run on either process, another student may not). The processes run on the same
+rename the run on either process, another student may not); one process starting does not
+interrupt the run the other is computing, only a gone process's. The processes run on the same
 host: SQLite's WAL mode, which the store uses, needs that (see docs/deployment.md). Processes
 starting together on one empty data directory make one secret.key between them.
 """
@@ -12,6 +13,8 @@ starting together on one empty data directory make one secret.key between them.
 from __future__ import annotations
 
 import multiprocessing
+import os
+import signal
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -21,8 +24,9 @@ from typing import Any
 import httpx
 import pytest
 
+from app.runs.store import RunStore
 from app.web.guard import COOKIE, SECRET_NAME, load_secret
-from tests.serving import running_server
+from tests.serving import TEST_TEACHER_TOKEN, running_server, server_process
 
 RUN_TIMEOUT = 120.0  # [s] for a 0.2 s run on a busy machine
 
@@ -122,3 +126,36 @@ def test_processes_starting_together_on_one_data_dir_share_one_secret(tmp_path: 
         assert [p.name for p in data.iterdir()] == [SECRET_NAME]  # no temporary file left
         assert (data / SECRET_NAME).stat().st_mode & 0o777 == 0o600
     assert len({each[i] for each in keys for i in range(len(dirs))}) == len(dirs)
+
+
+@pytest.mark.slow  # two servers: about 20 s on a quiet machine, minutes under load
+def test_a_second_process_starting_leaves_the_run_the_first_computes(tmp_path: Path) -> None:
+    """B opens the store A is computing a run in: the run goes on (B lists it running, its
+    progress grows), not interrupted as a store opening used to mark every going run. Once A is
+    killed, the next store opening marks it interrupted."""
+    with server_process(tmp_path, ("--max-runs", "1")) as (url_a, proc_a), _client(url_a) as a:
+        body = {"preset": "exp1", "set": {"duration": 3600.0}}  # long: computing until killed
+        r = a.post("/api/runs", json=body)
+        assert r.status_code == 202, r.text
+        run_id = r.json()["id"]
+        deadline = time.monotonic() + RUN_TIMEOUT
+        while a.get(f"/api/runs/{run_id}").json()["progress"] == 0.0:
+            assert time.monotonic() < deadline, "the run did not start"
+            time.sleep(0.2)
+        teacher = {"X-Teacher-Token": TEST_TEACHER_TOKEN}
+        with running_server(tmp_path, ("--max-runs", "1")) as url_b, _client(url_b) as b:
+            seen = b.get(f"/api/runs/{run_id}", headers=teacher).json()
+            assert seen["status"] == "running", seen
+            deadline = time.monotonic() + RUN_TIMEOUT
+            while (
+                b.get(f"/api/runs/{run_id}", headers=teacher).json()["progress"] <= seen["progress"]
+            ):
+                assert time.monotonic() < deadline, "the run stopped computing"
+                time.sleep(0.2)
+            assert a.get(f"/api/runs/{run_id}").json()["status"] == "running"
+            os.kill(proc_a.pid, signal.SIGKILL)  # as a crash
+            proc_a.wait(30)
+            assert b.get(f"/api/runs/{run_id}", headers=teacher).json()["status"] == "running"
+            RunStore(tmp_path)  # the next opening (a process restarting): A is gone
+            lost = b.get(f"/api/runs/{run_id}", headers=teacher).json()
+            assert lost["status"] == "interrupted" and lost["error"] == "the server stopped"
