@@ -38,6 +38,8 @@ from sim.control.controller import (
     BASELINE_MODELS,
     CONTROLLER_NAMES,
     GAIN_EQUATIONS,
+    HEMISPHERES,
+    VELOCITIES,
     GainError,
     Gains,
     ModelBased,
@@ -153,6 +155,13 @@ class RunSettings:
     #: [rad] the tool turned by this angle about the surface normal at t = 0: an initial
     #: orientation error for eq. (45) to remove (0: the desired orientation).
     orientation_error0: float = 0.0
+    #: Where the control-observer's velocity comes from (sim.control.observer.VELOCITIES):
+    #: "observer", x_hat dot of eqs. (23)-(24) (the paper); "difference", no observer: the
+    #: backward difference J(q) (q(k) - q(k-1)) / T of the sampled angles in its place.
+    velocity: str = "observer"
+    #: Which of +-(eta, eps) the controller takes for dR_n (sim.control.observer.HEMISPHERES):
+    #: "positive", eta >= 0 (the lab's rule); "free", the sign the conversion happens to give.
+    quaternion_hemisphere: str = "positive"
     #: The computed-torque baseline's gains and the model it believes (controller model_based;
     #: sim.control.baselines). The model-free controllers never read it.
     model_based: ModelBased = field(default_factory=ModelBased)
@@ -663,7 +672,17 @@ def _settings() -> dict[str, Setting]:
           restart=True),
         S("orientation_error0", "number", "rad", "the tool turned about the surface normal at "
           "t = 0 (an initial orientation error)", "plant", *_field("orientation_error0"),
-          "eq. (45)", lo=-1.0, hi=1.0, restart=True, label="initial orientation error"),
+          "eq. (45)", lo=-math.pi, hi=math.pi, restart=True, label="initial orientation error"),
+        S("velocity", "choice", "", "where the controller's velocity comes from: observer (the "
+          "paper's x_hat dot, no velocity measured) or difference (no observer: the backward "
+          "difference (q(k) - q(k-1)) / T of the sampled angles, mapped by J(q), in its place)",
+          "observer", *_field("velocity"), "eqs. (23)-(24), (37)-(39)", choices=VELOCITIES,
+          restart=True),
+        S("quaternion_hemisphere", "choice", "", "which of the two unit quaternions +-(eta, "
+          "eps) of dR_n the controller uses: positive (eta >= 0, the short way back) or free "
+          "(the sign the matrix-to-quaternion conversion happens to give)", "observer",
+          *_field("quaternion_hemisphere"), "Remark 3.2, eq. (44)", choices=HEMISPHERES,
+          restart=True, label="quaternion hemisphere"),
         S("contact", "choice", "", "bilateral (the tool never lifts off) or unilateral",
           "plant", *_field("contact"), "eq. (52)", choices=CONTACT_MODES, restart=True),
         S("surface", "choice", "", "the true surface", "surface",

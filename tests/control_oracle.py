@@ -33,11 +33,13 @@ import pinocchio as pin
 from sim.model.trajectory import Desired
 
 
-def _quat(R: np.ndarray) -> tuple[float, np.ndarray]:
+def _quat(R: np.ndarray, hemisphere: str = "positive") -> tuple[float, np.ndarray]:
+    """(eta, eps) of R: eta >= 0 ("positive"), or the sign pinocchio's (Eigen's) conversion
+    gives ("free")."""
     q = pin.Quaternion(np.asarray(R, dtype=float))
     q.normalize()
     eta, eps = float(q.w), np.array([q.x, q.y, q.z])
-    return (-eta, -eps) if eta < 0 else (eta, eps)
+    return (-eta, -eps) if eta < 0 and hemisphere == "positive" else (eta, eps)
 
 
 @dataclass
@@ -66,10 +68,13 @@ class OracleObserver:
         volt_per_torque: np.ndarray,
         observer: str = "paper",
         orientation: str = "first_order",
+        velocity: str = "observer",
+        hemisphere: str = "positive",
     ) -> None:
         self.kin, self.surface, self.g, self.T = kinematics, surface_model, gains, T
         self.vpt = np.asarray(volt_per_torque, dtype=float)
         self.observer, self.orientation = observer, orientation
+        self.velocity, self.hemisphere = velocity, hemisphere
         self.st = OracleState()
 
     def step(self, t: float, q: np.ndarray, lam: float, d: Desired) -> dict[str, Any]:
@@ -78,12 +83,14 @@ class OracleObserver:
         Kg, Kb = np.asarray(g.k_gamma), np.asarray(g.k_beta)
         pose, J = self.kin.fk(q), self.kin.jacobian(q)
         p, R_n = pose[:3, 3], pose[:3, :3]
+        # velocity = "difference": the backward difference of the sampled angles, no observer
+        dq = (q - st.q_prev) / T if st.started else np.zeros(6)
         if st.started:
             st.phi_o = st.phi_o + J[3:] @ (q - st.q_prev)  # Section 4
         st.q_prev = np.array(q, dtype=float)
         x = np.concatenate((p, st.phi_o))  # eq. (4)
 
-        eta, eps = _quat(d.R.T @ R_n)  # Remark 3.2
+        eta, eps = _quat(d.R.T @ R_n, self.hemisphere)  # Remark 3.2
         if self.orientation == "first_order":
             omega_a = d.omega - g.k_eps * (d.R @ eps)  # eq. (44)
         else:
@@ -102,13 +109,16 @@ class OracleObserver:
             x_hat = Q @ st.int_xhat_dot + P @ x  # eq. (23)
         else:
             x_hat = st.int_xhat_dot + P @ x  # ref. [10]
-        if not st.started:
+        if not st.started or self.velocity == "difference":
             st.int_xhat_dot = Q @ x
             x_hat = x.copy()
         dx = x - x_a  # eq. (12)
         z = x - x_hat  # eq. (13)
         x_bar = x_hat - x_a  # eq. (14)
-        x_hat_dot = Q @ (xa_dot - Lx * x_bar + g.kd * Lz * st.int_z + Lz * z + g.kd * z)  # (24)
+        if self.velocity == "difference":  # J(q) (q(k) - q(k-1)) / T on the tangent space
+            x_hat_dot = Q @ (J @ dq)
+        else:
+            x_hat_dot = Q @ (xa_dot - Lx * x_bar + g.kd * Lz * st.int_z + Lz * z + g.kd * z)  # (24)
         x_bar_dot = x_hat_dot - xa_dot
         s = Q @ (x_bar_dot + Lx * x_bar) + pinv * (g.xi2 * st.delta_F)  # eq. (16)
         if not st.started:

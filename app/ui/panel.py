@@ -94,10 +94,11 @@ SENSOR_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "sens
 #: The settings of the Baseline form: the computed-torque baseline's gains and model (the
 #: group "baseline" of sim.spec.SETTINGS; they act with controller model_based only).
 BASELINE_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "baseline")
-#: The choices of the Plant folder: every choice of sim.spec.SETTINGS in the group "plant" (the
-#: parameter set, how the run starts, the contact); each restarts the run at t = 0.
+#: The choices of the Plant folder: every choice of sim.spec.SETTINGS in the groups "plant" (the
+#: parameter set, how the run starts, the contact) and "observer" (the controller's velocity,
+#: its quaternion's hemisphere); each restarts the run at t = 0.
 PLANT_CHOICES = tuple(
-    name for name, s in SETTINGS.items() if s.group == "plant" and s.kind == "choice"
+    name for name, s in SETTINGS.items() if s.group in ("plant", "observer") and s.kind == "choice"
 )
 
 

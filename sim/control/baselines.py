@@ -72,7 +72,7 @@ def model_based_step(mp, chain, viscous, smodel, vpt, T, q, lam, D, r, st, out, 
     started = st.flags[0] != 0.0
     for i in range(n):  # backward difference of q (before measure_pose overwrites q_prev)
         W.dq[i] = (q[i] - st.q_prev[i]) / T if started else 0.0
-    measure_pose(chain, q, st, out, W, D, r)
+    measure_pose(chain, q, st, out, W, D, r, True)
     dynamics(chain, W.wk, W.dq, out.R_n, W.M, W.nle, W.acc)
     projections(smodel, W)
     for a in range(6):

@@ -41,6 +41,7 @@ from sim.control.observer import (
     CO_XHAT,
     CO_XHD,
     CO_Z,
+    HEMISPHERES,
     OBSERVERS,
     ORIENTATIONS,
     S_COND,
@@ -48,6 +49,7 @@ from sim.control.observer import (
     S_ETA,
     S_LAM,
     S_LAM_D,
+    VELOCITIES,
     controller_out,
     controller_state,
     controller_work,
@@ -68,6 +70,8 @@ __all__ = [
     "CONTROLLER_NAMES",
     "BASELINE_MODELS",
     "GAIN_EQUATIONS",
+    "HEMISPHERES",
+    "VELOCITIES",
     "GAIN_MAX",
     "MAY_BE_ZERO",
     "Controller",
@@ -212,6 +216,8 @@ class ForceControlObserver(Controller):
     ref. [10], xhat = integral(xhat_dot) + P_x x, which works strictly on planes.
     orientation="first_order": x_a by eq. (44), closed loop (45); "second_order": the
     quaternion loop of eq. (46) drives the orientation part of x_a instead.
+    velocity="observer" (eqs. 23-24) or "difference" (no observer: the backward difference of
+    the sampled q); hemisphere="positive" (eta >= 0) or "free" (sim.control.observer).
     """
 
     name: ClassVar[str] = "paper"
@@ -225,7 +231,15 @@ class ForceControlObserver(Controller):
         volt_per_torque: Vector,
         observer: str = "paper",
         orientation: str = "first_order",
+        velocity: str = "observer",
+        hemisphere: str = "positive",
     ) -> None:
+        if velocity not in VELOCITIES:
+            raise ValueError(f"velocity must be one of {', '.join(VELOCITIES)}: {velocity!r}")
+        if hemisphere not in HEMISPHERES:
+            raise ValueError(f"hemisphere must be one of {', '.join(HEMISPHERES)}: {hemisphere!r}")
+        self.velocity = velocity
+        self.hemisphere = hemisphere
         if observer not in OBSERVERS:
             raise ValueError(f"observer must be 'paper' or 'ref10', got {observer!r}")
         if orientation not in ORIENTATIONS:
@@ -244,6 +258,8 @@ class ForceControlObserver(Controller):
                 self.gains.params(),
                 self.observer == "paper",
                 self.orientation == "second_order",
+                self.velocity == "difference",
+                self.hemisphere == "positive",
                 self._chain,
                 self.surface_model.params(),
                 self.volt_per_torque,

@@ -36,7 +36,7 @@ def external_step(chain, T, q, lam, D, r, V, st, out, W):
     st for the next sample. Returns True (V was computed elsewhere; J's condition is checked by
     the loop's limits)."""
     started = st.flags[0] != 0.0
-    measure_pose(chain, q, st, out, W, D, r)
+    measure_pose(chain, q, st, out, W, D, r, True)
     if not started:
         for a in range(3):
             st.phi_a[a] = st.phi_o[a]  # zero initial error, as the paper's controller

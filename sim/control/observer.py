@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from sim.control.quaternion import quaternion
+from sim.control.quaternion import quaternion, shepperd
 from sim.engine.dynamics import cond, kinematics, lu_solve, workspace
 from sim.model.kernel import ALLOCATING, KERNEL
 from sim.model.surfaces import surface_gradient
@@ -57,6 +57,15 @@ Vector = NDArray[np.float64]
 #: Variants of observer_step (the controller names of sim.control.controller).
 OBSERVERS = ("paper", "ref10")
 ORIENTATIONS = ("first_order", "second_order")
+#: Where the controller's velocity comes from (the run setting `velocity`): "observer", the
+#: paper's x_hat dot of eqs. (23)-(24); "difference", no observer: the backward difference
+#: J(q) (q(k) - q(k-1)) / T of the sampled angles, what one does without an observer.
+VELOCITIES = ("observer", "difference")
+#: Which of the two unit quaternions +-(eta, eps) of dR_n the controller uses (the run setting
+#: `quaternion_hemisphere`): "positive", eta >= 0 (the lab's rule, the short way back);
+#: "free", the sign the matrix-to-quaternion conversion happens to give (sim.control.quaternion
+#: .shepperd): with eta < 0, eq. (44)'s -k_eps 0R_d eps turns the tool the long way round.
+HEMISPHERES = ("positive", "free")
 
 
 class ControllerState(NamedTuple):
@@ -191,9 +200,10 @@ def controller_work():
 
 
 @njit(**KERNEL)
-def measure_pose(chain, q, st, out, W, D, r):
+def measure_pose(chain, q, st, out, W, D, r, positive_eta):
     """Kinematics, x = [p; phi_o] (eq. 4 with Section 4's phi_o), R_d and the quaternion
-    (eta, eps) of dR_n = 0R_d^T 0R_n (Remark 3.2): what every controller starts a sample with."""
+    (eta, eps) of dR_n = 0R_d^T 0R_n (Remark 3.2): what every controller starts a sample with.
+    positive_eta: the quaternion with eta >= 0 (else Shepperd's sign, HEMISPHERES' "free")."""
     n = 6
     started = st.flags[0] != 0.0
     kinematics(chain, W.wk, q, out.R_n, W.p, W.J)
@@ -216,7 +226,10 @@ def measure_pose(chain, q, st, out, W, D, r):
             for c in range(3):
                 acc += out.R_d[c, a] * out.R_n[c, b]
             out.dR[a, b] = acc
-    quaternion(out.dR, W.quat)
+    if positive_eta:
+        quaternion(out.dR, W.quat)
+    else:
+        shepperd(out.dR, W.quat)
     out.scalars[S_ETA] = W.quat[3]
     for a in range(3):
         out.eps[a] = W.quat[a]
@@ -248,9 +261,14 @@ def mul_Q(W, x, y):
 
 @njit(**KERNEL)
 def observer_step(
-    g, paper_observer, second_order, chain, smodel, vpt, T, t, q, lam, D, r, st, out, W
-):  # noqa: E501
+    g, paper_observer, second_order, difference, positive_eta, chain, smodel, vpt, T, t, q, lam,
+    D, r, st, out, W,
+):  # fmt: skip
     """One sample of the control-observer, eqs. (12)-(45): out.V and the plotted signals.
+
+    difference (VELOCITIES' "difference"): no observer; x_hat = x (z = 0) and x_hat dot =
+    Q_x J(q) (q(k) - q(k-1)) / T, the backward difference of the sampled angles, in its place
+    in eqs. (16), (29), (37)-(39). positive_eta: HEMISPHERES' "positive" (else "free").
 
     g: GainParams; chain: the kinematics (ChainParams); smodel: the surface model the
     controller is told (SurfaceParams); vpt: D_K^-1 D_n [V/(N m)]; q, lam: the measured joint
@@ -259,7 +277,10 @@ def observer_step(
     """
     n = 6
     started = st.flags[0] != 0.0
-    measure_pose(chain, q, st, out, W, D, r)
+    if difference:  # (q(k) - q(k-1)) / T, before measure_pose moves q_prev on
+        for i in range(n):
+            W.dq[i] = (q[i] - st.q_prev[i]) / T if started else 0.0
+    measure_pose(chain, q, st, out, W, D, r, positive_eta)
     # x_a and its derivative, eq. (44) (or the eq. 46 loop's omega_a)
     for a in range(3):
         if not second_order:
@@ -290,7 +311,7 @@ def observer_step(
     else:
         for i in range(6):
             x_hat[i] = st.int_xhat_dot[i] + W.t2[i]
-    if not started:  # start the observer on x (z(0) = 0): the integral holds Q_x x
+    if not started or difference:  # start the observer on x (z(0) = 0): the integral holds Q_x x
         mul_Q(W, x, W.t1)
         for i in range(6):
             st.int_xhat_dot[i] = W.t1[i]
@@ -300,10 +321,18 @@ def observer_step(
         out.dx[i] = x[i] - out.x_a[i]  # eq. (12)
         z[i] = x[i] - x_hat[i]  # eq. (13)
         x_bar[i] = x_hat[i] - out.x_a[i]  # eq. (14)
-    for i in range(6):  # eq. (24)
-        W.t1[i] = (
-            out.xa_dot[i] - Lx[i] * x_bar[i] + kd * Lz[i] * st.int_z[i] + Lz[i] * z[i] + kd * z[i]
-        )
+    if difference:  # the measured velocity J(q) dq, projected on the tangent space
+        for i in range(6):
+            acc = 0.0
+            for j in range(n):
+                acc += W.J[i, j] * W.dq[j]
+            W.t1[i] = acc
+    else:
+        for i in range(6):  # eq. (24)
+            W.t1[i] = (
+                out.xa_dot[i] - Lx[i] * x_bar[i] + kd * Lz[i] * st.int_z[i] + Lz[i] * z[i]
+                + kd * z[i]
+            )  # fmt: skip
     mul_Q(W, W.t1, out.x_hat_dot)
     lam_d = D[r, D_LAM]
     dF = st.flags[1]

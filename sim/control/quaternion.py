@@ -20,7 +20,21 @@ Matrix = NDArray[np.float64]
 @njit(**KERNEL)
 def quaternion(m, out):
     """out = [x, y, z, w], the unit quaternion of the rotation m, with w >= 0 (Shepperd's method:
-    from the largest of the trace and the diagonal, then normalised)."""
+    from the largest of the trace and the diagonal, then normalised; then the sign that puts it
+    in the hemisphere eta >= 0, the lab's rule: q and -q are the same rotation)."""
+    shepperd(m, out)
+    if out[3] < 0.0:
+        for c in range(4):
+            out[c] = -out[c]
+
+
+@njit(**KERNEL)
+def shepperd(m, out):
+    """out = [x, y, z, w], a unit quaternion of the rotation m with the sign Shepperd's method
+    happens to give (w > 0 where the trace is the largest, else the largest diagonal's entry
+    > 0): either of the two covering m, the one a conversion without a hemisphere rule
+    returns (quaternion_hemisphere = "free"). Eigen's and pinocchio's conversions choose alike.
+    """
     t = m[0, 0] + m[1, 1] + m[2, 2]
     if t > 0.0:
         t = math.sqrt(t + 1.0)
@@ -44,9 +58,8 @@ def quaternion(m, out):
         out[j] = (m[j, i] + m[i, j]) * t
         out[k] = (m[k, i] + m[i, k]) * t
     nrm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
-    sign = 1.0 if out[3] >= 0.0 else -1.0
     for c in range(4):
-        out[c] = sign * out[c] / nrm
+        out[c] = out[c] / nrm
 
 
 @njit(**ALLOCATING)

@@ -23,8 +23,9 @@ The settings object is read by field only: T, gains, task, surface, surface_mode
 joint_friction, perturbation, max_step, alpha, beta, q_guess, n_samples, sensors (ideal if
 absent) and contact ("bilateral" if absent; "unilateral" lets the tool lift off, eq. 52).
 `apply` takes a whole new settings object and applies what changed from the next sample on;
-T, the task, q_guess, plant, start and orientation_error0 need a restart (RestartNeeded), and
-so does the controller (an argument of the engine, not a setting). A run starts as
+T, the task, q_guess, plant, start, orientation_error0, velocity (the observer's x_hat dot or
+a backward difference of q) and quaternion_hemisphere need a restart (RestartNeeded), and so
+does the controller (an argument of the engine, not a setting). A run starts as
 sim.engine.initial says for settings.start: "rest" holds V_hold from before the first sample
 and starts the controller's integral at sigma(0), so that lambda(0) = lambda_d(0) at rest;
 "zero" holds V = 0.
@@ -135,7 +136,10 @@ CHUNK = 1000  # samples per compiled call in run() (progress is reported between
 #: Samples of desired values computed at once for the short calls of the live lab.
 DESIRED_BLOCK = 256
 #: Fields of the settings a running engine cannot change (a new run is needed).
-RESTART_FIELDS = ("T", "task", "q_guess", "plant", "start", "orientation_error0")
+RESTART_FIELDS = (
+    "T", "task", "q_guess", "plant", "start", "orientation_error0", "velocity",
+    "quaternion_hemisphere",
+)  # fmt: skip
 #: Fields of the settings `Engine.apply` changes between two samples (from the next one on),
 #: each with the kind of the event that logs such a change: the gains, the controller's model
 #: of the surface, or the plant (the true surface, friction, sensors, contact, integration).
@@ -157,9 +161,9 @@ class RestartNeeded(ValueError):
 
 @njit(cache=True, error_model="numpy", nogil=True)  # other threads run meanwhile
 def run_chunk(
-    k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
-    cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w, ps,
-    Vh, cst, O, info, events, po, co, ext,
+    k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, difference, positive_eta,
+    crob, smodel, vpt, cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit,
+    D, q, dq, w, ps, Vh, cst, O, info, events, po, co, ext,
 ):  # fmt: skip
     """Samples k0..k1-1 (see the module docstring). Returns (samples done, stop code).
 
@@ -199,8 +203,8 @@ def run_chunk(
             ok = external_step(crob, T, qm, lam_m, D, r, ext[n + 1 :], cst, out, W)
         elif kind == 0:
             ok = observer_step(
-                g, paper_observer, second_order, crob, smodel, vpt, T, t, qm, lam_m, D, r, cst,
-                out, W,
+                g, paper_observer, second_order, difference, positive_eta, crob, smodel, vpt, T,
+                t, qm, lam_m, D, r, cst, out, W,
             )  # fmt: skip
         else:
             ok = model_based_step(mb, crob, cviscous, smodel, vpt, T, qm, lam_m, D, r, cst, out, W)
@@ -241,7 +245,10 @@ def run_chunk(
         O[r, O_LAMBDA] = out.scalars[S_LAM]
         O[r, O_LAMBDA_D] = out.scalars[S_LAM_D]
         O[r, O_PHI] = ps[2]
-        O[r, O_ORIENT] = 2.0 * math.atan2(math.sqrt(eps[0] ** 2 + eps[1] ** 2 + eps[2] ** 2), eta)
+        # the angle of dR_n in [0, pi], whichever of +-(eta, eps) the controller uses
+        O[r, O_ORIENT] = 2.0 * math.atan2(
+            math.sqrt(eps[0] ** 2 + eps[1] ** 2 + eps[2] ** 2), abs(eta)
+        )
         O[r, O_DELTA_F] = out.scalars[S_DELTA_F]
         O[r, O_COND] = out.scalars[S_COND]
         O[r, O_ETA] = eta
@@ -427,6 +434,9 @@ class Engine:
             self._cviscous = self._believed.viscous
             self._belief = (baseline.model, baseline.mass_scale)
         self._smodel = s.surface_model.params()
+        # sim.control.observer's VELOCITIES and HEMISPHERES (restart fields: fixed for a run)
+        self._difference = getattr(s, "velocity", "observer") == "difference"
+        self._positive_eta = getattr(s, "quaternion_hemisphere", "positive") == "positive"
         self._sp = self._sensors(s).params(s.T)
         self._nsub = substeps(s.T, s.max_step)
         self._h = s.T / self._nsub
@@ -494,6 +504,8 @@ class Engine:
             self.robot, s.surface_model, s.gains, s.T, self.chain.volt_per_torque,
             observer="paper" if self._paper_observer else "ref10",
             orientation="second_order" if self._second_order else "first_order",
+            velocity="difference" if self._difference else "observer",
+            hemisphere="positive" if self._positive_eta else "free",
         )  # fmt: skip
 
     @property
@@ -543,7 +555,8 @@ class Engine:
             self._ps[4] = 0.0
             k_end, code = run_chunk(
                 k0, k1, self.settings.T, self._nsub, self._h, self._P, self._kind,
-                self._g, self._mb, self._paper_observer, self._second_order, self._crob,
+                self._g, self._mb, self._paper_observer, self._second_order, self._difference,
+                self._positive_eta, self._crob,
                 self._smodel, self.chain.volt_per_torque, self._cviscous, self._sp,
                 self._smem.state, noise, self.plant_chain.lower, self.plant_chain.upper,
                 limits.PHI_LIMIT, limits.COND_LIMIT, limits.V_LIMIT, D, self.q, self.dq,
