@@ -63,6 +63,33 @@ def test_quaternion_sign_is_the_positive_scalar_one() -> None:
     assert eps[2] == pytest.approx(math.sin(1.5), abs=1e-14)
 
 
+@pytest.mark.parametrize("angle", [3.0, -3.0, 2.0, -2.0, 0.5, -0.5])
+def test_shepperd_gives_either_cover_and_the_lab_keeps_eta_positive(angle: float) -> None:
+    """quaternion_hemisphere = "free": Shepperd's sign, w > 0 where the trace is largest
+    (angles below 2 pi / 3), else the largest diagonal entry's component > 0: turned by -3 rad
+    about z, (eta, eps) = (-cos 1.5, sin 1.5 z), the same rotation as the lab's
+    (cos 1.5, -sin 1.5 z) (Remark 3.2's dR_n has both)."""
+    from sim.control.quaternion import shepperd
+
+    R = pin.exp3(np.array([0.0, 0.0, angle]))
+    free = np.empty(4)
+    shepperd(R, free)
+    eta, eps = quaternion_from_rotation(R)
+    lab = np.array([*eps, eta])
+    sign = -1.0 if angle < -2.0 * math.pi / 3.0 else 1.0  # trace < 0 and eps_z < 0
+    np.testing.assert_allclose(free, sign * lab, rtol=0, atol=1e-14)
+    assert eta == pytest.approx(math.cos(angle / 2), abs=1e-14)
+
+
+def test_the_observer_refuses_an_unknown_velocity_or_hemisphere(robot: A465) -> None:
+    preset = get_preset("exp1")
+    args = (RobotKinematics(robot), preset.surface_model, Gains.section4(), 0.01, np.ones(6))
+    with pytest.raises(ValueError, match="velocity must be one of observer, difference"):
+        ForceControlObserver(*args, velocity="tachometer")
+    with pytest.raises(ValueError, match="hemisphere must be one of positive, free"):
+        ForceControlObserver(*args, hemisphere="north")
+
+
 def test_gains_reject_what_the_paper_forbids() -> None:
     """Positive definite gains (eqs. 16-40) are required; the message names the equation."""
     with pytest.raises(GainError, match=r"eq. \(40\)"):

@@ -38,10 +38,38 @@ def test_reset_repeats_the_run_and_restart_fields_are_refused(exp2) -> None:  # 
     assert e.k == 0 and e.output() is None
     e.advance(20, r2)
     np.testing.assert_array_equal(r1.trimmed()["V"], r2.trimmed()["V"])
-    for field, value in (("T", 0.005), ("q_guess", (0.0,) * 6), ("task", get_preset("exp4").task)):
+    for field, value in (
+        ("T", 0.005), ("q_guess", (0.0,) * 6), ("task", get_preset("exp4").task),
+        ("velocity", "difference"), ("quaternion_hemisphere", "free"),
+    ):  # fmt: skip
         with pytest.raises(RestartNeeded, match=field):
             e.apply(replace(exp2, **{field: value}))
     assert e.settings is exp2
+
+
+def test_the_velocity_and_hemisphere_settings_reach_the_compiled_loop(exp2) -> None:  # type: ignore[no-untyped-def]
+    """velocity = "difference": no observer in the run, z = 0 at every sample (eq. 13), and a
+    run that differs from the observer's. quaternion_hemisphere = "free" with the tool turned
+    by -3 rad about the normal: the controller's eta is negative from the first sample and the
+    error angle grows past its start (the long way round), while the lab's eta >= 0 shrinks it;
+    turned by +3 rad, Shepperd's sign is eta > 0 already and the two runs are the same."""
+    plain, diff = Recorder(30), Recorder(30)
+    Engine(exp2).advance(30, plain)
+    Engine(replace(exp2, velocity="difference")).advance(30, diff)
+    assert np.abs(plain.trimmed()["z"]).max() > 0 and np.abs(diff.trimmed()["z"]).max() == 0
+    assert np.abs(plain.trimmed()["V"] - diff.trimmed()["V"]).max() > 1e-6
+    sec5 = with_overrides(get_preset("sec5"), {"k_eps": 1.0})
+    runs = {}
+    for e0 in (-3.0, 3.0):
+        for h in ("positive", "free"):
+            rec = Recorder(1000)
+            Engine(replace(sec5, orientation_error0=e0, quaternion_hemisphere=h)).advance(1000, rec)
+            runs[e0, h] = rec.trimmed()
+    free, lab = runs[-3.0, "free"], runs[-3.0, "positive"]
+    assert free["eta"].max() < 0 and lab["eta"].min() > 0
+    assert free["orient_err"][-1] > 3.0 + 0.03 > 3.0 - 0.03 > lab["orient_err"][-1]
+    for key in ("V", "eta", "orient_err"):
+        np.testing.assert_array_equal(runs[3.0, "free"][key], runs[3.0, "positive"][key])
 
 
 def test_a_friction_change_acts_from_the_next_sample(exp2) -> None:  # type: ignore[no-untyped-def]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -36,6 +37,8 @@ from sim.spec import SETTINGS, PresetError, SettingError, Timeline, diff, from_j
         ({"sensor_seed": 1.5}, ["sensor_seed = 1.5", "a whole number"]),
         ({"force_noise": True}, ["force_noise = True", "needs a number"]),
         ({"duration": 1e-4}, ["duration", "at least one sample of T = 0.01 s"]),
+        ({"velocity": "measured"}, ["velocity = 'measured'", "observer, difference", "(23)-(24)"]),
+        ({"quaternion_hemisphere": "north"}, ["one of positive, free", "Remark 3.2"]),
     ],
 )
 def test_a_refusal_names_the_setting_the_rule_and_the_equation(
@@ -77,6 +80,39 @@ def test_diff_names_what_changed_with_old_and_new_values() -> None:
     assert diff(exp1, exp1) == {}
     assert spec.restarts(exp1, changed) == []
     assert spec.restarts(exp1, with_overrides(exp1, {"T": 0.005})) == ["T"]
+
+
+def test_the_velocity_and_the_hemisphere_round_trip_and_restart_the_run(
+    tmp_path: Path,
+) -> None:
+    """velocity (eqs. 23-24's observer or a backward difference) and quaternion_hemisphere
+    (Remark 3.2's quaternion with eta >= 0, or either sign) are read back by name, through
+    JSON and from `forcelab run --set`, and changing either needs a new run at t = 0."""
+    import numpy as np
+
+    from app.cli import main, parse_setting
+    from sim.engine.runner import run
+
+    exp1 = get_preset("exp1")
+    assert (exp1.velocity, exp1.quaternion_hemisphere) == ("observer", "positive")
+    changed = with_overrides(exp1, {"velocity": "difference", "quaternion_hemisphere": "free"})
+    assert SETTINGS["velocity"].get(changed) == "difference"
+    assert SETTINGS["quaternion_hemisphere"].get(changed) == "free"
+    assert diff(exp1, changed) == {
+        "velocity": ("observer", "difference"), "quaternion_hemisphere": ("positive", "free"),
+    }  # fmt: skip
+    assert sorted(spec.restarts(exp1, changed)) == ["quaternion_hemisphere", "velocity"]
+    assert from_json(json.loads(json.dumps(to_json(changed)))) == changed
+    assert parse_setting("velocity=difference") == ("velocity", "difference")
+    out = tmp_path / "run"
+    args = ["run", "exp1", "--set", "velocity=difference", "--set", "duration=0.1"]
+    assert main([*args, "--set", "quaternion_hemisphere=free", "--out", str(out), "--quiet"]) == 0
+    rows = np.genfromtxt(out / "trace.csv", delimiter=",", names=True)
+    z = np.array([rows[f"z{i}"] for i in range(1, 7)])
+    assert len(rows) == 10 and np.all(z == 0.0)  # no observer: x_hat = x (eq. 13's z = 0)
+    observed = run("exp1", duration=0.1).data["z"]
+    assert np.abs(observed).max() > 0
+    assert main(["run", "exp1", "--set", "velocity=tacho", "--out", str(tmp_path / "x")]) == 2
 
 
 def test_the_gain_sets_go_back_and_forth() -> None:
