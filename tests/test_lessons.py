@@ -37,7 +37,7 @@ LESSONS = load_lessons()
 
 def test_the_issue_lessons_exist_in_order() -> None:
     numbers = [lesson.number for lesson in LESSONS.values()]
-    assert numbers == sorted(numbers) and set(range(12)) <= set(numbers)
+    assert numbers == sorted(numbers) and set(range(13)) <= set(numbers)
     for lesson in LESSONS.values():
         assert lesson.section and lesson.objectives and lesson.body.strip()
         # lesson 7 reproduces a claim, not a figure; lesson 9 shows s and sigma (eqs. 16, 31),
