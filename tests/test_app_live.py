@@ -203,6 +203,24 @@ def test_a_new_sampling_time_restarts_the_run(live: LiveRun) -> None:
     assert live.events[0].kind == "settings" and live.events[0].detail["T"] == 2e-3
 
 
+@pytest.mark.parametrize(("name", "value"), [("velocity", "difference"),
+                                             ("quaternion_hemisphere", "free")])  # fmt: skip
+def test_the_plant_folders_observer_choices_restart_the_run(
+    live: LiveRun, name: str, value: str
+) -> None:
+    """The Plant folder's choices velocity and quaternion_hemisphere (app.ui.panel's
+    PLANT_CHOICES) are fixed for a run: choosing one starts the run again at t = 0."""
+    from app.ui.panel import PLANT_CHOICES
+
+    assert name in PLANT_CHOICES
+    live.advance(4)
+    assert live.change({name: value})
+    assert live.t == 0.0 and getattr(live.settings, name) == value
+    live.advance(3)
+    z = live.recorder.trimmed()["z"]
+    assert (np.abs(z).max() == 0.0) == (value == "difference")
+
+
 def test_the_run_stops_at_its_end_and_the_recorder_keeps_every_sample() -> None:
     live = LiveRun("exp2")
     live.preset = replace(live.preset, duration_override=0.05)
