@@ -675,12 +675,14 @@ def _settings() -> dict[str, Setting]:
           "eq. (45)", lo=-math.pi, hi=math.pi, restart=True, label="initial orientation error"),
         S("velocity", "choice", "", "where the controller's velocity comes from: observer (the "
           "paper's x_hat dot, no velocity measured) or difference (no observer: the backward "
-          "difference (q(k) - q(k-1)) / T of the sampled angles, mapped by J(q), in its place)",
+          "difference (q(k) - q(k-1)) / T of the sampled angles, mapped by J(q), in its place; the "
+          "control-observer only: paper, ref10, quat2)",
           "observer", *_field("velocity"), "eqs. (23)-(24), (37)-(39)", choices=VELOCITIES,
           restart=True),
         S("quaternion_hemisphere", "choice", "", "which of the two unit quaternions +-(eta, "
           "eps) of dR_n the controller uses: positive (eta >= 0, the short way back) or free "
-          "(the sign the matrix-to-quaternion conversion happens to give)", "observer",
+          "(the sign the matrix-to-quaternion conversion happens to give; the control-observer "
+          "only)", "observer",
           *_field("quaternion_hemisphere"), "Remark 3.2, eq. (44)", choices=HEMISPHERES,
           restart=True, label="quaternion hemisphere"),
         S("contact", "choice", "", "bilateral (the tool never lifts off) or unilateral",
