@@ -38,7 +38,16 @@ from app.runs.replay import (
     list_label,
     load_run,
 )
-from app.ui.plots import LEGEND, T_SERIES, PlotsPanel, mark_series, series_style, y_scales
+from app.ui.plots import (
+    CONTROL_WIDTH,
+    LEGEND,
+    T_SERIES,
+    PlotsPanel,
+    axes_style,
+    mark_series,
+    series_style,
+    y_scales,
+)
 from app.ui.plots import PLOT_HEIGHT as PLOT_HEIGHT
 from app.ui.scene import LabScene
 from app.ui.sliding_plots import SlidingPlots
@@ -47,7 +56,7 @@ from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, 
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
 from sim.spec import SETTINGS, diff, friction_value, surface_choice
-from sim.study.style import GAIN_SYMBOLS
+from sim.study.style import GAIN_SYMBOLS, PROJECTOR_FONT, PROJECTOR_WIDTH
 
 log = logging.getLogger(__name__)
 
@@ -278,6 +287,12 @@ def settings_change(before: Preset, asked: dict[str, Any]) -> dict[str, Any]:
     return {k: new for k, (_, new) in diff(before, after).items() if k in SETTINGS and k in asked}
 
 
+#: Projector mode's type: the page's root font size (every rem of viser's and Mantine's styles
+#: follows it), and the control panel a little wider for the larger type.
+PROJECTOR_CSS = f"<style>html:root {{ font-size: {100 * PROJECTOR_FONT:g}% !important; }}</style>"
+PROJECTOR_CONTROL_WIDTH = round(CONTROL_WIDTH * 1.2)
+
+
 #: Why a viewer's control is refused in lecture mode.
 LECTURE_REFUSAL = (
     "⚠ lecture mode: only the teacher controls the shared run (enter the teacher token "
@@ -489,21 +504,40 @@ class LabPanel:
 
         with gui.add_folder("View: camera and overlays"):
             self.cam_overview = gui.add_button("Overview", icon=viser.Icon.CAMERA)
-            self.cam_close = gui.add_button("Contact close-up", icon=viser.Icon.ZOOM_IN)
+            self.cam_close = gui.add_button(
+                "Contact close-up",
+                icon=viser.Icon.ZOOM_IN,
+                hint="the camera 45 cm from the contact, looking at it",
+            )
+            self.follow = gui.add_checkbox(
+                "Close-up follows the tool",
+                True,
+                hint="Play frames the contact, and the camera moves with the tool (turn and "
+                "zoom as you like: it keeps your view and moves it along)",
+            )
             self.ov_contact = gui.add_checkbox(
                 "Contact force parts",
                 False,
-                hint="normal part λn (red), tangential part = the friction force f_f (orange); "
-                "for Coulomb and LuGre the friction cone (half-angle atan mu) and the trail "
-                "coloured blue where the contact sticks (|f_t| < mu λ), magenta where it slips",
+                hint="the tangential part of the contact force = the friction force f_f (orange "
+                "arrow, at the force arrows' scale); for Coulomb and LuGre the friction cone "
+                "(half-angle atan mu, apex at the contact, opening into the surface) and the "
+                "trail coloured blue where the contact sticks (|f_t| < mu λ), magenta where it "
+                "slips",
             )
             self.ov_orient = gui.add_checkbox(
                 "Orientation error",
                 False,
                 hint="the unit quaternion (eta, eps) of dR = R_d^T R_n as the controller takes "
-                "it: an axis-angle arrow at the tool (10 cm per mrad)",
+                "it: an axis-angle arrow beside the tool; its label says how many mrad 1 cm is",
+            )
+            self.projector = gui.add_checkbox(
+                "Projector mode",
+                False,
+                hint="large type, thick plot lines, arrows and labels: legible at the back of a "
+                "room (this page only)",
             )
             self.orient_md = gui.add_markdown("")
+            self.projector_css = gui.add_html("")  # the page's type in projector mode
         # The plots: their own panel, docked left of the scene (app/ui/plots.py); the Sliding
         # mode group (app/ui/sliding_plots.py) is one of its tabs.
         self.plots = PlotsPanel(client)
@@ -527,6 +561,7 @@ class LabPanel:
             *self.baseline_box.values(), self.baseline_apply,
         ]  # fmt: skip
         self._connect()
+        self.scene.set_follow(bool(self.follow.value))
         self.refresh_gate()
 
     # --- callbacks (viser's thread pool): validate, then post --------------------------------
@@ -547,7 +582,7 @@ class LabPanel:
 
     def _connect(self) -> None:
         post = self.inbox.post
-        self._on(self.play, lambda: post(m.Play()))
+        self._on(self.play, self._play)
         self._on(self.pause, lambda: post(m.Pause()))
         self._on(self.step, lambda: post(m.Step(1)))
         self._on(self.reset, lambda: post(m.Reset()))
@@ -560,6 +595,8 @@ class LabPanel:
         self._on(self.cam_overview, self.scene.camera_overview, control=False)
         self._on(self.cam_close, self.scene.camera_close_up, control=False)
         self._on(self.ov_contact, self._overlays_changed, control=False)
+        self._on(self.follow, lambda: self.scene.set_follow(bool(self.follow.value)), control=False)
+        self._on(self.projector, self._projector_changed, control=False)
         self._on(self.ov_orient, self._overlays_changed, control=False)
         if self.token is not None:
 
@@ -592,6 +629,19 @@ class LabPanel:
                     action()
 
         form.on_submit(callback)
+
+    def _play(self) -> None:
+        self.inbox.post(m.Play())
+        self.scene.frame_contact()  # the close-up, if it follows the tool
+
+    def _projector_changed(self) -> None:
+        """Projector mode on or off, for this page: type, plot lines, the scene's arrows."""
+        on = bool(self.projector.value)
+        self.projector_css.content = PROJECTOR_CSS if on else ""
+        self.client.gui.main_panel.set_width(PROJECTOR_CONTROL_WIDTH if on else CONTROL_WIDTH)
+        self.scene.set_projector(on)
+        self.plots.set_factor(PROJECTOR_WIDTH if on else 1.0)
+        self._replot()
 
     def _speed_changed(self) -> None:
         try:
@@ -1355,13 +1405,14 @@ class ReplayPanel:
         self.plots = []
         self._ranges = []
         mode = self.live_panel.plots.mode
+        f = self.live_panel.plots.factor  # projector mode: thicker lines
         with self.traces:
             for pd in comparison.plots(t):
                 series: list[Any] = [T_SERIES]
                 for label, kind, name in zip(pd.labels, pd.kinds, pd.names, strict=True):
                     # every quantity as sim.study.style draws it; run b dotted and lighter
-                    series.append(series_style(name, label, compare=kind == "b"))
-                series.extend(mark_series())
+                    series.append(series_style(name, label, compare=kind == "b", factor=f))
+                series.extend(mark_series(f))
                 series.append(
                     {
                         "label": "cursor",
@@ -1386,6 +1437,7 @@ class ReplayPanel:
                         tuple(series),
                         title=f"{pd.title} · replay",
                         scales=scales,
+                        axes=axes_style(f),
                         height=PLOT_HEIGHT,
                         legend=LEGEND,
                     )

@@ -25,6 +25,7 @@ from sim.spec import SETTINGS
 from sim.study.style import (
     AXES_CHOICES,
     AXES_STEADY,
+    COMPARE,
     EVENT_KINDS_SHOWN,
     PLOT_BY_KEY,
     STYLES,
@@ -62,31 +63,50 @@ def y_scales(lo: float, hi: float) -> Any:
     return {"x": X_SCALE, "y": {"auto": False, "range": [lo, hi]}}
 
 
-def series_style(key: str, label: str | None = None, compare: bool = False) -> Any:
-    """The uPlot series of quantity `key` (sim.study.style), its label made inert."""
+def series_style(
+    key: str, label: str | None = None, compare: bool = False, factor: float = 1.0
+) -> Any:
+    """The uPlot series of quantity `key` (sim.study.style), its label made inert; its width
+    times `factor` (projector mode: PROJECTOR_WIDTH)."""
     s = STYLES[key]
     out: dict[str, Any] = {"label": plain_text(label or s.legend), "stroke": s.color}
-    out["width"] = s.width
+    out["width"] = s.width * factor
     if s.dash:
-        out["dash"] = list(s.dash)
+        out["dash"] = [d * factor for d in s.dash]
     if compare:
-        from sim.study.style import COMPARE
-
-        out.update(dash=list(COMPARE["dash"]), width=COMPARE["width"], alpha=COMPARE["alpha"])
+        out.update(
+            dash=[d * factor for d in COMPARE["dash"]],
+            width=COMPARE["width"] * factor,
+            alpha=COMPARE["alpha"],
+        )
     return out
 
 
-def mark_series() -> list[Any]:
+def mark_series(factor: float = 1.0) -> list[Any]:
     """One series per kind of change: thin vertical lines, in the kind's colour."""
     return [
         {
             "label": plain_text(m["label"]),
             "stroke": m["color"],
-            "width": 1.2,
+            "width": MARK_WIDTH * factor,
             "points": {"show": False},
         }
         for m in EVENT_KINDS_SHOWN.values()
     ]
+
+
+#: uPlot's axis type (12 px) and the room its ticks take [px], at factor 1.
+AXIS_FONT_PX = 12
+AXIS_SIZE = {"x": 30, "y": 50}
+MARK_WIDTH = 1.2
+
+
+def axes_style(factor: float = 1.0) -> Any:
+    """uPlot's axes: None (its own) at factor 1, else type and tick room times `factor`."""
+    if factor == 1.0:
+        return None
+    font = f"{round(AXIS_FONT_PX * factor)}px system-ui, sans-serif"
+    return tuple({"font": font, "size": round(AXIS_SIZE[a] * factor)} for a in ("x", "y"))
 
 
 def marks_of(events: Sequence[Event]) -> list[tuple[float, str]]:
@@ -122,6 +142,7 @@ class Plot:
         self.spec = PLOT_BY_KEY[key]
         self.gui, self.container, self.suffix = gui, container, suffix
         self.range: tuple[float, float] | None = None
+        self.factor = 1.0  # line widths and axis type (projector mode: PROJECTOR_WIDTH)
         self.handle = self._make(-1.0, 1.0, inside=True)  # made inside its tab's `with`
 
     def _make(
@@ -132,13 +153,19 @@ class Plot:
         args: Any = dict(
             title=self.spec.title + self.suffix,
             scales=y_scales(lo, hi),
+            axes=axes_style(self.factor),
             height=PLOT_HEIGHT,
             legend=LEGEND,
             padding=(10, 20, 0, 0),  # room for the top tick's label
             order=order,
         )
         data = (np.array([0.0, 1.0]), *((np.zeros(2),) * n), *((nan,) * len(EVENT_KINDS_SHOWN)))
-        series = (T_SERIES, *(series_style(q) for q in self.spec.quantities), *mark_series())
+        f = self.factor
+        series = (
+            T_SERIES,
+            *(series_style(q, factor=f) for q in self.spec.quantities),
+            *mark_series(f),
+        )
         if self.container is None or inside:
             return self.gui.add_uplot(data, series, **args)
         with self.container:
@@ -152,6 +179,12 @@ class Plot:
         self.handle = self._make(lo, hi, order=old.order)
         self.handle.visible = old.visible
         old.remove()
+
+    def set_factor(self, factor: float) -> None:
+        """Line widths and axis type times `factor` from now on: a new chart (as a new range)."""
+        if factor != self.factor:
+            self.factor = factor
+            self._new_range(*(self.range or (-1.0, 1.0)))
 
     def show(
         self,
@@ -194,6 +227,7 @@ class PlotsPanel:
         gui.main_panel.dock_right()
         gui.main_panel.set_width(CONTROL_WIDTH)
         self.mode = AXES_STEADY
+        self.factor = 1.0  # projector mode: PROJECTOR_WIDTH
         self.on_mode: Callable[[], None] | None = None  # draw again with the new axes
         self.axes: list[viser.GuiDropdownHandle[str]] = []
         self.plots: dict[str, list[Plot]] = {}
@@ -241,6 +275,12 @@ class PlotsPanel:
                 self.on_mode()
 
         box.on_update(changed)
+
+    def set_factor(self, factor: float) -> None:
+        """Projector mode (PROJECTOR_WIDTH) or not (1): every live plot drawn again."""
+        self.factor = factor
+        for plot in self.live:
+            plot.set_factor(factor)
 
     def set_live_visible(self, visible: bool) -> None:
         """Hide the live plots while a replay shows its own (and back)."""

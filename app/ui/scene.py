@@ -35,6 +35,7 @@ from app.lab.snapshot import MAX_POINTS, Snapshot
 from app.runs.replay import Frame, OrientationError, Pose, orientation_error
 from sim.model.robot import LINK_NAMES, URDF_PATH
 from sim.model.surfaces import Surface
+from sim.study.style import PROJECTOR_WIDTH, STYLES
 
 Vector = NDArray[np.float64]
 
@@ -42,28 +43,62 @@ TOOLS = ("tool_ball", "tool_finger")
 #: Trail segments drawn (fixed, so the line keeps one shape; unused ones collapse to a point).
 TRAIL_SEGMENTS = MAX_POINTS + 1
 FRAME_AXES = 0.07  # [m] length of the axes of R_n (R_d: 1.4 times longer and thinner)
-DESIRED_OFFSET = 0.012  # [m] the desired-force arrow sits beside the measured one
 MAX_ARROW = 0.45  # [m] longest force arrow drawn (3x the length at the largest desired force)
+#: Where things sit beside the tool (its radius is 2.8 cm, the wrist's 3.2 cm), on the side of
+#: the contact away from the arm's base ("outward", in the surface's tangent plane), so that
+#: no arrow runs inside the tool and no label covers it:
+TOOL_CLEAR = 0.035  # [m] from the tool's axis: nothing is drawn nearer than this
+FORCE_SIDE = 0.05  # [m] the measured force's arrow, beside the tool, ending on the surface
+DESIRED_SIDE = 0.07  # [m] ... and the desired force's, beside it
+ORIENT_SIDE = 0.05  # [m] the orientation error's arrow starts here, ORIENT_HEIGHT up
+ORIENT_HEIGHT = 0.09
+LABEL_SIDE = 0.11  # [m] the labels' column
+LABEL_BASE = 0.015  # [m] the lowest label above the surface
+LABEL_GAP = 0.05  # [m] between two labels of the column (one label is 12 px high; 5 cm are
+# 25 px at the overview camera, 1.4 m away, and more when closer)
+#: The rows of the labels' column, bottom up; each label has its own row (none covers another).
+LABEL_ROWS = ("frames", "force", "friction", "orientation")
+#: The orientation error's arrow: at least this long when there is an error (its scale is chosen
+#: from 1-2-5 steps, and kept while the arrow stays between ORIENT_MIN and ORIENT_MAX).
+ORIENT_TARGET = 0.08  # [m]
+ORIENT_MIN, ORIENT_MAX = 0.03, 0.25  # [m]
 
 COLOR_SURFACE = (205, 170, 120)
 COLOR_MODEL = (120, 160, 230)
 COLOR_PATH = (40, 160, 90)
 COLOR_TRAIL = (220, 60, 40)
-COLOR_FORCE = (215, 40, 40)
-COLOR_FORCE_DESIRED = (40, 150, 70)
-COLOR_FRICTION = (240, 150, 20)
+
+
+def _rgb(hex_color: str) -> tuple[int, int, int]:
+    h = hex_color.lstrip("#")
+    return (int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16))
+
+
+#: The force arrows in the colours of the plots (sim.study.style): λ, λ_d and |f_t| alike.
+COLOR_FORCE = _rgb(STYLES["lambda"].color)
+COLOR_FORCE_DESIRED = _rgb(STYLES["lambda_d"].color)
+COLOR_FRICTION = _rgb(STYLES["f_t"].color)
 COLOR_CONE = (250, 200, 60)
 COLOR_STICK = (40, 110, 220)  # trail where the contact sticks (|f_t| < mu lambda)
 COLOR_SLIP = (230, 40, 160)  # ... and where it slips (on the cone)
 COLOR_ORIENT = (130, 60, 200)
 COLOR_GHOST = (70, 130, 255)
 GHOST_OPACITY = 0.3
-ORIENT_ARROW_PER_RAD = 100.0  # [m/rad]: 1 mrad of orientation error draws 10 cm
+#: Run b's arm is drawn as a shell a little larger than the arm (each link's mesh scaled about
+#: its centre): where both arms are at the same place, their surfaces never coincide, so the
+#: two depth values never fight (z-fighting striped the overlap with surfaces that were one).
+GHOST_GROWTH = 1.04
 CONE_SIDES = 32
 
 #: Camera presets: (position, look_at) in frame 0 [m]; z is up.
 OVERVIEW = ((-0.2, -1.1, 1.0), (0.45, 0.0, 0.42))
 CLOSE_UP_DISTANCE = 0.45  # [m] from the contact point, on the free side of the surface
+#: The close-up that follows the tool moves the camera when the tool has moved this much.
+FOLLOW_STEP = 0.002  # [m]
+#: Projector mode: labels, arrows and lines as much larger as the plots' lines.
+PROJECTOR_FACTOR = PROJECTOR_WIDTH
+#: The true surface's opacity while the friction cone shows through it (None: opaque).
+SURFACE_SEE_THROUGH = 0.55
 
 
 @dataclass(frozen=True)
@@ -124,23 +159,41 @@ def _segments(points: Vector, count: int) -> NDArray[np.float32]:
     return out
 
 
+#: Each arrow's (shaft radius, head radius, head length) [m] at the normal size; projector mode
+#: multiplies them by its factor.
+ARROW_SIZES: dict[str, tuple[float, float, float]] = {
+    "force": (0.005, 0.012, 0.025),
+    "desired": (0.0035, 0.009, 0.02),
+    "friction": (0.0045, 0.011, 0.022),
+    "orientation": (0.0045, 0.011, 0.022),
+}
+TRAIL_THICKNESS = 0.0045  # [m]
+LABEL_FONT = 0.9  # viser's font_screen_scale of the labels (12 px at 1)
+
+
 def add_arrow(
     scene: viser.SceneApi,
     name: str,
     color: tuple[int, int, int],
-    shaft_radius: float,
-    head_radius: float,
-    head_length: float,
+    size: tuple[float, float, float],
+    factor: float = 1.0,
 ) -> viser.ArrowsHandle:
-    """One arrow of the scene (sizes in m); its points are set each frame."""
+    """One arrow of the scene (sizes in m, times `factor`); its points are set each frame."""
+    shaft, head_r, head_l = (factor * x for x in size)
     return scene.add_arrows(
         name,
         np.zeros((1, 2, 3)),
         color,
-        shaft_radius=shaft_radius,
-        head_radius=head_radius,
-        head_length=head_length,
+        shaft_radius=shaft,
+        head_radius=head_r,
+        head_length=head_l,
     )
+
+
+def resize_arrow(
+    handle: viser.ArrowsHandle, size: tuple[float, float, float], factor: float
+) -> None:
+    handle.shaft_radius, handle.head_radius, handle.head_length = (factor * x for x in size)
 
 
 def hide(*handles: viser.SceneNodeHandle | None) -> None:
@@ -169,6 +222,121 @@ def rotation_z_to(n: Vector) -> NDArray[np.float64]:
     axis = np.cross(z, n)
     q = np.array([1.0 + c, *axis])
     return q / np.linalg.norm(q)
+
+
+def outward(p: Vector, normal: Vector) -> NDArray[np.float64]:
+    """The unit direction in the surface's tangent plane at p away from the arm's base (the
+    base stands at the origin, z up): the side of the contact the arm never covers."""
+    n = np.asarray(normal, dtype=float)
+    n = n / max(float(np.linalg.norm(n)), 1e-12)
+    away = np.array([p[0], p[1], 0.0])
+    t = away - (away @ n) * n
+    if np.linalg.norm(t) < 1e-6:  # straight above the base: any tangent direction
+        t = np.cross(n, (0.0, 1.0, 0.0))
+        if np.linalg.norm(t) < 1e-6:
+            t = np.cross(n, (1.0, 0.0, 0.0))
+    return t / np.linalg.norm(t)
+
+
+def label_positions(p: Vector, normal: Vector) -> dict[str, NDArray[np.float64]]:
+    """Where each label of LABEL_ROWS sits: a column LABEL_SIDE outward of the contact, rising
+    from the surface into the free side (-n), one row of LABEL_GAP per label."""
+    p = np.asarray(p, dtype=float)
+    side = outward(p, normal)
+    up = -np.asarray(normal, dtype=float) / max(float(np.linalg.norm(normal)), 1e-12)
+    return {
+        row: p + side * LABEL_SIDE + up * (LABEL_BASE + i * LABEL_GAP)
+        for i, row in enumerate(LABEL_ROWS)
+    }
+
+
+def one_arrow(segment: NDArray[np.float64]) -> NDArray[np.float32]:
+    """A (tail, head) pair as viser's arrow points (1, 2, 3)."""
+    return np.asarray(segment, dtype=np.float32).reshape(1, 2, 3)
+
+
+def arrow_length(lam: float, scale: float) -> float:
+    """A force's arrow length [m] at `scale` m/N, at most MAX_ARROW (0 for a NaN)."""
+    if not np.isfinite(lam):
+        return 0.0
+    return float(np.clip(lam * scale, -MAX_ARROW, MAX_ARROW))
+
+
+def force_arrows(
+    p: Vector, normal: Vector, lam: float, lam_d: float, scale: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(tail, head) of the measured and the desired force's arrows. The tool presses along +n
+    with lambda > 0: each arrow ends on the surface, beside the tool, FORCE_SIDE and
+    DESIRED_SIDE outward of the contact (drawn along the tool's axis, it ran inside the tool
+    and the wrist)."""
+    p = np.asarray(p, dtype=float)
+    n = np.asarray(normal, dtype=float)
+    side = outward(p, n)
+    out = []
+    for lam_i, offset in ((lam, FORCE_SIDE), (lam_d, DESIRED_SIDE)):
+        foot = p + side * offset
+        out.append(np.array([foot - n * arrow_length(lam_i, scale), foot]))
+    return out[0], out[1]
+
+
+def friction_arrow(p: Vector, f_t: Vector, scale: float) -> NDArray[np.float64]:
+    """(tail, head) of the tangential force's arrow, at the force arrows' scale: on the surface,
+    in the direction of f_t, its head at the tool's rim (TOOL_CLEAR from the contact), where
+    the tool does not hide it."""
+    f = np.asarray(f_t, dtype=float)
+    size = float(np.linalg.norm(f))
+    direction = f / max(size, 1e-12)
+    length = min(size * scale, MAX_ARROW)
+    head = np.asarray(p, dtype=float) - direction * TOOL_CLEAR
+    return np.array([head - direction * length, head])
+
+
+def orientation_arrow(
+    p: Vector, normal: Vector, axis: Vector, angle: float, scale: float
+) -> NDArray[np.float64]:
+    """(tail, head) of the orientation error's axis-angle arrow (axis in frame 0, `scale` m per
+    rad): its tail ORIENT_SIDE outward of the tool and ORIENT_HEIGHT above the surface."""
+    n = np.asarray(normal, dtype=float)
+    tail = np.asarray(p, dtype=float) + outward(p, n) * ORIENT_SIDE - n * ORIENT_HEIGHT
+    length = min(abs(angle) * scale, MAX_ARROW)
+    return np.array([tail, tail + np.asarray(axis, dtype=float) * length])
+
+
+def cone_pose(
+    p: Vector, normal: Vector, mu: float, height: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[float, float, float]]:
+    """(position, wxyz, scale) of the unit cone as the friction cone at the contact p: apex at
+    p, half-angle atan(mu) about the normal, `height` long, opening into the surface (+n, away
+    from the tool and the wrist)."""
+    r = mu * height
+    return np.asarray(p, dtype=float), rotation_z_to(-np.asarray(normal)), (r, r, height)
+
+
+def nice_scale(value: float, current: float | None = None) -> float:
+    """Metres of arrow per unit of `value` from 1-2-5 steps: the arrow ORIENT_TARGET long or a
+    little longer; `current` is kept while the arrow stays within [ORIENT_MIN, ORIENT_MAX]."""
+    value = abs(float(value))
+    if not np.isfinite(value) or value <= 0.0:
+        return current if current is not None else 1.0
+    if current is not None and ORIENT_MIN <= value * current <= ORIENT_MAX:
+        return current
+    raw = ORIENT_TARGET / value  # [m per unit]; round down to 1, 2 or 5 times a power of ten
+    exp = np.floor(np.log10(raw))
+    mant = raw / 10.0**exp
+    step = 5.0 if mant >= 5.0 else 2.0 if mant >= 2.0 else 1.0
+    return float(step * 10.0**exp)
+
+
+def per_cm(scale: float) -> str:
+    """What 1 cm of an arrow stands for, at `scale` metres per unit: '1 cm = 1.33'."""
+    return f"1 cm = {0.01 / scale:.3g}"
+
+
+def grown(vertices: NDArray[np.float32], factor: float = GHOST_GROWTH) -> NDArray[np.float32]:
+    """A mesh's vertices scaled by `factor` about the centre of its bounding box."""
+    v = np.asarray(vertices, dtype=np.float64)
+    c = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    return np.asarray(c + factor * (v - c), dtype=np.float32)
 
 
 def split_trail(
@@ -223,15 +391,25 @@ class LabScene:
         self.R_d = scene.add_frame(
             "/tool/R_d", axes_length=1.4 * FRAME_AXES, axes_radius=0.0018, origin_radius=0.004
         )
-        self.R_n_label = scene.add_label("/tool/R_n/label", "R_n", position=(0.0, 0.0, FRAME_AXES))
-        self.force = add_arrow(scene, "/force/measured", COLOR_FORCE, 0.005, 0.012, 0.025)
-        self.force_d = add_arrow(scene, "/force/desired", COLOR_FORCE_DESIRED, 0.003, 0.008, 0.018)
-        self.force_label = scene.add_label(
-            "/force/label", "", font_screen_scale=0.9, anchor="bottom-left"
+        #: Projector mode's factor (1: normal): labels, arrows and the trail are this much larger.
+        self.factor = 1.0
+        #: Every label, in its row of the column beside the contact (label_positions).
+        self.labels: dict[str, viser.LabelHandle] = {}
+        self.R_n_label = self._label("frames", "R_n thick axes, R_d thin")
+        self.force = add_arrow(scene, "/force/measured", COLOR_FORCE, ARROW_SIZES["force"])
+        self.force_d = add_arrow(
+            scene, "/force/desired", COLOR_FORCE_DESIRED, ARROW_SIZES["desired"]
         )
+        self.force_label = self._label("force", "")
         self.trail = scene.add_line_segments(
-            "/trail", np.zeros((TRAIL_SEGMENTS, 2, 3)), COLOR_TRAIL, thickness=0.0045
+            "/trail", np.zeros((TRAIL_SEGMENTS, 2, 3)), COLOR_TRAIL, thickness=TRAIL_THICKNESS
         )
+        #: The close-up follows the tool (the panel's checkbox): where it was last framed.
+        self.follow = False
+        self._followed: NDArray[np.float64] | None = None
+        self.last_pose: Pose | None = None
+        #: metres of the orientation error's arrow per radian (chosen by nice_scale)
+        self.orient_scale: float | None = None
         self.path: viser.LineSegmentsHandle | None = None
         self.surface: viser.MeshHandle | None = None
         self.surface_model: viser.MeshHandle | None = None
@@ -254,6 +432,31 @@ class LabScene:
         self.ghost_frames: dict[str, viser.FrameHandle] = {}
         self.ghost_tools: dict[str, viser.MeshHandle] = {}
         self.ghost_visible = False
+
+    def _label(self, row: str, text: str) -> viser.LabelHandle:
+        handle = self.client.scene.add_label(
+            f"/labels/{row}", text, font_screen_scale=LABEL_FONT * self.factor, anchor="center-left"
+        )
+        self.labels[row] = handle
+        return handle
+
+    def set_projector(self, on: bool) -> None:
+        """Projector mode: labels, arrows and the trail PROJECTOR_FACTOR times larger (or back)."""
+        self.factor = PROJECTOR_FACTOR if on else 1.0
+        with self.client.atomic():
+            for label in self.labels.values():
+                label.font_screen_scale = LABEL_FONT * self.factor
+            for key, handle in (
+                ("force", self.force),
+                ("desired", self.force_d),
+                ("friction", self.tangential),
+                ("orientation", self.orient_arrow),
+            ):
+                if handle is not None:
+                    resize_arrow(handle, ARROW_SIZES[key], self.factor)
+            for line in (self.trail, self.trail_stick, self.trail_slip):
+                if line is not None:
+                    line.thickness = TRAIL_THICKNESS * self.factor
 
     # --- the world (sent once per change) -----------------------------------------------------
     def _show_world(self, world: World) -> None:
@@ -339,20 +542,24 @@ class LabScene:
             self.R_n.wxyz = wxyz(pose.R_n)
             self.R_d.position = pose.p
             self.R_d.wxyz = wxyz(pose.R_d)
-            n = pose.normal
-            side = pose.R_d[:, 0] * DESIRED_OFFSET
+            rows = label_positions(pose.p, pose.normal)
             scale = world.force_scale
-            arrow = self._arrow_length(pose.lam, scale)
-            arrow_d = self._arrow_length(pose.lam_d, scale)
-            # The tool presses along +n with lambda > 0: the arrow ends at the contact point.
-            self.force.points = np.array([[pose.p - n * arrow, pose.p]])
-            self.force_d.points = np.array([[pose.p + side - n * arrow_d, pose.p + side]])
-            self.force_label.position = pose.p - n * max(arrow, arrow_d, 0.0)
-            self.force_label.text = f"λ = {pose.lam:.1f} N (λ_d = {pose.lam_d:.1f} N)"
+            arrow = arrow_length(pose.lam, scale)
+            measured, desired = force_arrows(pose.p, pose.normal, pose.lam, pose.lam_d, scale)
+            self.force.points = one_arrow(measured)
+            self.force_d.points = one_arrow(desired)
+            self.R_n_label.position = rows["frames"]
+            self.force_label.position = rows["force"]
+            self.force_label.text = (
+                f"λ {pose.lam:.1f} N, λ_d {pose.lam_d:.1f} N ({per_cm(scale)} N)"
+            )
             self.trail.points = _segments(pose.trail, TRAIL_SEGMENTS)
-            self._show_contact(pose, arrow, scale)
-            self._show_orientation(pose)
+            self._show_contact(pose, arrow, scale, rows)
+            self._show_orientation(pose, rows)
             self.show_ghost(ghost, ghost_tool)
+            self.last_pose = pose
+            if self.follow:
+                self._follow(pose.p)
 
     # --- overlays -----------------------------------------------------------------------------
     def set_overlays(self, contact: bool | None = None, orientation: bool | None = None) -> None:
@@ -362,46 +569,56 @@ class LabScene:
         if orientation is not None:
             self.orientation_overlay = orientation
 
-    def _show_contact(self, pose: Pose, arrow: float, scale: float) -> None:
-        """Tangential (friction) arrow, friction cone, stick/slip trail; hidden when off."""
+    def _show_contact(
+        self, pose: Pose, arrow: float, scale: float, rows: dict[str, NDArray[np.float64]]
+    ) -> None:
+        """Tangential (friction) arrow, friction cone, stick/slip trail; hidden when off.
+
+        The cone's apex is at the contact and it opens into the surface (+n), away from the
+        tool: the cone of the force the tool presses with (λn + f_f lies in it while the contact
+        sticks). Drawn on the tool's side it filled the wrist. The surface turns translucent
+        while the cone shows, so that it is seen through it."""
         if not self.contact_overlay:
             hide(self.tangential, self.cone, self.contact_label)
             self._show_stick_slip(None, None)
+            self._surface_translucent(False)
             return
         scene = self.client.scene
         if self.tangential is None:
             self.tangential = add_arrow(
-                scene, "/force/tangential", COLOR_FRICTION, 0.004, 0.010, 0.02
+                scene, "/force/tangential", COLOR_FRICTION, ARROW_SIZES["friction"], self.factor
             )
-            self.contact_label = scene.add_label(
-                "/force/tangential_label", "", font_screen_scale=0.8, anchor="top-left"
-            )
+            self.contact_label = self._label("friction", "")
             self.cone = scene.add_mesh_simple(
-                "/force/cone", *unit_cone(), color=COLOR_CONE, opacity=0.25, side="double"
+                "/force/cone", *unit_cone(), color=COLOR_CONE, opacity=0.35, side="double"
             )
         assert self.tangential is not None and self.cone is not None
         assert self.contact_label is not None
         f_t = np.asarray(pose.f_f, dtype=float)
         if not np.all(np.isfinite(f_t)):
             f_t = np.zeros(3)
-        length = float(np.linalg.norm(f_t)) * scale
-        direction = f_t / max(float(np.linalg.norm(f_t)), 1e-12)
-        length = min(length, MAX_ARROW)
-        # Like the normal arrow, it ends at the contact: normal + tangential = the contact force.
-        self.tangential.points = np.array([[pose.p - direction * length, pose.p]])
+        self.tangential.points = one_arrow(friction_arrow(pose.p, f_t, scale))
         self.tangential.visible = True
-        self.contact_label.position = pose.p - direction * length
-        self.contact_label.text = f"|f_t| = {np.linalg.norm(f_t):.2f} N"
+        self.contact_label.position = rows["friction"]
+        self.contact_label.text = f"|f_t| {np.linalg.norm(f_t):.2f} N ({per_cm(scale)} N)"
         self.contact_label.visible = True
         if pose.mu is not None and np.isfinite(pose.lam) and arrow > 0.0:
-            r = pose.mu * arrow  # half-angle atan(mu) around the normal, height = |lambda n|
-            self.cone.position = pose.p
-            self.cone.wxyz = rotation_z_to(pose.normal)
-            self.cone.scale = (r, r, arrow)
+            # half-angle atan(mu) around the normal, height = |lambda n|
+            position, q, size = cone_pose(pose.p, pose.normal, pose.mu, arrow)
+            self.cone.position, self.cone.wxyz, self.cone.scale = position, q, size
             self.cone.visible = True
-        elif self.cone.visible:
-            self.cone.visible = False
+            self._surface_translucent(True)
+        else:
+            if self.cone.visible:
+                self.cone.visible = False
+            self._surface_translucent(False)
         self._show_stick_slip(pose.trail, pose.stick)
+
+    def _surface_translucent(self, on: bool) -> None:
+        if self.surface is not None:
+            wanted = SURFACE_SEE_THROUGH if on else None
+            if self.surface.opacity != wanted:
+                self.surface.opacity = wanted
 
     def _show_stick_slip(self, trail: Vector | None, stick: NDArray | None) -> None:
         """The trail in two colours, stick and slip, instead of one (None: the plain trail)."""
@@ -417,10 +634,10 @@ class LabScene:
         if self.trail_stick is None or self.trail_slip is None:
             scene = self.client.scene
             self.trail_stick = scene.add_line_segments(
-                "/trail_stick", stick_segs, COLOR_STICK, thickness=0.0045
+                "/trail_stick", stick_segs, COLOR_STICK, thickness=TRAIL_THICKNESS * self.factor
             )
             self.trail_slip = scene.add_line_segments(
-                "/trail_slip", slip_segs, COLOR_SLIP, thickness=0.0045
+                "/trail_slip", slip_segs, COLOR_SLIP, thickness=TRAIL_THICKNESS * self.factor
             )
         else:
             self.trail_stick.points = stick_segs
@@ -431,28 +648,33 @@ class LabScene:
             self.trail.visible = False
             self._trail_coloured = True
 
-    def _show_orientation(self, pose: Pose) -> None:
-        """The orientation error as an axis-angle arrow at the tool (from dR = R_d^T R_n)."""
+    def _show_orientation(self, pose: Pose, rows: dict[str, NDArray[np.float64]]) -> None:
+        """The orientation error as an axis-angle arrow beside the tool (dR = R_d^T R_n), its
+        length the angle times a scale of 1-2-5 steps (nice_scale) that its label states."""
         if not self.orientation_overlay:
             hide(self.orient_arrow, self.orient_label)
             return
         if self.orient_arrow is None:
             self.orient_arrow = add_arrow(
-                self.client.scene, "/tool/orientation_error", COLOR_ORIENT, 0.003, 0.008, 0.016
+                self.client.scene,
+                "/tool/orientation_error",
+                COLOR_ORIENT,
+                ARROW_SIZES["orientation"],
+                self.factor,
             )
-            self.orient_label = self.client.scene.add_label(
-                "/tool/orientation_label", "", font_screen_scale=0.8, anchor="bottom-left"
-            )
+            self.orient_label = self._label("orientation", "")
         assert self.orient_arrow is not None and self.orient_label is not None
         err = orientation_error(pose.R_d.T @ pose.R_n)
         self.last_orientation = err
         vec = pose.R_d @ err.axis  # the axis in frame 0
-        length = min(err.angle * ORIENT_ARROW_PER_RAD, MAX_ARROW)
-        tip = pose.p + vec * length
-        self.orient_arrow.points = np.array([[pose.p, tip]])
+        self.orient_scale = nice_scale(err.angle, self.orient_scale)
+        self.orient_arrow.points = one_arrow(
+            orientation_arrow(pose.p, pose.normal, vec, err.angle, self.orient_scale)
+        )
         self.orient_arrow.visible = True
-        self.orient_label.position = tip
-        self.orient_label.text = f"θ = {err.angle * 1e3:.2f} mrad"
+        self.orient_label.position = rows["orientation"]
+        per = per_cm(self.orient_scale * 1e-3)  # per mrad
+        self.orient_label.text = f"θ {err.angle * 1e3:.3f} mrad ({per} mrad)"
         self.orient_label.visible = True
 
     def show_ghost(self, poses: dict[str, Vector] | None, tool: str | None) -> None:
@@ -471,7 +693,7 @@ class LabScene:
                     self.ghost_frames[parent] = scene.add_frame(f"/ghost/{parent}", show_axes=False)
                 handle = scene.add_mesh_simple(
                     f"/ghost/{parent}/{mesh.name}_mesh",
-                    mesh.vertices,
+                    grown(mesh.vertices),  # a shell about the arm: no coincident surfaces
                     mesh.faces,
                     color=COLOR_GHOST,
                     opacity=GHOST_OPACITY,
@@ -492,34 +714,61 @@ class LabScene:
             self.ghost_root.visible = True
             self.ghost_visible = True
 
-    @staticmethod
-    def _arrow_length(lam: float, scale: float) -> float:
-        if not np.isfinite(lam):
-            return 0.0
-        return float(np.clip(lam * scale, -MAX_ARROW, MAX_ARROW))
-
     # --- camera presets -----------------------------------------------------------------------
     def camera_overview(self) -> None:
         position, look_at = OVERVIEW
+        self._followed = None  # the overview stays where it is (until the next close-up)
         cam = self.client.camera
         cam.up_direction = (0.0, 0.0, 1.0)
         cam.position = position  # viser moves look_at with the position: set look_at after
         cam.look_at = look_at
 
     def camera_close_up(self) -> None:
-        snap = self.last
-        if snap is None:
+        """The camera CLOSE_UP_DISTANCE from the contact, looking at it (the pose last drawn,
+        live or replayed)."""
+        pose = self.last_pose
+        if pose is None:
             return
-        outward = -snap.normal  # the free side of the surface
-        sideways = np.cross(outward, (0.0, 0.0, 1.0))
-        if np.linalg.norm(sideways) < 1e-6:
-            sideways = np.array([0.0, -1.0, 0.0])
-        sideways = sideways / np.linalg.norm(sideways)
-        if sideways[1] > 0.0:  # from the side of the overview camera (-y), clear of the arm
-            sideways = -sideways
-        direction = 0.55 * outward + 0.8 * sideways + 0.2 * np.array([0.0, 0.0, 1.0])
-        eye = snap.p + CLOSE_UP_DISTANCE * direction / np.linalg.norm(direction)
+        eye, at = close_up(np.asarray(pose.p, dtype=float), np.asarray(pose.normal, dtype=float))
         cam = self.client.camera
         cam.up_direction = (0.0, 0.0, 1.0)
         cam.position = tuple(eye)
-        cam.look_at = tuple(snap.p)
+        cam.look_at = tuple(at)
+        self._followed = np.array(pose.p, dtype=float)
+
+    def set_follow(self, on: bool) -> None:
+        """The close-up follows the tool from the next frame on (or stays where it is)."""
+        self.follow = on
+        self._followed = None
+
+    def frame_contact(self) -> None:
+        """Play's framing: the close-up, unless the camera follows the tool there already."""
+        if self.follow:
+            self.camera_close_up()
+
+    def _follow(self, p: Vector) -> None:
+        """Move the camera with the tool (by the tool's displacement: an orbit of the user's
+        is kept), once it has moved FOLLOW_STEP."""
+        if self._followed is None:
+            return
+        dp = np.asarray(p, dtype=float) - self._followed
+        if float(np.linalg.norm(dp)) < FOLLOW_STEP:
+            return
+        cam = self.client.camera
+        cam.position = tuple(np.asarray(cam.position) + dp)  # viser moves look_at with it
+        self._followed = np.array(p, dtype=float)
+
+
+def close_up(p: Vector, normal: Vector) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(eye, look_at) of the close-up of a contact at p: on the free side of the surface, from
+    the overview camera's side (-y), clear of the arm."""
+    free = -normal / max(float(np.linalg.norm(normal)), 1e-12)
+    sideways = np.cross(free, (0.0, 0.0, 1.0))
+    if np.linalg.norm(sideways) < 1e-6:
+        sideways = np.array([0.0, -1.0, 0.0])
+    sideways = sideways / np.linalg.norm(sideways)
+    if sideways[1] > 0.0:
+        sideways = -sideways
+    direction = 0.55 * free + 0.8 * sideways + 0.2 * np.array([0.0, 0.0, 1.0])
+    eye = p + CLOSE_UP_DISTANCE * direction / np.linalg.norm(direction)
+    return eye, np.array(p, dtype=float)

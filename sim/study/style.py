@@ -89,6 +89,12 @@ STYLES: dict[str, Style] = {
 #: How run b of a comparison is drawn: its quantity's colour, dotted, thinner, translucent.
 COMPARE: dict[str, Any] = {"dash": COMPARE_DASH, "width": 1.2, "alpha": 0.6}
 
+#: Projector mode (the lab's View folder): every line width of this table (plots, marks) times
+#: PROJECTOR_WIDTH, and the lab's type PROJECTOR_FONT times larger, to be read at the back of
+#: a room; the 3D scene's arrows, trail and labels take the width factor too.
+PROJECTOR_WIDTH = 2.0
+PROJECTOR_FONT = 1.4
+
 #: The kinds of change marked on the plots (one colour and label each), in legend order.
 EVENT_KINDS_SHOWN: dict[str, dict[str, str]] = {
     "friction": {"color": "#e07b10", "label": "friction change"},
