@@ -507,7 +507,7 @@ class LabPanel:
             self.cam_close = gui.add_button(
                 "Contact close-up",
                 icon=viser.Icon.ZOOM_IN,
-                hint="the camera 45 cm from the contact, looking at it",
+                hint="the contact, its arrows and labels, from about half a metre",
             )
             self.follow = gui.add_checkbox(
                 "Close-up follows the tool",

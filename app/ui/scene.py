@@ -35,7 +35,7 @@ from app.lab.snapshot import MAX_POINTS, Snapshot
 from app.runs.replay import Frame, OrientationError, Pose, orientation_error
 from sim.model.robot import LINK_NAMES, URDF_PATH
 from sim.model.surfaces import Surface
-from sim.study.style import PROJECTOR_WIDTH, STYLES
+from sim.study.style import PROJECTOR_FONT, PROJECTOR_WIDTH, STYLES
 
 Vector = NDArray[np.float64]
 
@@ -48,16 +48,17 @@ MAX_ARROW = 0.45  # [m] longest force arrow drawn (3x the length at the largest 
 #: the contact away from the arm's base ("outward", in the surface's tangent plane), so that
 #: no arrow runs inside the tool and no label covers it:
 TOOL_CLEAR = 0.035  # [m] from the tool's axis: nothing is drawn nearer than this
-FORCE_SIDE = 0.05  # [m] the measured force's arrow, beside the tool, ending on the surface
-DESIRED_SIDE = 0.07  # [m] ... and the desired force's, beside it
-ORIENT_SIDE = 0.05  # [m] the orientation error's arrow starts here, ORIENT_HEIGHT up
-ORIENT_HEIGHT = 0.09
-LABEL_SIDE = 0.11  # [m] the labels' column
-LABEL_BASE = 0.015  # [m] the lowest label above the surface
-LABEL_GAP = 0.05  # [m] between two labels of the column (one label is 12 px high; 5 cm are
-# 25 px at the overview camera, 1.4 m away, and more when closer)
-#: The rows of the labels' column, bottom up; each label has its own row (none covers another).
-LABEL_ROWS = ("frames", "force", "friction", "orientation")
+FORCE_SIDE = 0.06  # [m] the measured force's arrow, beside the tool, ending on the surface
+DESIRED_SIDE = 0.08  # [m] ... and the desired force's, beside it
+ORIENT_SIDE = 0.06  # [m] the orientation error's arrow starts here, ORIENT_HEIGHT up (above
+ORIENT_HEIGHT = 0.2  # the force arrows, 15 cm at the largest desired force, and the labels)
+LABEL_SIDE = 0.11  # [m] the labels' block: its bottom-left corner this far outward
+LABEL_BASE = 0.015  # [m] ... and this far above the surface
+#: The lines of the labels' block, bottom up. One label of several lines, not one label per
+#: quantity: labels are drawn at a fixed size on the screen, so labels a few cm apart in the
+#: scene ran into each other at the overview camera (5 cm were 11 px there) and spread far
+#: apart in the close-up; the lines of one label never overlap at any distance.
+LABEL_ROWS = ("frames", "scale", "force", "friction", "orientation")
 #: The orientation error's arrow: at least this long when there is an error (its scale is chosen
 #: from 1-2-5 steps, and kept while the arrow stays between ORIENT_MIN and ORIENT_MAX).
 ORIENT_TARGET = 0.08  # [m]
@@ -92,7 +93,9 @@ CONE_SIDES = 32
 
 #: Camera presets: (position, look_at) in frame 0 [m]; z is up.
 OVERVIEW = ((-0.2, -1.1, 1.0), (0.45, 0.0, 0.42))
-CLOSE_UP_DISTANCE = 0.45  # [m] from the contact point, on the free side of the surface
+CLOSE_UP_DISTANCE = 0.55  # [m] from the point looked at, on the free side of the surface
+CLOSE_UP_SHIFT = 0.1  # [m] the close-up looks at this far outward of the contact
+CLOSE_UP_ELEVATION = np.radians(25.0)  # the close-up's view above the surface
 #: The close-up that follows the tool moves the camera when the tool has moved this much.
 FOLLOW_STEP = 0.002  # [m]
 #: Projector mode: labels, arrows and lines as much larger as the plots' lines.
@@ -238,16 +241,19 @@ def outward(p: Vector, normal: Vector) -> NDArray[np.float64]:
     return t / np.linalg.norm(t)
 
 
-def label_positions(p: Vector, normal: Vector) -> dict[str, NDArray[np.float64]]:
-    """Where each label of LABEL_ROWS sits: a column LABEL_SIDE outward of the contact, rising
-    from the surface into the free side (-n), one row of LABEL_GAP per label."""
+def label_anchor(p: Vector, normal: Vector) -> NDArray[np.float64]:
+    """The bottom-left corner of the labels' block: LABEL_SIDE outward of the contact (beyond
+    the force arrows), LABEL_BASE off the surface; the block reads rightwards and upwards from
+    it, away from the tool, in the close-up (close_up puts `outward` on the screen's right)."""
     p = np.asarray(p, dtype=float)
-    side = outward(p, normal)
-    up = -np.asarray(normal, dtype=float) / max(float(np.linalg.norm(normal)), 1e-12)
-    return {
-        row: p + side * LABEL_SIDE + up * (LABEL_BASE + i * LABEL_GAP)
-        for i, row in enumerate(LABEL_ROWS)
-    }
+    free = -np.asarray(normal, dtype=float) / max(float(np.linalg.norm(normal)), 1e-12)
+    return p + outward(p, normal) * LABEL_SIDE + free * LABEL_BASE
+
+
+def label_text(rows: dict[str, str]) -> str:
+    """The labels' block: one line per row of LABEL_ROWS that has a text, the first at the
+    bottom."""
+    return "\n".join(rows[r] for r in reversed(LABEL_ROWS) if rows.get(r))
 
 
 def one_arrow(segment: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -320,10 +326,10 @@ def nice_scale(value: float, current: float | None = None) -> float:
         return current if current is not None else 1.0
     if current is not None and ORIENT_MIN <= value * current <= ORIENT_MAX:
         return current
-    raw = ORIENT_TARGET / value  # [m per unit]; round down to 1, 2 or 5 times a power of ten
+    raw = ORIENT_TARGET / value  # [m per unit]; round up to 1, 2 or 5 times a power of ten
     exp = np.floor(np.log10(raw))
     mant = raw / 10.0**exp
-    step = 5.0 if mant >= 5.0 else 2.0 if mant >= 2.0 else 1.0
+    step = next((s for s in (1.0, 2.0, 5.0) if mant <= s * (1 + 1e-9)), 10.0)
     return float(step * 10.0**exp)
 
 
@@ -393,14 +399,18 @@ class LabScene:
         )
         #: Projector mode's factor (1: normal): labels, arrows and the trail are this much larger.
         self.factor = 1.0
-        #: Every label, in its row of the column beside the contact (label_positions).
-        self.labels: dict[str, viser.LabelHandle] = {}
-        self.R_n_label = self._label("frames", "R_n thick axes, R_d thin")
+        #: The labels: one block of lines beside the contact (label_anchor, label_text).
+        self.rows: dict[str, str] = {"frames": "R_n thick axes, R_d thin"}
+        self.label = scene.add_label(
+            "/labels/block",
+            label_text(self.rows),
+            font_screen_scale=LABEL_FONT,
+            anchor="bottom-left",
+        )
         self.force = add_arrow(scene, "/force/measured", COLOR_FORCE, ARROW_SIZES["force"])
         self.force_d = add_arrow(
             scene, "/force/desired", COLOR_FORCE_DESIRED, ARROW_SIZES["desired"]
         )
-        self.force_label = self._label("force", "")
         self.trail = scene.add_line_segments(
             "/trail", np.zeros((TRAIL_SEGMENTS, 2, 3)), COLOR_TRAIL, thickness=TRAIL_THICKNESS
         )
@@ -420,32 +430,23 @@ class LabScene:
         self.contact_overlay = False
         self.orientation_overlay = False
         self.tangential: viser.ArrowsHandle | None = None
-        self.contact_label: viser.LabelHandle | None = None
         self.cone: viser.MeshHandle | None = None
         self._trail_coloured = False
         self.trail_stick: viser.LineSegmentsHandle | None = None
         self.trail_slip: viser.LineSegmentsHandle | None = None
         self.orient_arrow: viser.ArrowsHandle | None = None
-        self.orient_label: viser.LabelHandle | None = None
         self.last_orientation: OrientationError | None = None
         self.ghost_root: viser.FrameHandle | None = None
         self.ghost_frames: dict[str, viser.FrameHandle] = {}
         self.ghost_tools: dict[str, viser.MeshHandle] = {}
         self.ghost_visible = False
 
-    def _label(self, row: str, text: str) -> viser.LabelHandle:
-        handle = self.client.scene.add_label(
-            f"/labels/{row}", text, font_screen_scale=LABEL_FONT * self.factor, anchor="center-left"
-        )
-        self.labels[row] = handle
-        return handle
-
     def set_projector(self, on: bool) -> None:
-        """Projector mode: labels, arrows and the trail PROJECTOR_FACTOR times larger (or back)."""
+        """Projector mode: arrows and the trail PROJECTOR_FACTOR times thicker, the labels'
+        type PROJECTOR_FONT times larger, as the page's (or back)."""
         self.factor = PROJECTOR_FACTOR if on else 1.0
         with self.client.atomic():
-            for label in self.labels.values():
-                label.font_screen_scale = LABEL_FONT * self.factor
+            self.label.font_screen_scale = LABEL_FONT * (PROJECTOR_FONT if on else 1.0)
             for key, handle in (
                 ("force", self.force),
                 ("desired", self.force_d),
@@ -542,20 +543,20 @@ class LabScene:
             self.R_n.wxyz = wxyz(pose.R_n)
             self.R_d.position = pose.p
             self.R_d.wxyz = wxyz(pose.R_d)
-            rows = label_positions(pose.p, pose.normal)
             scale = world.force_scale
             arrow = arrow_length(pose.lam, scale)
             measured, desired = force_arrows(pose.p, pose.normal, pose.lam, pose.lam_d, scale)
             self.force.points = one_arrow(measured)
             self.force_d.points = one_arrow(desired)
-            self.R_n_label.position = rows["frames"]
-            self.force_label.position = rows["force"]
-            self.force_label.text = (
-                f"λ {pose.lam:.1f} N, λ_d {pose.lam_d:.1f} N ({per_cm(scale)} N)"
-            )
+            self.rows["scale"] = f"forces: {per_cm(scale)} N"
+            self.rows["force"] = f"λ {pose.lam:.1f} N, λ_d {pose.lam_d:.1f} N"
             self.trail.points = _segments(pose.trail, TRAIL_SEGMENTS)
-            self._show_contact(pose, arrow, scale, rows)
-            self._show_orientation(pose, rows)
+            self._show_contact(pose, arrow, scale)
+            self._show_orientation(pose)
+            self.label.position = label_anchor(pose.p, pose.normal)
+            text = label_text(self.rows)
+            if self.label.text != text:
+                self.label.text = text
             self.show_ghost(ghost, ghost_tool)
             self.last_pose = pose
             if self.follow:
@@ -569,9 +570,7 @@ class LabScene:
         if orientation is not None:
             self.orientation_overlay = orientation
 
-    def _show_contact(
-        self, pose: Pose, arrow: float, scale: float, rows: dict[str, NDArray[np.float64]]
-    ) -> None:
+    def _show_contact(self, pose: Pose, arrow: float, scale: float) -> None:
         """Tangential (friction) arrow, friction cone, stick/slip trail; hidden when off.
 
         The cone's apex is at the contact and it opens into the surface (+n), away from the
@@ -579,7 +578,8 @@ class LabScene:
         sticks). Drawn on the tool's side it filled the wrist. The surface turns translucent
         while the cone shows, so that it is seen through it."""
         if not self.contact_overlay:
-            hide(self.tangential, self.cone, self.contact_label)
+            hide(self.tangential, self.cone)
+            self.rows.pop("friction", None)
             self._show_stick_slip(None, None)
             self._surface_translucent(False)
             return
@@ -588,20 +588,16 @@ class LabScene:
             self.tangential = add_arrow(
                 scene, "/force/tangential", COLOR_FRICTION, ARROW_SIZES["friction"], self.factor
             )
-            self.contact_label = self._label("friction", "")
             self.cone = scene.add_mesh_simple(
                 "/force/cone", *unit_cone(), color=COLOR_CONE, opacity=0.35, side="double"
             )
         assert self.tangential is not None and self.cone is not None
-        assert self.contact_label is not None
         f_t = np.asarray(pose.f_f, dtype=float)
         if not np.all(np.isfinite(f_t)):
             f_t = np.zeros(3)
         self.tangential.points = one_arrow(friction_arrow(pose.p, f_t, scale))
         self.tangential.visible = True
-        self.contact_label.position = rows["friction"]
-        self.contact_label.text = f"|f_t| {np.linalg.norm(f_t):.2f} N ({per_cm(scale)} N)"
-        self.contact_label.visible = True
+        self.rows["friction"] = f"|f_t| {np.linalg.norm(f_t):.2f} N"
         if pose.mu is not None and np.isfinite(pose.lam) and arrow > 0.0:
             # half-angle atan(mu) around the normal, height = |lambda n|
             position, q, size = cone_pose(pose.p, pose.normal, pose.mu, arrow)
@@ -648,11 +644,12 @@ class LabScene:
             self.trail.visible = False
             self._trail_coloured = True
 
-    def _show_orientation(self, pose: Pose, rows: dict[str, NDArray[np.float64]]) -> None:
+    def _show_orientation(self, pose: Pose) -> None:
         """The orientation error as an axis-angle arrow beside the tool (dR = R_d^T R_n), its
         length the angle times a scale of 1-2-5 steps (nice_scale) that its label states."""
         if not self.orientation_overlay:
-            hide(self.orient_arrow, self.orient_label)
+            hide(self.orient_arrow)
+            self.rows.pop("orientation", None)
             return
         if self.orient_arrow is None:
             self.orient_arrow = add_arrow(
@@ -662,8 +659,7 @@ class LabScene:
                 ARROW_SIZES["orientation"],
                 self.factor,
             )
-            self.orient_label = self._label("orientation", "")
-        assert self.orient_arrow is not None and self.orient_label is not None
+        assert self.orient_arrow is not None
         err = orientation_error(pose.R_d.T @ pose.R_n)
         self.last_orientation = err
         vec = pose.R_d @ err.axis  # the axis in frame 0
@@ -672,10 +668,8 @@ class LabScene:
             orientation_arrow(pose.p, pose.normal, vec, err.angle, self.orient_scale)
         )
         self.orient_arrow.visible = True
-        self.orient_label.position = rows["orientation"]
         per = per_cm(self.orient_scale * 1e-3)  # per mrad
-        self.orient_label.text = f"θ {err.angle * 1e3:.3f} mrad ({per} mrad)"
-        self.orient_label.visible = True
+        self.rows["orientation"] = f"θ {err.angle * 1e3:.2f} mrad ({per} mrad)"
 
     def show_ghost(self, poses: dict[str, Vector] | None, tool: str | None) -> None:
         """Run b's arm, translucent, in another colour (created on first use)."""
@@ -729,9 +723,11 @@ class LabScene:
         pose = self.last_pose
         if pose is None:
             return
-        eye, at = close_up(np.asarray(pose.p, dtype=float), np.asarray(pose.normal, dtype=float))
+        eye, at, up = close_up(
+            np.asarray(pose.p, dtype=float), np.asarray(pose.normal, dtype=float)
+        )
         cam = self.client.camera
-        cam.up_direction = (0.0, 0.0, 1.0)
+        cam.up_direction = tuple(up)
         cam.position = tuple(eye)
         cam.look_at = tuple(at)
         self._followed = np.array(pose.p, dtype=float)
@@ -759,16 +755,20 @@ class LabScene:
         self._followed = np.array(p, dtype=float)
 
 
-def close_up(p: Vector, normal: Vector) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(eye, look_at) of the close-up of a contact at p: on the free side of the surface, from
-    the overview camera's side (-y), clear of the arm."""
-    free = -normal / max(float(np.linalg.norm(normal)), 1e-12)
-    sideways = np.cross(free, (0.0, 0.0, 1.0))
-    if np.linalg.norm(sideways) < 1e-6:
-        sideways = np.array([0.0, -1.0, 0.0])
-    sideways = sideways / np.linalg.norm(sideways)
-    if sideways[1] > 0.0:
-        sideways = -sideways
-    direction = 0.55 * free + 0.8 * sideways + 0.2 * np.array([0.0, 0.0, 1.0])
-    eye = p + CLOSE_UP_DISTANCE * direction / np.linalg.norm(direction)
-    return eye, np.array(p, dtype=float)
+def close_up(
+    p: Vector, normal: Vector
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(eye, look_at, up) of the close-up of a contact at p. Its up is the free side of the
+    surface (-n), so the tool stands upright on a level surface; the camera looks across the
+    arm (along the tangent perpendicular to `outward`), from CLOSE_UP_ELEVATION above the
+    surface, from the side that puts the outward side, where the arrows and the labels are,
+    on the screen's right (the labels read rightwards, away from the tool); it looks at a point
+    CLOSE_UP_SHIFT outward of the contact, so that the tool, the arrows and the labels are all
+    in the frame."""
+    p = np.asarray(p, dtype=float)
+    free = -np.asarray(normal, dtype=float) / max(float(np.linalg.norm(normal)), 1e-12)
+    side = outward(p, normal)
+    across = np.cross(free, side)  # the screen's right = view x up = across x free = side
+    e = np.sin(CLOSE_UP_ELEVATION) * free - np.cos(CLOSE_UP_ELEVATION) * across
+    at = p + side * CLOSE_UP_SHIFT + free * 0.05
+    return at + CLOSE_UP_DISTANCE * e, at, free
