@@ -288,8 +288,12 @@ def settings_change(before: Preset, asked: dict[str, Any]) -> dict[str, Any]:
 
 
 #: Projector mode's type: the page's root font size (every rem of viser's and Mantine's styles
-#: follows it), and the control panel a little wider for the larger type.
-PROJECTOR_CSS = f"<style>html:root {{ font-size: {100 * PROJECTOR_FONT:g}% !important; }}</style>"
+#: follows it) PROJECTOR_FONT times viser's own (92.5 % of the browser's, viser's App.css.ts),
+#: and the control panel a little wider for the larger type.
+VISER_ROOT_FONT = 92.5  # [%]
+PROJECTOR_CSS = (
+    f"<style>html:root {{ font-size: {VISER_ROOT_FONT * PROJECTOR_FONT:.4g}% !important; }}</style>"
+)
 PROJECTOR_CONTROL_WIDTH = round(CONTROL_WIDTH * 1.2)
 
 

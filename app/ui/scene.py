@@ -52,13 +52,13 @@ FORCE_SIDE = 0.06  # [m] the measured force's arrow, beside the tool, ending on 
 DESIRED_SIDE = 0.08  # [m] ... and the desired force's, beside it
 ORIENT_SIDE = 0.06  # [m] the orientation error's arrow starts here, ORIENT_HEIGHT up (above
 ORIENT_HEIGHT = 0.2  # the force arrows, 15 cm at the largest desired force, and the labels)
-LABEL_SIDE = 0.11  # [m] the labels' block: its bottom-left corner this far outward
+LABEL_SIDE = 0.12  # [m] the labels' block: its bottom-left corner this far outward
 LABEL_BASE = 0.015  # [m] ... and this far above the surface
 #: The lines of the labels' block, bottom up. One label of several lines, not one label per
 #: quantity: labels are drawn at a fixed size on the screen, so labels a few cm apart in the
 #: scene ran into each other at the overview camera (5 cm were 11 px there) and spread far
 #: apart in the close-up; the lines of one label never overlap at any distance.
-LABEL_ROWS = ("frames", "scale", "force", "friction", "orientation")
+LABEL_ROWS = ("frames", "scale", "force", "friction", "orientation_scale", "orientation")
 #: The orientation error's arrow: at least this long when there is an error (its scale is chosen
 #: from 1-2-5 steps, and kept while the arrow stays between ORIENT_MIN and ORIENT_MAX).
 ORIENT_TARGET = 0.08  # [m]
@@ -417,6 +417,7 @@ class LabScene:
         #: The close-up follows the tool (the panel's checkbox): where it was last framed.
         self.follow = False
         self._followed: NDArray[np.float64] | None = None
+        self._follow_at = np.zeros(3)  # the point looked at, relative to the tool
         self.last_pose: Pose | None = None
         #: metres of the orientation error's arrow per radian (chosen by nice_scale)
         self.orient_scale: float | None = None
@@ -650,6 +651,7 @@ class LabScene:
         if not self.orientation_overlay:
             hide(self.orient_arrow)
             self.rows.pop("orientation", None)
+            self.rows.pop("orientation_scale", None)
             return
         if self.orient_arrow is None:
             self.orient_arrow = add_arrow(
@@ -669,7 +671,8 @@ class LabScene:
         )
         self.orient_arrow.visible = True
         per = per_cm(self.orient_scale * 1e-3)  # per mrad
-        self.rows["orientation"] = f"θ {err.angle * 1e3:.2f} mrad ({per} mrad)"
+        self.rows["orientation"] = f"θ {err.angle * 1e3:.2f} mrad"
+        self.rows["orientation_scale"] = f"{per} mrad"  # its own line: short lines fit a projector
 
     def show_ghost(self, poses: dict[str, Vector] | None, tool: str | None) -> None:
         """Run b's arm, translucent, in another colour (created on first use)."""
@@ -731,6 +734,7 @@ class LabScene:
         cam.position = tuple(eye)
         cam.look_at = tuple(at)
         self._followed = np.array(pose.p, dtype=float)
+        self._follow_at = at - np.asarray(pose.p, dtype=float)
 
     def set_follow(self, on: bool) -> None:
         """The close-up follows the tool from the next frame on (or stays where it is)."""
@@ -743,16 +747,22 @@ class LabScene:
             self.camera_close_up()
 
     def _follow(self, p: Vector) -> None:
-        """Move the camera with the tool (by the tool's displacement: an orbit of the user's
-        is kept), once it has moved FOLLOW_STEP."""
+        """Move the camera with the tool, once it has moved FOLLOW_STEP: the point looked at
+        stays where the close-up put it relative to the tool, and the camera keeps its offset
+        from that point as the client last reported it (a turn or a zoom of the user's is
+        kept). Adding the tool's displacement to the camera's position instead let the frame
+        drift off the tool: the client's reports lag the positions sent."""
         if self._followed is None:
             return
-        dp = np.asarray(p, dtype=float) - self._followed
-        if float(np.linalg.norm(dp)) < FOLLOW_STEP:
+        p = np.asarray(p, dtype=float)
+        if float(np.linalg.norm(p - self._followed)) < FOLLOW_STEP:
             return
         cam = self.client.camera
-        cam.position = tuple(np.asarray(cam.position) + dp)  # viser moves look_at with it
-        self._followed = np.array(p, dtype=float)
+        rel = np.asarray(cam.position, dtype=float) - np.asarray(cam.look_at, dtype=float)
+        at = p + self._follow_at
+        cam.position = tuple(at + rel)  # viser moves look_at with it: set look_at after
+        cam.look_at = tuple(at)
+        self._followed = p
 
 
 def close_up(
