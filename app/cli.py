@@ -285,6 +285,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         run_budget_s=args.run_budget,
         lessons_dir=args.lessons,
         controllers_dir=args.controllers,
+        projector=args.projector,
     )
     return 0
 
@@ -521,6 +522,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p_serve.add_argument(
         "--max-runs", type=int, default=2, help="headless API runs computed at once (default 2)"
+    )
+    p_serve.add_argument(
+        "--projector",
+        action="store_true",
+        help="every page opens in projector mode (large type, thick lines, arrows and labels; "
+        "the View folder's checkbox turns it off for one page)",
     )
     p_serve.add_argument(
         "--lecture",

@@ -6,6 +6,10 @@ material, the tool stands on the free side (-n) along its axis, the arm's base a
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 
@@ -205,3 +209,36 @@ def test_projector_mode_thickens_the_plots_lines_and_type() -> None:
     assert axes_style(1.0) is None  # uPlot's own axes
     x, y = axes_style(2.0)
     assert x["font"].startswith("24px") and y["size"] == 100
+
+
+def test_a_lab_served_for_a_projector_opens_every_page_in_projector_mode() -> None:
+    """`forcelab serve --projector`: the page's checkbox ticked, the scene and the plots set."""
+    from app.lab.viser_lab import Lab
+    from app.ui.panel import PROJECTOR_CSS
+    from tests.browser.raw_client import RawClient
+
+    lab = Lab(projector=True)
+    client = None
+    try:
+        client = RawClient(f"ws://127.0.0.1:{lab.port}")
+        deadline = time.monotonic() + 60.0
+        while lab.session_count < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        session = next(iter(lab.sessions.values()))
+        panel = session.panel
+        assert panel.projector.value is True
+        assert panel.projector_css.content == PROJECTOR_CSS
+        assert session.scene.factor == PROJECTOR_FACTOR
+        assert panel.plots.factor == PROJECTOR_WIDTH
+        assert all(plot.factor == PROJECTOR_WIDTH for plot in panel.plots.live)
+    finally:
+        if client is not None:
+            client.close()
+        lab.stop()
+    parser_help = subprocess.run(
+        [sys.executable, "-m", "app.cli", "serve", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "--projector" in parser_help

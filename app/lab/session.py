@@ -316,6 +316,7 @@ class Session:
         teacher: bool = False,
         lesson_library: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
+        projector: bool = False,
     ) -> None:
         self.client = client
         self.executor = executor
@@ -360,6 +361,8 @@ class Session:
             on_teacher=self._became_teacher if lecture is not None else None,
             controllers=controllers if lecture is None else None,
         )
+        if projector:
+            self.panel.set_projector(True)
         if self._teacher and lecture is not None:
             lecture.make_teacher(cid)
         self.replay = ReplayPanel(

@@ -93,8 +93,11 @@ class Lab:
         max_per_address: int = MAX_SESSIONS_PER_ADDRESS,
         lessons: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
+        projector: bool = False,
     ) -> None:
         self.executor = executor
+        #: Every page opens in projector mode (`forcelab serve --projector`).
+        self.projector = projector
         #: The lessons every session shows (None: the built-in lessons/).
         self.lessons = lessons
         #: The controllers of one's own every session may choose (None: none).
@@ -200,6 +203,7 @@ class Lab:
                 teacher=visitor.teacher,
                 lesson_library=self.lessons,
                 controllers=self.controllers,
+                projector=self.projector,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)

@@ -638,6 +638,11 @@ class LabPanel:
         self.inbox.post(m.Play())
         self.scene.frame_contact()  # the close-up, if it follows the tool
 
+    def set_projector(self, on: bool) -> None:
+        """Projector mode on or off for this page, as its checkbox does."""
+        set_value(self.projector, on)
+        self._projector_changed()
+
     def _projector_changed(self) -> None:
         """Projector mode on or off, for this page: type, plot lines, the scene's arrows."""
         on = bool(self.projector.value)

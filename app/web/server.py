@@ -64,6 +64,7 @@ def create_app(
     run_budget_s: float = RUN_BUDGET_S,
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
+    projector: bool = False,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -83,6 +84,8 @@ def create_app(
     controllers_dir: a folder of controllers of one's own the lab offers in its Controller list
     (app.controllers.library: read again when its files change; each runs sandboxed). Code is
     only ever taken from that folder, never from a browser.
+
+    projector=True: every page of the lab opens in projector mode (app.ui.panel).
     """
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
@@ -102,6 +105,7 @@ def create_app(
             controllers=(
                 ControllerLibrary(Path(controllers_dir)) if controllers_dir is not None else None
             ),
+            projector=projector,
         )
 
     @asynccontextmanager
@@ -161,6 +165,7 @@ def serve(
     run_budget_s: float | None = None,
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
+    projector: bool = False,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
 
@@ -198,6 +203,7 @@ def serve(
         run_budget_s=run_budget_s if run_budget_s is not None else RUN_BUDGET_S,
         lessons_dir=lessons_dir,
         controllers_dir=controllers_dir,
+        projector=projector,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store
