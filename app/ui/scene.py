@@ -9,12 +9,19 @@ URDF's visual origins are the link frames). Colours come from the URDF's materia
 Drawn: the robot and the preset's tool (tool_ball or tool_finger), the true surface, the
 controller's surface model when it differs (exp5: the flat plate, faint), the desired path
 (task position over the run), the tool's trail (the plot window, bounded), the frames R_d and
-R_n at the tool, and the contact force as arrows (measured, desired) pressing on the surface.
+R_n at the tool, and the contact force as arrows (measured, desired) pressing on the surface,
+in the plots' colours, beside the tool on the side away from the arm's base (`outward`), with
+one block of labels beyond them that states their scale (label_anchor, label_text).
 
 On demand (the panel's Overlays, made on first use): the tangential part of the contact force
 (the friction force f_f), the friction cone (half-angle atan mu around the normal, apex at the
-contact) and the trail split into stick and slip for Coulomb-like models; the orientation error
-of dR = R_d^T R_n as an axis-angle arrow. In a replay, run b's arm as a translucent ghost.
+contact, opening into the surface, which turns translucent) and the trail split into stick and
+slip for Coulomb-like models; the orientation error of dR = R_d^T R_n as an axis-angle arrow on
+a 1-2-5 scale. In a replay, run b's arm as a translucent ghost, a shell GHOST_GROWTH larger.
+
+Cameras: the overview, and the close-up (close_up) that Play frames and that follows the tool.
+Projector mode: arrows and trail PROJECTOR_FACTOR thicker, the labels' type PROJECTOR_FONT.
+Where everything goes is a pure function of the contact (tests/test_scene.py).
 """
 
 from __future__ import annotations
