@@ -19,6 +19,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from app.ui.look import GRAPHICS, PageLook
+
 
 def _cmd_model(args: argparse.Namespace) -> int:
     from sim.model.robot import A465
@@ -285,7 +287,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         run_budget_s=args.run_budget,
         lessons_dir=args.lessons,
         controllers_dir=args.controllers,
-        projector=args.projector,
+        look=PageLook(projector=args.projector, graphics=args.graphics),
     )
     return 0
 
@@ -528,6 +530,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="every page opens in projector mode (large type, thick lines, arrows and labels; "
         "the View folder's checkbox turns it off for one page)",
+    )
+    p_serve.add_argument(
+        "--graphics",
+        choices=GRAPHICS,
+        default="full",
+        help="full: shadows and the sky's light (default); fast: neither, for computers "
+        "without a graphics card, whose browser draws the scene on the CPU (the View folder's "
+        "checkbox changes it for one page)",
     )
     p_serve.add_argument(
         "--lecture",

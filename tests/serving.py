@@ -24,6 +24,11 @@ START_TIMEOUT = 90.0  # [s] importing pinocchio and starting viser on a busy mac
 #: only their own) and to act on every run.
 TEST_TEACHER_TOKEN = "forcelab-test-teacher-token"
 TEACHER_HEADERS = {"X-Teacher-Token": TEST_TEACHER_TOKEN}
+#: The test servers' pages draw without shadows and environment light unless a test asks for
+#: `--graphics full` (the scene's and the plots' walks do, whose screenshots are looked at):
+#: headless Chromium draws WebGL on the CPU (SwiftShader), where a playing run's frame took
+#: 430 ms at 1366 x 768 with them and 140 ms without, and each click waits for frames.
+FAST_GRAPHICS = ["--graphics", "fast"]
 
 
 @contextmanager
@@ -55,6 +60,8 @@ def server_process(
     cmd = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data-dir", str(data_dir)]
     if "--teacher-token" not in extra_args:
         cmd += ["--teacher-token", TEST_TEACHER_TOKEN]
+    if "--graphics" not in extra_args:  # (see FAST_GRAPHICS)
+        cmd += FAST_GRAPHICS
     proc = subprocess.Popen(
         [*cmd, *extra_args],
         cwd=ROOT,

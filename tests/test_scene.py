@@ -212,12 +212,14 @@ def test_projector_mode_thickens_the_plots_lines_and_type() -> None:
 
 
 def test_a_lab_served_for_a_projector_opens_every_page_in_projector_mode() -> None:
-    """`forcelab serve --projector`: the page's checkbox ticked, the scene and the plots set."""
+    """`forcelab serve --projector --graphics fast`: the page's checkboxes ticked, the scene and
+    the plots set."""
     from app.lab.viser_lab import Lab
+    from app.ui.look import PageLook
     from app.ui.panel import PROJECTOR_CSS
     from tests.browser.raw_client import RawClient
 
-    lab = Lab(projector=True)
+    lab = Lab(look=PageLook(projector=True, graphics="fast"))
     client = None
     try:
         client = RawClient(f"ws://127.0.0.1:{lab.port}")
@@ -231,6 +233,7 @@ def test_a_lab_served_for_a_projector_opens_every_page_in_projector_mode() -> No
         assert session.scene.factor == PROJECTOR_FACTOR
         assert panel.plots.factor == PROJECTOR_WIDTH
         assert all(plot.factor == PROJECTOR_WIDTH for plot in panel.plots.live)
+        assert panel.fast_graphics.value is True
     finally:
         if client is not None:
             client.close()
@@ -241,4 +244,4 @@ def test_a_lab_served_for_a_projector_opens_every_page_in_projector_mode() -> No
         text=True,
         check=True,
     ).stdout
-    assert "--projector" in parser_help
+    assert "--projector" in parser_help and "--graphics {full,fast}" in parser_help

@@ -39,6 +39,7 @@ POLL_S = 1.0
 MAX_FILES = 50
 MAX_BYTES = 256 * 1024
 
+
 @dataclass(frozen=True)
 class ControllerCatalogue:
     """What one look at the folder found: the sources by run name, and problems by file."""

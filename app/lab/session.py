@@ -40,6 +40,7 @@ from app.lab.worker import Worker
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
 from app.ui.lesson_panel import LessonPanel
+from app.ui.look import DEFAULT_LOOK, PageLook
 from app.ui.panel import LabPanel, ReplayPanel
 from app.ui.scene import LabScene
 from app.ui.text import md_text
@@ -316,7 +317,7 @@ class Session:
         teacher: bool = False,
         lesson_library: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
-        projector: bool = False,
+        look: PageLook = DEFAULT_LOOK,
     ) -> None:
         self.client = client
         self.executor = executor
@@ -361,8 +362,8 @@ class Session:
             on_teacher=self._became_teacher if lecture is not None else None,
             controllers=controllers if lecture is None else None,
         )
-        if projector:
-            self.panel.set_projector(True)
+        if look != DEFAULT_LOOK:
+            self.panel.set_look(look)
         if self._teacher and lecture is not None:
             lecture.make_teacher(cid)
         self.replay = ReplayPanel(

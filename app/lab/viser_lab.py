@@ -34,6 +34,7 @@ from app.lab.session import (
 from app.lab.snapshot import Snapshot
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
+from app.ui.look import DEFAULT_LOOK, PageLook
 
 log = logging.getLogger(__name__)
 
@@ -93,11 +94,11 @@ class Lab:
         max_per_address: int = MAX_SESSIONS_PER_ADDRESS,
         lessons: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
-        projector: bool = False,
+        look: PageLook = DEFAULT_LOOK,
     ) -> None:
         self.executor = executor
-        #: Every page opens in projector mode (`forcelab serve --projector`).
-        self.projector = projector
+        #: How every page opens (`forcelab serve --projector --graphics fast`).
+        self.look = look
         #: The lessons every session shows (None: the built-in lessons/).
         self.lessons = lessons
         #: The controllers of one's own every session may choose (None: none).
@@ -203,7 +204,7 @@ class Lab:
                 teacher=visitor.teacher,
                 lesson_library=self.lessons,
                 controllers=self.controllers,
-                projector=self.projector,
+                look=self.look,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)

@@ -41,6 +41,7 @@ MAX_BYTES = 256 * 1024
 #: Longest message kept of a broken file [characters].
 MAX_MESSAGE = 600
 
+
 @dataclass(frozen=True)
 class Problem:
     """A lesson file that could not be shown: its name and why (the loader's message)."""

@@ -38,6 +38,7 @@ from app.runs.replay import (
     list_label,
     load_run,
 )
+from app.ui.look import GRAPHICS, PageLook
 from app.ui.plots import (
     CONTROL_WIDTH,
     LEGEND,
@@ -541,6 +542,12 @@ class LabPanel:
                 hint="large type, thick plot lines, arrows and labels: legible at the back of a "
                 "room (this page only)",
             )
+            self.fast_graphics = gui.add_checkbox(
+                "Fast graphics",
+                False,
+                hint="no shadows and no sky light: the scene redraws about three times as fast "
+                "on a computer without a graphics card (this page only)",
+            )
             self.orient_md = gui.add_markdown("")
             self.projector_css = gui.add_html("")  # the page's type in projector mode
         # The plots: their own panel, docked left of the scene (app/ui/plots.py); the Sliding
@@ -602,6 +609,11 @@ class LabPanel:
         self._on(self.ov_contact, self._overlays_changed, control=False)
         self._on(self.follow, lambda: self.scene.set_follow(bool(self.follow.value)), control=False)
         self._on(self.projector, self._projector_changed, control=False)
+        self._on(
+            self.fast_graphics,
+            lambda: self.scene.set_fast_graphics(bool(self.fast_graphics.value)),
+            control=False,
+        )
         self._on(self.ov_orient, self._overlays_changed, control=False)
         if self.token is not None:
 
@@ -639,10 +651,14 @@ class LabPanel:
         self.inbox.post(m.Play())
         self.scene.frame_contact()  # the close-up, if it follows the tool
 
-    def set_projector(self, on: bool) -> None:
-        """Projector mode on or off for this page, as its checkbox does."""
-        set_value(self.projector, on)
+    def set_look(self, look: PageLook) -> None:
+        """Projector mode and the graphics of this page, as its View checkboxes set them."""
+        if look.graphics not in GRAPHICS:
+            raise ValueError(f"graphics must be one of {', '.join(GRAPHICS)}: {look.graphics!r}")
+        set_value(self.projector, look.projector)
         self._projector_changed()
+        set_value(self.fast_graphics, look.graphics == "fast")
+        self.scene.set_fast_graphics(look.graphics == "fast")
 
     def _projector_changed(self) -> None:
         """Projector mode on or off, for this page: type, plot lines, the scene's arrows."""

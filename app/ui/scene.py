@@ -449,6 +449,13 @@ class LabScene:
         self.ghost_tools: dict[str, viser.MeshHandle] = {}
         self.ghost_visible = False
 
+    def set_fast_graphics(self, on: bool) -> None:
+        """Fast graphics (no shadows, no environment light) or viser's full lighting (its default
+        lights casting shadows and its built-in environment map, the "city" preset)."""
+        scene = self.client.scene
+        scene.configure_default_lights(enabled=True, cast_shadow=not on)
+        scene.configure_environment_map(None if on else "city")
+
     def set_projector(self, on: bool) -> None:
         """Projector mode: arrows and the trail PROJECTOR_FACTOR times thicker, the labels'
         type PROJECTOR_FONT times larger, as the page's (or back)."""

@@ -28,6 +28,7 @@ from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import MAX_ARCHIVE_BYTES
 from app.runs.jobs import MAX_CONCURRENT_RUNS, RUN_BUDGET_S, RunExecutor
 from app.runs.store import DEFAULT_DATA_DIR, RunStore
+from app.ui.look import DEFAULT_LOOK, PageLook
 from app.web import api, classview, errors, relay
 from app.web.guard import GuardMiddleware, GuardSettings, load_secret
 from app.web.landing import landing_page
@@ -64,7 +65,7 @@ def create_app(
     run_budget_s: float = RUN_BUDGET_S,
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
-    projector: bool = False,
+    look: PageLook = DEFAULT_LOOK,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -85,7 +86,7 @@ def create_app(
     (app.controllers.library: read again when its files change; each runs sandboxed). Code is
     only ever taken from that folder, never from a browser.
 
-    projector=True: every page of the lab opens in projector mode (app.ui.panel).
+    look: how every page of the lab opens (projector mode, fast graphics: app.ui.panel.PageLook).
     """
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
@@ -105,7 +106,7 @@ def create_app(
             controllers=(
                 ControllerLibrary(Path(controllers_dir)) if controllers_dir is not None else None
             ),
-            projector=projector,
+            look=look,
         )
 
     @asynccontextmanager
@@ -165,7 +166,7 @@ def serve(
     run_budget_s: float | None = None,
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
-    projector: bool = False,
+    look: PageLook = DEFAULT_LOOK,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
 
@@ -203,7 +204,7 @@ def serve(
         run_budget_s=run_budget_s if run_budget_s is not None else RUN_BUDGET_S,
         lessons_dir=lessons_dir,
         controllers_dir=controllers_dir,
-        projector=projector,
+        look=look,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store

@@ -20,9 +20,11 @@ def server(
     data = tmp_path_factory.mktemp("forcelab-browser")
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     level = {"FORCELAB_LOG": os.environ.get("FORCELAB_LOG", "DEBUG")}
+    # a module whose screenshots show the lab as students see it sets GRAPHICS = "full"
+    graphics = ("--graphics", getattr(request.module, "GRAPHICS", "fast"))
     with (
         open(ARTIFACTS / f"server-{request.module.__name__}.log", "w") as log,
-        running_server(data, log=log, env=level) as url,
+        running_server(data, graphics, log=log, env=level) as url,
     ):
         yield url
 

@@ -30,7 +30,8 @@ FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-VIEWPORT = {"width": 1400, "height": 900}
+#: A student's laptop (and a projector's common resolution).
+VIEWPORT = {"width": 1366, "height": 768}
 #: The 3D scene's canvas (three.js marks it data-engine); the plots and the control panel are
 #: docked beside it (app/ui/plots.py), so a shot of the scene is clipped to the canvas's box.
 SCENE_CANVAS = "canvas[data-engine]"

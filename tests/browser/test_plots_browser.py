@@ -35,6 +35,9 @@ from playwright.sync_api import Page, sync_playwright  # noqa: E402
 from sim.study.style import EVENT_KINDS_SHOWN, STYLES  # noqa: E402
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
+#: The lab as students see it (tests/browser/conftest.py): shadows and the sky's light.
+GRAPHICS = "full"
+
 SMALL = {"width": 1366, "height": 768}
 
 #: Each live chart of the page: title, y range, box, whether shown, its series (label, stroke)

@@ -37,6 +37,9 @@ from app.ui.scene import ARROW_SIZES, LABEL_FONT, PROJECTOR_FACTOR  # noqa: E402
 from sim.study.style import PROJECTOR_FONT, PROJECTOR_WIDTH, STYLES  # noqa: E402
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
+#: The lab as students see it (tests/browser/conftest.py): shadows and the sky's light.
+GRAPHICS = "full"
+
 SHOTS = Path(os.environ.get("FORCELAB_SCENE_SHOTS", "/tmp/scene-shots"))
 LAPTOP = {"width": 1366, "height": 768}
 
