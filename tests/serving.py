@@ -27,7 +27,7 @@ TEACHER_HEADERS = {"X-Teacher-Token": TEST_TEACHER_TOKEN}
 #: The test servers' pages draw without shadows and environment light unless a test asks for
 #: `--graphics full` (the scene's and the plots' walks do, whose screenshots are looked at):
 #: headless Chromium draws WebGL on the CPU (SwiftShader), where a playing run's frame took
-#: 430 ms at 1366 x 768 with them and 140 ms without, and each click waits for frames.
+#: 430 ms at 1366 x 768 with them and 170 ms without, and each click waits for frames.
 FAST_GRAPHICS = ["--graphics", "fast"]
 
 

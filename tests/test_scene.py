@@ -234,6 +234,8 @@ def test_a_lab_served_for_a_projector_opens_every_page_in_projector_mode() -> No
         assert panel.plots.factor == PROJECTOR_WIDTH
         assert all(plot.factor == PROJECTOR_WIDTH for plot in panel.plots.live)
         assert panel.fast_graphics.value is True
+        fill = session.scene.fill_light  # the hemisphere light in place of the sky's
+        assert fill is not None and fill.visible
     finally:
         if client is not None:
             client.close()

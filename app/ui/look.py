@@ -18,7 +18,7 @@ class PageLook:
     projector: bool = False
     #: "full" (shadows, the sky's light on the metal) or "fast" (neither): a computer without a
     #: graphics card draws the scene on its CPU (a software renderer, as Chromium's SwiftShader
-    #: in CI), and a playing run's frame there took 430 ms with them and 140 ms without.
+    #: in CI), and drew a playing run at 2.3 frames/s with them and 6 without (1366 x 768).
     graphics: str = "full"
 
 

@@ -98,6 +98,9 @@ GHOST_OPACITY = 0.3
 GHOST_GROWTH = 1.04
 CONE_SIDES = 32
 
+#: Fast graphics' fill light (a hemisphere light in place of the environment map's light).
+FILL_GROUND = (120, 115, 110)
+FILL_INTENSITY = 1.5
 #: Camera presets: (position, look_at) in frame 0 [m]; z is up.
 OVERVIEW = ((-0.2, -1.1, 1.0), (0.45, 0.0, 0.42))
 CLOSE_UP_DISTANCE = 0.55  # [m] from the point looked at, on the free side of the surface
@@ -448,13 +451,23 @@ class LabScene:
         self.ghost_frames: dict[str, viser.FrameHandle] = {}
         self.ghost_tools: dict[str, viser.MeshHandle] = {}
         self.ghost_visible = False
+        self.fill_light: viser.HemisphereLightHandle | None = None  # fast graphics only
 
     def set_fast_graphics(self, on: bool) -> None:
-        """Fast graphics (no shadows, no environment light) or viser's full lighting (its default
-        lights casting shadows and its built-in environment map, the "city" preset)."""
+        """Fast graphics (no shadows, no environment light: a hemisphere light fills in for the
+        latter, a constant per pixel) or viser's full lighting (its default lights casting
+        shadows and its built-in environment map, the "city" preset)."""
         scene = self.client.scene
-        scene.configure_default_lights(enabled=True, cast_shadow=not on)
-        scene.configure_environment_map(None if on else "city")
+        with self.client.atomic():
+            scene.configure_default_lights(enabled=True, cast_shadow=not on)
+            scene.configure_environment_map(None if on else "city")
+            if self.fill_light is None and on:
+                self.fill_light = scene.add_light_hemisphere(
+                    "/fast_graphics_fill", sky_color=(255, 255, 255), ground_color=FILL_GROUND,
+                    intensity=FILL_INTENSITY,
+                )  # fmt: skip
+            if self.fill_light is not None:
+                self.fill_light.visible = on
 
     def set_projector(self, on: bool) -> None:
         """Projector mode: arrows and the trail PROJECTOR_FACTOR times thicker, the labels'
