@@ -102,7 +102,11 @@ def _t_solve(M, reps):  # type: ignore[no-untyped-def]
 
 @njit(cache=False)
 def _t_evaluate(P, q, dq, w, V, reps, with_state):  # type: ignore[no-untyped-def]
-    B = plant_work(6)
+    return _evaluate_loop(P, plant_work(6), q, dq, w, V, reps, with_state)
+
+
+@njit(cache=False, _nrt=False)  # as in the loop: the inlined kernels without reference counts
+def _evaluate_loop(P, B, q, dq, w, V, reps, with_state):  # type: ignore[no-untyped-def]
     evaluate_state(0.0, q, dq, w, P, B)
     acc = 0.0
     for r in range(reps):
@@ -117,12 +121,15 @@ def _t_evaluate(P, q, dq, w, V, reps, with_state):  # type: ignore[no-untyped-de
 @njit(cache=False)
 def _t_plant_step(P, q, dq, w, V, h, reps):  # type: ignore[no-untyped-def]
     """One sample of the plant (RK4 with V held), as the loop calls it (fresh evaluation)."""
-    B = plant_work(6)
-    H = plant_work(6)
     ps = np.zeros(PS_WIDTH)
     ps[PS_CONTACT] = 1.0
-    info = np.zeros(3)
-    events = np.zeros((16, 4))
+    return _plant_step_loop(
+        P, plant_work(6), plant_work(6), q, dq, w, V, h, reps, ps, np.zeros(3), np.zeros((16, 4))
+    )
+
+
+@njit(cache=False, _nrt=False)
+def _plant_step_loop(P, B, H, q, dq, w, V, h, reps, ps, info, events):  # type: ignore[no-untyped-def]
     evaluate_state(0.0, q, dq, w, P, B)
     acc = 0.0
     for _ in range(reps):

@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from sim.control.quaternion import quaternion
 from sim.engine.dynamics import cond, kinematics, lu_solve, workspace
-from sim.model.kernel import ALLOCATING, KERNEL
+from sim.model.kernel import ALLOCATING, INLINED, KERNEL
 from sim.model.surfaces import surface_gradient
 from sim.model.trajectory import D_DOMEGA, D_DP, D_LAM, D_OMEGA, D_P, D_R
 
@@ -246,7 +246,7 @@ def mul_Q(W, x, y):
         y[i] = x[i] - W.pinv[i] * c
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def observer_step(
     g, paper_observer, second_order, chain, smodel, vpt, T, t, q, lam, D, r, st, out, W
 ):  # noqa: E501

@@ -116,6 +116,7 @@ from sim.engine.trace import (
     Event,
     Recorder,
 )
+from sim.model.kernel import KERNEL
 from sim.model.robot import A465
 
 Vector = NDArray[np.float64]
@@ -178,6 +179,26 @@ def run_chunk(
     W = controller_work()
     out = controller_out()
     qm = np.empty(n)
+    return _run_samples(
+        k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
+        cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w,
+        ps, Vh, cst, O, info, events, po, co, ext, B, H, W, out, qm,
+    )  # fmt: skip
+
+
+@njit(**KERNEL)
+def _run_samples(
+    k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
+    cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w, ps,
+    Vh, cst, O, info, events, po, co, ext, B, H, W, out, qm,
+):  # fmt: skip
+    """The samples of run_chunk, with the scratch it allocated (B, H, W, out, qm).
+
+    A kernel without numba's reference counting, so that the kernels it inlines
+    (observer_step, plant_step and what they inline, sim.model.kernel.INLINED) run without
+    it too; run_chunk itself allocates, so it counts references.
+    """
+    n = q.shape[0]
     # the V-free part of the plant's evaluation at this state, with the parameters in force now
     # (a change applied since the last call acts from this sample's step on); what this sample
     # measures and records (lambda, phi, f_f) is the state as the last step left it

@@ -67,7 +67,7 @@ from sim.model.friction import (
     joint_friction,
     perturbation,
 )
-from sim.model.kernel import ALLOCATING, KERNEL
+from sim.model.kernel import ALLOCATING, INLINED, KERNEL
 from sim.model.robot import A465
 from sim.model.surfaces import (
     Surface,
@@ -224,7 +224,7 @@ def plant_work(n):
     )  # fmt: skip
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def evaluate_state(t, q, dq, w, P, B):
     """The part of one evaluation that does not depend on V: M, C qd + g, J, Jdot qd, the
     friction coefficients (a, b) and dw/dt, and the V-free parts of eq. (52)."""
@@ -316,7 +316,7 @@ def evaluate_input(V, P, B, active):
     B.ev[5] = lam_pull
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def plant_step(P, B, H, q, dq, w, ps, V, nsub, h, info, events, fresh):
     """Hold V for nsub steps of h (T = nsub h) and evaluate the state at t + T.
 
@@ -432,7 +432,7 @@ def _keep_evaluation(B, H):
         H.sv[a] = B.sv[a]
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def _ab2_step(P, B, H, q, dq, w, ps, V, nsub, h, info, events, fresh):
     """plant_step by Adams-Bashforth 2: one evaluation of the state per step.
 

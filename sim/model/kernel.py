@@ -23,6 +23,13 @@ from typing import Any
 import numba
 
 KERNEL: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
+#: A kernel whose arguments are large named tuples (the plant's parameters and scratch, the
+#: controller's gains, state and scratch), inlined into its callers by numba itself: numba
+#: passes a named tuple of arrays field by field (7-11 words an array), so a call of
+#: evaluate_state(t, q, dq, w, P, B) copied about 500 words and plant_step -> _ab2_step twice
+#: that; LLVM does not inline functions of that size. Same arithmetic, same order: only the
+#: copies go (docs/performance.md, "sec5 at 20x").
+INLINED: dict[str, Any] = {**KERNEL, "inline": "always"}
 #: For the few compiled functions that allocate (workspaces, Python entry points).
 ALLOCATING: dict[str, Any] = {"cache": True, "error_model": "numpy"}
 
