@@ -21,6 +21,12 @@ from numba import njit
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from sim.control.observer import (  # noqa: E402
+    ControllerState,
+    controller_out,
+    controller_work,
+    observer_step,
+)
 from sim.engine.dynamics import (  # noqa: E402
     chain_terms,
     cholesky,
@@ -139,6 +145,23 @@ def _plant_step_loop(P, B, H, q, dq, w, V, h, reps, ps, info, events):  # type: 
 
 
 @njit(cache=False)
+def _t_observer(g, crob, smodel, vpt, T, q, lam, D, st, reps):  # type: ignore[no-untyped-def]
+    """One sample of the control-observer (eqs. 12-45, the paper variant), as the loop runs it."""
+    return _observer_loop(g, crob, smodel, vpt, T, q, lam, D, st, reps, controller_out(),
+                          controller_work())  # fmt: skip
+
+
+@njit(cache=False, _nrt=False)
+def _observer_loop(g, crob, smodel, vpt, T, q, lam, D, st, reps, out, W):  # type: ignore[no-untyped-def]
+    acc = 0.0
+    for r in range(reps):
+        q[0] += 1e-12 * (r & 1)
+        observer_step(g, True, False, crob, smodel, vpt, T, 0.5, q, lam, D, 0, st, out, W)
+        acc += out.V[0]
+    return acc
+
+
+@njit(cache=False)
 def _t_cond(J, reps):  # type: ignore[no-untyped-def]
     Vs, Aw, d2 = np.eye(6), np.empty((6, 6)), np.empty(6)
     acc = 0.0
@@ -206,6 +229,17 @@ def profile(name: str = "sec5", t_state: float = 0.5) -> dict[str, float]:
     terms = chain_terms(engine.plant_chain, q, dq)
     M, J = terms["M"], terms["J"]
     out: dict[str, float] = {}
+    D = engine.desired(engine.k, engine.k + 1).copy()
+    lam = float(engine.plant_state().lam)
+
+    def observer(reps: int) -> float:  # the controller's state as the run left it, copied
+        st = ControllerState(*(a.copy() for a in engine._cst))
+        ctrl = (engine._g, engine._crob, engine._smodel, engine.chain.volt_per_torque)
+        t0 = time.thread_time()
+        _t_observer(*ctrl, engine.settings.T, q.copy(), lam, D, st, reps)
+        return time.thread_time() - t0
+
+    observer(10)
     # warm up (compile) every timing loop once
     for fn, args in (
         (_t_kinematics, (rob, q, 10)), (_t_dynamics, (rob, q, dq, 10)), (_t_cholesky, (M, 10)),
@@ -231,6 +265,7 @@ def profile(name: str = "sec5", t_state: float = 0.5) -> dict[str, float]:
             _t_plant_step, P._replace(ab2=integrator == "ab2"), q, dq, w, V, engine._h,
             N // engine._nsub,
         )  # fmt: skip
+    out["controller sample (observer_step, paper)"] = 1e6 * min(observer(N) for _ in range(5)) / N
     out["cond(J) (one-sided Jacobi, warm)"] = best_us(_t_cond, J, N)
     out["LU solve J^-1 s_o"] = best_us(_t_lu, J, np.ones(6), N)
     out["one 6x6 matvec"] = best_us(_t_dot, J, np.ones(6), N)
