@@ -26,6 +26,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from app.lab.live import World
+from app.lab.sliding import SlidingWindow, sliding_window
 from app.runs.store import run_label
 from sim.control.controller import quaternion_angle, quaternion_from_rotation
 from sim.experiments import Preset, PresetError
@@ -228,6 +229,14 @@ class StoredRun:
     def mu_series(self) -> Vector:
         """mu at every sample (NaN where the model has no cone)."""
         return _mu_series(self.t, self.mus)
+
+    def sliding(self, t: float) -> SlidingWindow | None:
+        """The sliding-mode views' samples of this run up to the sample nearest t (the same
+        window as a live run's, app.lab.sliding, from the recorded s, s_d, s1 and sigma: NaN
+        for the model-based baseline and for runs stored before those columns)."""
+        k_end = nearest_index(self.t, t) + 1
+        lambda_x = self.timeline.settings_at(float(self.t[k_end - 1])).gains.vec("lambda_x")
+        return sliding_window(self.data, k_end, float(self.preset.T), lambda_x)
 
     def world(self, version: int) -> World:
         p = self.data.get("pd", self.data["p"])

@@ -1273,7 +1273,6 @@ class ReplayPanel:
             self.comparison = comparison
             self.live_panel.replaying = True
             self.live_panel.plots.set_live_visible(False)
-            self.live_panel.sliding.folder.visible = False  # the live run's, like its traces
             self._world_version -= 1  # negative: never a live world's version
             self._world = a.world(self._world_version)
             self._make_plots(comparison, t)
@@ -1328,7 +1327,6 @@ class ReplayPanel:
                 plot.remove()
             self.plots = []
             self.live_panel.plots.set_live_visible(True)
-            self.live_panel.sliding.folder.visible = True
             self.live_panel.replaying = False
             self.scene.show_ghost(None, None)
         for h in (self.time, self.r_play, self.r_pause, self.r_speed, self.back):
@@ -1417,8 +1415,17 @@ class ReplayPanel:
             if abs(float(self.time.value) - frame.t) > 0.5 * float(self.time.step):
                 set_value(self.time, round(frame.t, 6))  # the slider follows a playing replay
             self.live_panel.show_orientation(self.scene.last_orientation)
+            self._show_sliding(comparison, frame.t)
             self.shown_t = frame.t
             self._describe(frame.t)
+
+    def _show_sliding(self, comparison: Comparison, t: float) -> None:
+        """The Sliding mode tab from the replayed run's recorded columns up to t (the live
+        run's views, fed by the replay: app.ui.sliding_plots)."""
+        a = comparison.a  # fed while hidden too: ticking Show draws the replay's samples
+        self.live_panel.sliding.show(
+            a.sliding(t), f"Replay of run **{md_text(a.run_id)}** at t = {t:.3f} s"
+        )
 
     def _describe(self, t: float | None = None) -> None:
         c = self.comparison

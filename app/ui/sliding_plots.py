@@ -8,6 +8,10 @@ is zero for an axis along the surface (on a plane's tangential axes Q_x leaves i
 the normal, s holds the force part J_phix^+ xi2 Delta F instead).
 
 Off until the student ticks "Show": the plots cost the browser nothing while hidden.
+
+One implementation for both runs a student looks at: the live run's window (each snapshot's,
+app.lab.snapshot) or a replayed run's, cut from its recorded columns at the replay's time
+(app.runs.replay.StoredRun.sliding): `show(window, source)`.
 """
 
 from __future__ import annotations
@@ -104,7 +108,9 @@ class SlidingPlots:
                 visible=False,
             )
         self.plots = (self.plot_s, self.plot_s1, self.plot_sigma, self.plot_phase)
-        self._last: SlidingWindow | None = None
+        #: the window drawn and whose it is ("" the live run, else the replayed run's words,
+        #: markdown already escaped)
+        self._last: tuple[SlidingWindow | None, str] = (None, "")
         self.enabled.on_update(lambda _: self._redraw())
         self.axis.on_update(lambda _: self._redraw())
 
@@ -112,25 +118,32 @@ class SlidingPlots:
     def axis_index(self) -> int:
         return AXES.index(self.axis.value)
 
-    def show(self, window: SlidingWindow | None) -> None:
-        """Draw the newest samples (call with every snapshot; nothing is sent while off)."""
-        self._last = window
+    def show(self, window: SlidingWindow | None, source: str = "") -> None:
+        """Draw the newest samples (call with every snapshot, or every frame of a replay with
+        `source` naming the run; nothing is sent while off)."""
+        self._last = (window, source)  # one assignment: a checkbox's redraw reads a pair
         self._redraw()
 
     def _redraw(self) -> None:
         on = bool(self.enabled.value)
-        for plot in self.plots:
-            if plot.visible != on:
-                plot.visible = on
+        w, source = self._last
+        i = self.axis_index
+        recorded = w is not None and bool(np.all(np.isfinite(w.series["s1"][:, i])))
+        for plot in self.plots:  # no chart of stale samples where there is nothing to draw
+            if plot.visible != (on and recorded):
+                plot.visible = on and recorded
         if not on:
             return
-        w = self._last
-        i = self.axis_index
         xu, vu = _unit(i)
-        if w is None or not np.all(np.isfinite(w.series["s1"][:, i])):
+        of = f"{source}: " if source else ""
+        if w is None:
+            self.note.content = f"{of}no sliding variable yet (fewer than 2 samples)."
+            return
+        if not recorded:
             self.note.content = (
-                "No sliding variable yet (the run has fewer than 2 samples, or the "
-                "model-based baseline runs: it has no s)."
+                f"{of}s, s_d, s₁ and σ are **not recorded for this controller** (the "
+                "model-based baseline has no sliding variable; a run stored before these "
+                "columns has none either)."
             )
             return
         t = w.t
@@ -156,7 +169,7 @@ class SlidingPlots:
         changes = sign_changes(s1)
         span = n * float(t[1] - t[0]) if n > 1 else 0.0
         rate = changes / span if span > 0 else float("nan")
-        self.note.content = (
+        self.note.content = of + (
             f"Axis {AXES[i]}, the last **{n} samples** ({span:.3g} s), every one shown: "
             f"s₁ changed sign **{changes}** times ({rate:.4g} per s; at most 1/T = "
             f"{1.0 / float(t[1] - t[0]):.4g}). Where s₁ keeps switching sign, the loop slides "
