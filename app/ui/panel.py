@@ -987,7 +987,9 @@ class ReplayPanel:
 
     The replay has its own clock and thread (app.runs.replay.ReplayPlayer); GUI callbacks only set
     the clock or load runs, and the player draws. While a run is replayed, the publisher leaves
-    the scene and the live plots alone (`live_panel.replaying`); Back to live gives them back.
+    the scene and the live plots alone (`live_panel.replaying`), and the player feeds the Sliding
+    mode tab the replayed run's samples (`_show_sliding`); Back to live gives them back (the
+    latest live snapshot drawn again: `redraw_live`).
     """
 
     def __init__(
