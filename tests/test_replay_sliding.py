@@ -111,7 +111,7 @@ def test_a_replay_shows_the_recorded_sliding_variables_and_says_when_there_are_n
     _load(raw, session, paper)
     _wait(lambda: f"{paper}** at t = 0.000 s" in sliding.note.content)
     raw.update(replay.time, value=AT)
-    k = int(round(AT / 0.01))  # the cursor's sample (T = 10 ms): the window ends there
+    k = int(np.argmin(np.abs(data["t"] - AT)))  # the cursor's sample: the window ends there
     _wait(lambda: f"{paper}** at t = {AT:.3f} s" in sliding.note.content)
     expected = (data["t"][: k + 1], 1e3 * data["s"][: k + 1, 0], 1e3 * data["s_d"][: k + 1, 0])
     assert _shows(sliding.plot_s, expected)  # every recorded sample up to t; axis 1: x, mm/s
