@@ -156,7 +156,10 @@ def _observer_loop(g, crob, smodel, vpt, T, q, lam, D, st, reps, out, W):  # typ
     acc = 0.0
     for r in range(reps):
         q[0] += 1e-12 * (r & 1)
-        observer_step(g, True, False, crob, smodel, vpt, T, 0.5, q, lam, D, 0, st, out, W)
+        # (the paper's observer, first-order orientation, observed velocity, eta >= 0)
+        observer_step(
+            g, True, False, False, True, crob, smodel, vpt, T, 0.5, q, lam, D, 0, st, out, W
+        )
         acc += out.V[0]
     return acc
 

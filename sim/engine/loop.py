@@ -184,17 +184,18 @@ def run_chunk(
     out = controller_out()
     qm = np.empty(n)
     return _run_samples(
-        k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
-        cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w,
-        ps, Vh, cst, O, info, events, po, co, ext, B, H, W, out, qm,
+        k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, difference,
+        positive_eta, crob, smodel, vpt, cviscous, sp, smem, noise, lower, upper, phi_limit,
+        cond_limit, v_limit, D, q, dq, w, ps, Vh, cst, O, info, events, po, co, ext, B, H, W,
+        out, qm,
     )  # fmt: skip
 
 
 @njit(**KERNEL)
 def _run_samples(
-    k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, crob, smodel, vpt,
-    cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit, D, q, dq, w, ps,
-    Vh, cst, O, info, events, po, co, ext, B, H, W, out, qm,
+    k0, k1, T, nsub, h, P, kind, g, mb, paper_observer, second_order, difference, positive_eta,
+    crob, smodel, vpt, cviscous, sp, smem, noise, lower, upper, phi_limit, cond_limit, v_limit,
+    D, q, dq, w, ps, Vh, cst, O, info, events, po, co, ext, B, H, W, out, qm,
 ):  # fmt: skip
     """The samples of run_chunk, with the scratch it allocated (B, H, W, out, qm).
 
