@@ -45,6 +45,7 @@ from sim.model.surfaces import CurvedPlate, Plane, Sphere
 from sim.spec import make_surface, surface_choice
 from tests.browser.raw_client import RawClient
 from tests.serving import ROOT
+from tests.waiting import wait_for
 
 T4 = PRESETS["exp2"].T  # 10 ms
 
@@ -287,13 +288,6 @@ def test_rate_meter() -> None:
 
 
 # --- the worker -------------------------------------------------------------------------------
-def _wait(cond, timeout: float = 20.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.01)
-    raise AssertionError("condition not reached")
 
 
 def test_the_worker_is_driven_only_through_its_inbox() -> None:
@@ -301,13 +295,13 @@ def test_the_worker_is_driven_only_through_its_inbox() -> None:
     worker = Worker(LiveRun("exp2"), inbox, slot, speed=None)
     worker.start()
     try:
-        _wait(lambda: slot.latest() is not None)
+        wait_for(lambda: slot.latest() is not None)
         inbox.post(m.Step(3))
-        _wait(lambda: slot.latest().k == 3)  # type: ignore[union-attr]
+        wait_for(lambda: slot.latest().k == 3)  # type: ignore[union-attr]
         inbox.change({"xi1": 5.0, "kd": -1.0})  # refused by sim: nothing changes, says why
-        _wait(lambda: "k_d > 0" in slot.latest().message)  # type: ignore[union-attr]
+        wait_for(lambda: "k_d > 0" in slot.latest().message)  # type: ignore[union-attr]
         inbox.post(m.Step(1))
-        _wait(lambda: slot.latest().k == 4)  # type: ignore[union-attr]
+        wait_for(lambda: slot.latest().k == 4)  # type: ignore[union-attr]
         snap = slot.latest()
         assert snap is not None and snap.status == "paused"
         # the printed Section 4.1 gains are the lab's default: the refused change is not applied
@@ -315,9 +309,9 @@ def test_the_worker_is_driven_only_through_its_inbox() -> None:
         inbox.set_gain("xi1", 5.0)
         inbox.change({"friction": "none"})
         inbox.post(m.Play())
-        _wait(lambda: slot.latest().k > 10)  # type: ignore[union-attr]
+        wait_for(lambda: slot.latest().k > 10)  # type: ignore[union-attr]
         inbox.post(m.Pause())
-        _wait(lambda: slot.latest().status == "paused")  # type: ignore[union-attr]
+        wait_for(lambda: slot.latest().status == "paused")  # type: ignore[union-attr]
         snap = slot.latest()
         assert snap is not None and snap.gains.xi1 == 5.0
         kinds = [e.kind for e in worker.live.events]
@@ -348,14 +342,14 @@ def test_save_run_stores_the_live_trace_like_an_api_run(tmp_path: Path) -> None:
     worker = Worker(LiveRun("exp2"), inbox, slot, speed=None, on_save=RunExecutor(store).save_live)
     worker.start()
     try:
-        _wait(lambda: slot.latest() is not None)
+        wait_for(lambda: slot.latest() is not None)
         inbox.post(m.Step(4))
         inbox.set_gain("xi1", 3.0)
         inbox.post(m.Step(2))
         inbox.post(m.SaveRun())
-        _wait(lambda: bool(slot.latest().saved_run))  # type: ignore[union-attr]
+        wait_for(lambda: bool(slot.latest().saved_run))  # type: ignore[union-attr]
         run_id = slot.latest().saved_run  # type: ignore[union-attr]
-        _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+        wait_for(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
     finally:
         worker.stop()
     rec = store.get(run_id)
@@ -526,20 +520,20 @@ def test_a_live_run_logs_play_and_pause_and_is_stored_when_it_finishes(tmp_path:
     worker = Worker(live, inbox, slot, speed=None, on_save=RunExecutor(store).save_live)
     worker.start()
     try:
-        _wait(lambda: slot.latest() is not None)
+        wait_for(lambda: slot.latest() is not None)
         inbox.post(m.Play())
-        _wait(lambda: slot.latest().k > 5)  # type: ignore[union-attr]
+        wait_for(lambda: slot.latest().k > 5)  # type: ignore[union-attr]
         inbox.post(m.Pause())
-        _wait(lambda: slot.latest().status == "paused")  # type: ignore[union-attr]
+        wait_for(lambda: slot.latest().status == "paused")  # type: ignore[union-attr]
         assert store.list() == []  # paused is not finished: nothing stored yet
         inbox.post(m.Play())
-        _wait(lambda: slot.latest().status == "finished", 120.0)  # type: ignore[union-attr]
-        _wait(lambda: len(store.list()) == 1 and store.list()[0].status == "done")
+        wait_for(lambda: slot.latest().status == "finished", 120.0)  # type: ignore[union-attr]
+        wait_for(lambda: len(store.list()) == 1 and store.list()[0].status == "done")
         run_id = store.list()[0].id
         assert slot.latest().saved_run == run_id  # type: ignore[union-attr]
         assert "finished: saved as run" in slot.latest().message  # type: ignore[union-attr]
         inbox.post(m.SaveRun())  # the same samples again: not stored twice
-        _wait(lambda: "already saved" in slot.latest().message)  # type: ignore[union-attr]
+        wait_for(lambda: "already saved" in slot.latest().message)  # type: ignore[union-attr]
     finally:
         worker.stop()
     assert len(store.list()) == 1
@@ -558,12 +552,12 @@ def test_a_failed_live_run_is_stored_too(tmp_path: Path) -> None:
     worker = Worker(LiveRun("exp1"), inbox, slot, speed=None, on_save=RunExecutor(store).save_live)
     worker.start()
     try:
-        _wait(lambda: slot.latest() is not None)
+        wait_for(lambda: slot.latest() is not None)
         # the lab's set, tuned for the printed plant, diverges on the plausible one (0.1 s)
         inbox.change({"gains": "lab"})
         inbox.post(m.Play())
-        _wait(lambda: slot.latest().status == "failed", 120.0)  # type: ignore[union-attr]
-        _wait(lambda: len(store.list()) == 1 and store.list()[0].status == "done")
+        wait_for(lambda: slot.latest().status == "failed", 120.0)  # type: ignore[union-attr]
+        wait_for(lambda: len(store.list()) == 1 and store.list()[0].status == "done")
     finally:
         worker.stop()
     rec = store.list()[0]
@@ -687,7 +681,7 @@ def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
     clients = []
     try:
         clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(2)]
-        _wait(lambda: lab.session_count == 2)
+        wait_for(lambda: lab.session_count == 2)
         viewer, teacher = (lab.sessions[cid] for cid in sorted(lab.sessions))
         assert viewer.live is teacher.live  # one shared loop
         assert list(lab.snapshots()) == [0]  # shown once
@@ -696,7 +690,7 @@ def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
 
         clients[0].click(viewer.panel.play)
         clients[0].update(viewer.panel.gain_slider["xi1"], value=1.5)
-        _wait(lambda: "only the teacher" in viewer.panel.lecture_md.content)
+        wait_for(lambda: "only the teacher" in viewer.panel.lecture_md.content)
         time.sleep(0.5)  # the worker would have taken a posted message by now
         snap = lab.snapshots()[0]
         assert snap is not None and snap.status == "paused" and snap.t == 0.0
@@ -704,19 +698,19 @@ def test_lecture_mode_refuses_a_viewers_controls_and_takes_the_teachers(
 
         clients[0].update(viewer.panel.token, value="not-it")
         clients[0].click(viewer.panel.token_submit)
-        _wait(lambda: "not the teacher token" in viewer.panel.lecture_md.content)
+        wait_for(lambda: "not the teacher token" in viewer.panel.lecture_md.content)
         assert viewer.panel.play.disabled
 
         clients[1].update(teacher.panel.token, value=token)
-        _wait(lambda: teacher.panel.token is not None and teacher.panel.token.value == token)
+        wait_for(lambda: teacher.panel.token is not None and teacher.panel.token.value == token)
         assert teacher.panel.play.disabled  # typing alone does nothing
         clients[1].click(teacher.panel.token_submit)
-        _wait(lambda: not teacher.panel.play.disabled)
+        wait_for(lambda: not teacher.panel.play.disabled)
         assert teacher.panel.token.value == ""  # the token does not stay in the page
         assert not teacher.panel.teacher_folder.visible and viewer.panel.teacher_folder.visible
         assert viewer.panel.play.disabled  # the other page is still a viewer
         clients[1].click(teacher.panel.play)
-        _wait(lambda: (s := lab.snapshots()[0]) is not None and s.t > 0.05)
+        wait_for(lambda: (s := lab.snapshots()[0]) is not None and s.t > 0.05)
         clients[0].click(viewer.panel.pause)  # still refused
         time.sleep(0.5)
         snap = lab.snapshots()[0]
@@ -742,13 +736,13 @@ def test_the_clients_share_a_budget_of_display_frames(tmp_path: Path) -> None:
     clients = []
     try:
         clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(6)]
-        _wait(lambda: lab.session_count == 6, timeout=60.0)
-        _wait(lambda: all(s.publisher.hz == FRAME_BUDGET / 6 for s in lab.sessions.values()))
+        wait_for(lambda: lab.session_count == 6, timeout=60.0)
+        wait_for(lambda: all(s.publisher.hz == FRAME_BUDGET / 6 for s in lab.sessions.values()))
         assert all(s.worker.publish_hz == FRAME_BUDGET / 6 for s in lab.sessions.values())
         for c in clients[:3]:
             c.close()
-        _wait(lambda: lab.session_count == 3)
-        _wait(lambda: all(s.publisher.hz == DISPLAY_HZ for s in lab.sessions.values()))
+        wait_for(lambda: lab.session_count == 3)
+        wait_for(lambda: all(s.publisher.hz == DISPLAY_HZ for s in lab.sessions.values()))
         assert all(s.worker.publish_hz == DISPLAY_HZ for s in lab.sessions.values())
     finally:
         for c in clients[3:]:
@@ -766,33 +760,33 @@ def test_a_stored_run_is_named_and_deleted_from_the_lab(tmp_path: Path) -> None:
     live.advance(3)
     owner = "0123456789abcdef"  # the identity the relay hands over (app.web.guard's cookie)
     run_id = executor.save_live(live.trace(), owner=owner)
-    _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+    wait_for(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
     lab = Lab(executor)
     client = None
     try:
         lab.expect("the-ticket", owner, "127.0.0.1", False)  # as app.web.relay does
         client = RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=the-ticket")
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         replay = next(iter(lab.sessions.values())).replay
         replay.refresh_list()
         assert list(replay.runs.values()) == [run_id]
         client.update(replay.name, value="x" * 81)  # too long: refused, named as before
-        _wait(lambda: replay.name.value == "x" * 81)
+        wait_for(lambda: replay.name.value == "x" * 81)
         client.click(replay.rename)
-        _wait(lambda: "⚠" in replay.runs_msg.content)
+        wait_for(lambda: "⚠" in replay.runs_msg.content)
         assert store.get(run_id).name == ""  # type: ignore[union-attr]
         client.update(replay.name, value="with friction")
-        _wait(lambda: replay.name.value == "with friction")
+        wait_for(lambda: replay.name.value == "with friction")
         client.click(replay.rename)
-        _wait(lambda: store.get(run_id).name == "with friction")  # type: ignore[union-attr]
-        _wait(lambda: "with friction" in replay.run.value)
+        wait_for(lambda: store.get(run_id).name == "with friction")  # type: ignore[union-attr]
+        wait_for(lambda: "with friction" in replay.run.value)
         client.click(replay.delete)  # the first press only asks
-        _wait(lambda: "again" in replay.runs_msg.content)
+        wait_for(lambda: "again" in replay.runs_msg.content)
         assert store.get(run_id) is not None
         client.click(replay.delete)
-        _wait(lambda: store.get(run_id) is None)  # the row first, then the directory
-        _wait(lambda: not store.run_dir(run_id).exists())
-        _wait(lambda: replay.runs == {})
+        wait_for(lambda: store.get(run_id) is None)  # the row first, then the directory
+        wait_for(lambda: not store.run_dir(run_id).exists())
+        wait_for(lambda: replay.runs == {})
     finally:
         if client is not None:
             client.close()
@@ -813,11 +807,11 @@ def test_a_lessons_comparison_opens_both_runs_in_the_replay(tmp_path: Path) -> N
     client = None
     try:
         client = RawClient(f"ws://127.0.0.1:{lab.port}")
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         session = next(iter(lab.sessions.values()))
         assert session.lesson_panel.on_compare is not None
         session.lesson_panel.on_compare(ids[0], ids[1])
-        _wait(lambda: session.replay.comparison is not None)
+        wait_for(lambda: session.replay.comparison is not None)
         comparison = session.replay.comparison
         assert comparison is not None and comparison.b is not None
         assert (comparison.a.run_id, comparison.b.run_id) == (ids[0], ids[1])
@@ -897,8 +891,8 @@ def test_a_tab_closed_while_its_session_starts_leaves_no_session(
     client = None
     try:
         client = RawClient(f"ws://127.0.0.1:{lab.port}")
-        _wait(built.is_set, timeout=60.0)
-        _wait(lambda: not lab._starting_ids and lab._starting == 0)
+        wait_for(built.is_set, timeout=60.0)
+        wait_for(lambda: not lab._starting_ids and lab._starting == 0)
         assert lab.session_count == 0 and not lab._gone
     finally:
         if client is not None:

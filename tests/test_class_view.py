@@ -25,6 +25,7 @@ from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore
 from app.web.server import create_app
 from tests.browser.raw_client import RawClient
+from tests.waiting import wait_for
 
 TOKEN = "class-view-token-7Hq"
 TEACHER = {"X-Teacher-Token": TOKEN}
@@ -64,16 +65,6 @@ below = 0.01
 Body.
 """
 LABEL = "60 · Class view <b>test</b>"
-
-
-def _wait(cond: Callable[[], Any], timeout: float = 60.0) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError("timed out")
 
 
 # --- the record: predictions and answers with the step's run -----------------------------------
@@ -149,7 +140,7 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         for n, identity in enumerate(ids):
             lab.expect(f"t{n}", identity, "127.0.0.1", False)
             students.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=t{n}"))
-        _wait(lambda: lab.session_count == 3)
+        wait_for(lambda: lab.session_count == 3)
         session = {s.identity: s for s in lab.session_list()}
 
         def row(identity: str) -> dict[str, Any]:
@@ -158,7 +149,7 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
 
         def shows(cond: Callable[[dict[str, Any]], bool], identity: str, what: str) -> float:
             start = time.monotonic()
-            _wait(lambda: cond(row(identity)), timeout=10.0)
+            wait_for(lambda: cond(row(identity)), timeout=10.0)
             took = time.monotonic() - start
             assert took < WITHIN, f"{what} took {took:.2f} s to show"
             return took
@@ -184,12 +175,12 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         assert row(ids[0])["step"]["index"] == 0 and row(ids[2])["step"]["index"] == 0
         # Emmy runs the second step: its checkpoint is met in her panel, then in the view
         students[2].click(c.next)
-        _wait(lambda: c.index == 1)
+        wait_for(lambda: c.index == 1)
         serial = session[ids[2]].live.run_serial
         students[2].click(c.setup_button)  # the set-up is a new run: wait for it, then Play
         setup = c.step.setup  # type: ignore[union-attr]
         assert setup is not None
-        _wait(
+        wait_for(
             lambda: (
                 session[ids[2]].live.run_serial > serial
                 and (s := session[ids[2]].latest()) is not None
@@ -198,7 +189,7 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         )
         students[2].click(session[ids[2]].panel.play)
         try:
-            _wait(lambda: c.met.get("second"), timeout=20.0)
+            wait_for(lambda: c.met.get("second"), timeout=20.0)
         except AssertionError:
             snap = session[ids[2]].latest()
             raise AssertionError(
@@ -209,8 +200,8 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
             shows(lambda r: r["step"]["met"] == ["the tool stays on the surface"], ids[2], "met")
         )
         # her step's run is stored under her identity: the view offers it, the record keeps it
-        run = _wait(lambda: row(ids[2])["run"], timeout=30.0)
-        _wait(lambda: c.runs.get("second") == run["id"], timeout=30.0)
+        run = wait_for(lambda: row(ids[2])["run"], timeout=30.0)
+        wait_for(lambda: c.runs.get("second") == run["id"], timeout=30.0)
         assert run["name"].startswith(f"{run['preset']} · ")  # named by what defines it
         assert row(ids[0])["run"] is None
         print(f"class view delays [s]: {', '.join(f'{d:.3f}' for d in delays)}")
@@ -221,16 +212,16 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         saved = ProgressStore(data).load(f"id:{ids[1]}", "cv")
         assert saved.predicted == {"second": "It jumps"}
         assert saved.answers == {"second": "It jumps, <i>then</i> settles"}
-        _wait(lambda: ProgressStore(data).load(f"id:{ids[2]}", "cv").runs.get("second"))
+        wait_for(lambda: ProgressStore(data).load(f"id:{ids[2]}", "cv").runs.get("second"))
         # Grace reloads her page: the same identity finds her step, choice and answer again
         students[1].close()
-        _wait(lambda: lab.session_count == 2)
+        wait_for(lambda: lab.session_count == 2)
         lab.expect("again", ids[1], "127.0.0.1", False)
         students[1] = RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=again")
-        _wait(lambda: lab.session_count == 3)
+        wait_for(lambda: lab.session_count == 3)
         back = next(s for s in lab.session_list() if s.identity == ids[1]).lesson_panel
         students[1].update(back.choose, value=LABEL)
-        _wait(lambda: back.index == 1 and back.answer.value == "It jumps, <i>then</i> settles")
+        wait_for(lambda: back.index == 1 and back.answer.value == "It jumps, <i>then</i> settles")
         assert back.predict.value == "It jumps"
     finally:
         for raw in students:
@@ -250,7 +241,7 @@ def test_a_teacher_page_opens_a_students_run_as_a_comparison(
     live = LiveRun("exp1")
     live.advance(5)
     student_run = executor.save_live(live.trace(), owner="00000000000000a1")
-    _wait(lambda: store.get(student_run).status == "done")  # type: ignore[union-attr]
+    wait_for(lambda: store.get(student_run).status == "done")  # type: ignore[union-attr]
     teacher_id = client.get("/api/health").cookies.get("forcelab_id") or ""
     identity = teacher_id.split(".")[0]
     client.cookies.set("forcelab_id", teacher_id)
@@ -258,16 +249,18 @@ def test_a_teacher_page_opens_a_students_run_as_a_comparison(
     lab.expect("tt", identity, "127.0.0.1", True)
     raw = RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=tt")
     try:
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         assert client.get("/class").status_code == 200  # its lab page gave the token
         answer = client.post("/api/class/compare", json={"run": student_run})
         assert answer.status_code == 200 and answer.json()["opened"] == 1
         replay = lab.session_list()[0].replay
-        _wait(lambda: replay.comparison is not None and replay.comparison.a.run_id == student_run)
+        wait_for(
+            lambda: replay.comparison is not None and replay.comparison.a.run_id == student_run
+        )
         assert client.post("/api/class/compare", json={"run": "nope"}).status_code == 404
     finally:
         raw.close()
-    _wait(lambda: lab.session_count == 0)
+    wait_for(lambda: lab.session_count == 0)
     assert client.get("/class").status_code == 403  # the page closed: no teacher any more
 
 
@@ -284,19 +277,19 @@ def test_a_viewer_branches_from_the_lecture_and_goes_back(tmp_path: Path) -> Non
         lab.expect("viewer", "00000000000000ff", "127.0.0.1", False)
         url = f"ws://127.0.0.1:{lab.port}/?ticket="
         clients = [RawClient(url + t) for t in ("teacher", "viewer")]
-        _wait(lambda: lab.session_count == 2)
+        wait_for(lambda: lab.session_count == 2)
         by_id = {s.identity: s for s in lab.session_list()}
         teacher, viewer = by_id["00000000000000ee"], by_id["00000000000000ff"]
         assert teacher.teacher and not viewer.teacher
         shared = lab.lecture.loop  # type: ignore[union-attr]
         clients[0].update(teacher.panel.T, value="1 ms")  # change a setting, then run a while
-        _wait(lambda: (s := shared.latest()) is not None and s.preset.T == 1e-3)
+        wait_for(lambda: (s := shared.latest()) is not None and s.preset.T == 1e-3)
         for _ in range(3):
             clients[0].click(teacher.panel.step)
-        _wait(lambda: (s := shared.latest()) is not None and s.t >= 3e-3 - 1e-12)
+        wait_for(lambda: (s := shared.latest()) is not None and s.t >= 3e-3 - 1e-12)
         k = shared.live.k
         clients[1].click(viewer.branch_button)
-        _wait(lambda: viewer.branched)
+        wait_for(lambda: viewer.branched)
         own = viewer.live
         assert "already" in (viewer.branch() or "")  # a second click: one branch a page
         assert "teacher" in (teacher.branch() or "")  # the teacher drives the shared run
@@ -307,16 +300,16 @@ def test_a_viewer_branches_from_the_lecture_and_goes_back(tmp_path: Path) -> Non
         assert not viewer.panel.play.disabled  # the branch is the viewer's to drive
         clients[1].click(viewer.panel.step)  # the branch's first sample ...
         clients[0].click(teacher.panel.step)  # ... and the shared run's next one
-        _wait(lambda: own.k == k + 1 and shared.live.k == k + 1)
+        wait_for(lambda: own.k == k + 1 and shared.live.k == k + 1)
         np.testing.assert_allclose(
             own.recorder.table[k], shared.live.recorder.table[k], rtol=1e-12, atol=1e-12
         )
         loop = viewer.branch_loop
         assert loop is not None
         clients[1].click(viewer.back_button)
-        _wait(lambda: not viewer.branched)
+        wait_for(lambda: not viewer.branched)
         assert viewer.live is shared.live and viewer.panel.play.disabled
-        _wait(lambda: not loop.worker.is_alive())  # the branch's loop has stopped
+        wait_for(lambda: not loop.worker.is_alive())  # the branch's loop has stopped
     finally:
         for c in clients:
             c.close()

@@ -39,6 +39,7 @@ from app.web.guard import GuardMiddleware, GuardSettings, sign, verify
 from app.web.server import create_app
 from sim.engine.runner import run
 from sim.experiments import PRESETS, with_overrides
+from tests.waiting import wait_for
 
 TOKEN = "hostile-test-teacher"
 ZIP = {"content-type": "application/zip"}
@@ -637,13 +638,6 @@ def test_many_hostile_bundles_leave_the_server_whole(
 
 
 # --- 4 and 6 in the lab: ownership in Replay & compare, lecture lesson state -----------------
-def _wait(cond: Any, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
 
 
 def test_in_the_lab_a_client_changes_only_its_runs_and_the_teacher_all(
@@ -664,7 +658,7 @@ def test_in_the_lab_a_client_changes_only_its_runs_and_the_teacher_all(
     try:
         lab.expect("ticket-a", "a" * 16, "10.0.0.1", False)
         clients.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=ticket-a"))
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         (session,) = lab.sessions.values()
         assert session.identity == "a" * 16 and session.address == "10.0.0.1"
         replay = session.replay
@@ -705,7 +699,7 @@ def test_a_lecture_viewer_choosing_a_lesson_does_not_change_the_teachers_windows
     clients = []
     try:
         clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(2)]
-        _wait(lambda: lab.session_count == 2)
+        wait_for(lambda: lab.session_count == 2)
         viewer, teacher = (lab.sessions[cid] for cid in sorted(lab.sessions))
         teacher.panel.token.value = TOKEN  # type: ignore[union-attr]
         teacher.panel._token_entered()
@@ -779,12 +773,14 @@ def test_the_served_lab_holds_hostile_input_and_carries_identity(
             from tests.test_app_api import CAMERA
 
             ws.send(msgspec.msgpack.encode(CAMERA))
-            _wait(lambda: len(page.get("/api/live").json()) == 1, 60.0)
+            wait_for(lambda: len(page.get("/api/live").json()) == 1, 60.0)
             assert stranger.get("/api/live").json() == []  # not the stranger's session
             assert len(teacher.get("/api/live").json()) == 1
             second = RawClient(ws_url, read_gui=True)
             try:
-                _wait(lambda: any("This address has 1 lab sessions" in c for c in second.contents))
+                wait_for(
+                    lambda: any("This address has 1 lab sessions" in c for c in second.contents)
+                )
                 assert len(teacher.get("/api/live").json()) == 1  # no loop for the second
             finally:
                 second.close()

@@ -38,16 +38,9 @@ from sim.engine import limits
 from sim.engine.runner import V_LIMIT, DivergenceError, run
 from sim.experiments import get_preset, with_overrides
 from tests.serving import server_process
+from tests.waiting import wait_for
 
 WAIT = 240.0  # [s] longest wait for a run on a busy machine
-
-
-def _wait(predicate: Any, timeout: float = WAIT, every: float = 0.2) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise TimeoutError("condition not met in time")
-        time.sleep(every)
 
 
 # --- nothing lost: SIGKILL mid-run ------------------------------------------------------------
@@ -57,14 +50,14 @@ def test_a_server_killed_mid_run_loses_no_finished_run(tmp_path: Path) -> None:
         done_id = c.post("/api/runs", json={"preset": "exp1", "set": {"duration": 0.5}}).json()[
             "id"
         ]
-        _wait(lambda: c.get(f"/api/runs/{done_id}").json()["status"] == "done")
+        wait_for(lambda: c.get(f"/api/runs/{done_id}").json()["status"] == "done", WAIT, 0.2)
         before = c.get(f"/api/runs/{done_id}").json()
         csv_before = c.get(f"/api/runs/{done_id}/trace.csv").content
         # the reference loop (model_based is not compiled): 80 000 samples take a while
         long_id = c.post("/api/runs", json={"preset": "sec5", "controller": "model_based"}).json()[
             "id"
         ]
-        _wait(lambda: c.get(f"/api/runs/{long_id}").json()["progress"] > 0.0)
+        wait_for(lambda: c.get(f"/api/runs/{long_id}").json()["progress"] > 0.0, WAIT, 0.2)
         assert c.get(f"/api/runs/{long_id}").json()["status"] == "running"
         os.kill(proc.pid, signal.SIGKILL)  # no shutdown, no cleanup: as a power cut
         proc.wait(30)
@@ -187,30 +180,32 @@ def test_a_failing_session_pauses_with_reset_offered_and_another_carries_on(
         workers.append((w, inbox, slot))
     (bad, bad_in, bad_slot), (good, good_in, good_slot) = workers
     try:
-        _wait(lambda: bad_slot.latest() is not None and good_slot.latest() is not None)
+        wait_for(
+            lambda: bad_slot.latest() is not None and good_slot.latest() is not None, WAIT, 0.2
+        )
         good_in.post(m.Play())
         bad_in.post(m.Step(3))
         bad_in.set_gain("kd", 50000.0)
         bad_in.post(m.Play())
-        _wait(lambda: bad_slot.latest().status == "failed")  # type: ignore[union-attr]
+        wait_for(lambda: bad_slot.latest().status == "failed", WAIT, 0.2)  # type: ignore[union-attr]
         snap = bad_slot.latest()
         assert snap is not None
         assert "beyond saturation" in snap.failure and "kd=5e+04" in snap.failure
         assert "Reset" in snap.failure and "Save run" in snap.failure
         t_fail = snap.t
         bad_in.post(m.SaveRun())  # the trace up to the failure can be saved
-        _wait(lambda: bool(bad_slot.latest().saved_run))  # type: ignore[union-attr]
+        wait_for(lambda: bool(bad_slot.latest().saved_run), WAIT, 0.2)  # type: ignore[union-attr]
         run_id = bad_slot.latest().saved_run  # type: ignore[union-attr]
-        _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+        wait_for(lambda: store.get(run_id).status == "done", WAIT, 0.2)  # type: ignore[union-attr]
         saved = store.load_arrays(run_id)
         assert len(saved["t"]) == round(t_fail / snap.preset.T)
         assert np.abs(saved["V"]).max() <= V_LIMIT
         # the other session carries on
         t0 = good_slot.latest().t  # type: ignore[union-attr]
-        _wait(lambda: good_slot.latest().t > t0 + 0.01)  # type: ignore[union-attr]
+        wait_for(lambda: good_slot.latest().t > t0 + 0.01, WAIT, 0.2)  # type: ignore[union-attr]
         assert good_slot.latest().status == "playing"  # type: ignore[union-attr]
         bad_in.post(m.Reset())  # offered: back to t = 0, no failure
-        _wait(lambda: bad_slot.latest().status == "paused")  # type: ignore[union-attr]
+        wait_for(lambda: bad_slot.latest().status == "paused", WAIT, 0.2)  # type: ignore[union-attr]
         assert bad_slot.latest().failure == "" and bad_slot.latest().t == 0.0  # type: ignore[union-attr]
     finally:
         for w, _, _ in workers:

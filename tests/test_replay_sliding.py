@@ -10,7 +10,7 @@ live, as a page does."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,21 +23,12 @@ from app.lab.viser_lab import Lab
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore
 from tests.browser.raw_client import RawClient
+from tests.waiting import wait_for
 
 #: exp1 samples recorded (T = 10 ms: 0.8 s); the replay is looked at t = 0.5 s (sample 50).
 SAMPLES, AT = 80, 0.5
 #: samples the live run is stepped (the Step button) before the replays
 LIVE_STEPS = 4
-
-
-def _wait(cond: Callable[[], Any], timeout: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError("timed out")
 
 
 @pytest.fixture
@@ -48,7 +39,7 @@ def page(tmp_path: Path) -> Iterator[tuple[Session, RawClient, RunExecutor]]:
     lab.expect("p", "00000000000000a1", "127.0.0.1", False)
     raw = RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=p")
     try:
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         yield lab.session_list()[0], raw, executor
     finally:
         raw.close()
@@ -60,7 +51,7 @@ def _stored(executor: RunExecutor, controller: str) -> tuple[str, dict[str, np.n
     live.advance(SAMPLES)
     trace = live.trace()
     run = executor.save_live(trace, owner="00000000000000a1")
-    _wait(lambda: (r := executor.store.get(run)) is not None and r.status == "done")
+    wait_for(lambda: (r := executor.store.get(run)) is not None and r.status == "done")
     return run, trace.data
 
 
@@ -69,7 +60,7 @@ def _load(raw: RawClient, session: Session, run_id: str) -> None:
     replay = session.replay
     label = next(k for k, v in replay.runs.items() if v == run_id)
     raw.update(replay.run, value=label)
-    _wait(lambda: replay.run.value == label)
+    wait_for(lambda: replay.run.value == label)
     raw.click(replay.load)
 
 
@@ -96,23 +87,23 @@ def test_a_replay_shows_the_recorded_sliding_variables_and_says_when_there_are_n
     paper, data = _stored(executor, "paper")
     baseline, _ = _stored(executor, "model_based")
     raw.update(sliding.enabled, value=True)
-    _wait(lambda: sliding.enabled.value)
+    wait_for(lambda: sliding.enabled.value)
     # the live run (exp1, the paper's controller) a few samples in: its own sliding views
     for _ in range(LIVE_STEPS):
         raw.click(session.panel.step)
         time.sleep(0.05)
-    _wait(lambda: (s := session.slot.latest()) is not None and s.k == LIVE_STEPS)
-    _wait(lambda: f"last **{LIVE_STEPS} samples**" in sliding.note.content)
+    wait_for(lambda: (s := session.slot.latest()) is not None and s.k == LIVE_STEPS)
+    wait_for(lambda: f"last **{LIVE_STEPS} samples**" in sliding.note.content)
     live = _live_view(session)
     assert _shows(sliding.plot_s, live) and "Replay of run" not in sliding.note.content
     # Load the paper's run, the time slider at AT: the tab shows that run's samples up to AT
     raw.click(replay.refresh)
-    _wait(lambda: {paper, baseline} <= set(replay.runs.values()))
+    wait_for(lambda: {paper, baseline} <= set(replay.runs.values()))
     _load(raw, session, paper)
-    _wait(lambda: f"{paper}** at t = 0.000 s" in sliding.note.content)
+    wait_for(lambda: f"{paper}** at t = 0.000 s" in sliding.note.content)
     raw.update(replay.time, value=AT)
     k = int(np.argmin(np.abs(data["t"] - AT)))  # the cursor's sample: the window ends there
-    _wait(lambda: f"{paper}** at t = {AT:.3f} s" in sliding.note.content)
+    wait_for(lambda: f"{paper}** at t = {AT:.3f} s" in sliding.note.content)
     expected = (data["t"][: k + 1], 1e3 * data["s"][: k + 1, 0], 1e3 * data["s_d"][: k + 1, 0])
     assert _shows(sliding.plot_s, expected)  # every recorded sample up to t; axis 1: x, mm/s
     s1 = 1e3 * data["s1"][: k + 1, 0]
@@ -125,14 +116,14 @@ def test_a_replay_shows_the_recorded_sliding_variables_and_says_when_there_are_n
     assert f"the last **{k + 1} samples**" in sliding.note.content
     # the baseline has no sliding variable: said so, and no chart of stale samples
     _load(raw, session, baseline)
-    _wait(lambda: f"{baseline}** at t = 0.000 s" in sliding.note.content)  # a new run: t = 0
+    wait_for(lambda: f"{baseline}** at t = 0.000 s" in sliding.note.content)  # a new run: t = 0
     assert "fewer than 2 samples" in sliding.note.content
     raw.update(replay.time, value=AT)
-    _wait(lambda: "not recorded for this controller" in sliding.note.content)
+    wait_for(lambda: "not recorded for this controller" in sliding.note.content)
     assert baseline in sliding.note.content and not any(p.visible for p in sliding.plots)
     # Back to live: the live run's views again, as they were before the replay
     raw.click(replay.back)
-    _wait(lambda: not replay.active)
-    _wait(lambda: f"last **{LIVE_STEPS} samples**" in sliding.note.content)
+    wait_for(lambda: not replay.active)
+    wait_for(lambda: f"last **{LIVE_STEPS} samples**" in sliding.note.content)
     assert "Replay of run" not in sliding.note.content
     assert _shows(sliding.plot_s, live) and all(p.visible for p in sliding.plots)

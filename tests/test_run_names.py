@@ -3,7 +3,6 @@ Replay list, the legends and the API, and a list filtered by preset and name."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from app.lab.live import LiveRun
@@ -12,6 +11,7 @@ from app.runs.replay import list_label
 from app.runs.store import RunStore, changed_text, run_label, run_summary
 from sim.experiments import PRESETS, with_overrides
 from sim.spec import Timeline, diff
+from tests.waiting import wait_for
 
 
 class _Record:
@@ -25,15 +25,6 @@ class _Record:
 
     def timeline(self) -> Timeline:
         return self._timeline
-
-
-def _wait(cond, timeout: float = 60.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
 
 
 def test_a_run_is_named_by_its_preset_gains_and_changes_in_time() -> None:
@@ -65,7 +56,7 @@ def test_stored_runs_are_listed_and_labelled_by_their_names(tmp_path: Path) -> N
     live.apply(with_overrides(live.settings, {"friction": "coulomb", "mu": 0.2}))
     live.advance(2)
     run_id = executor.save_live(live.trace())
-    _wait(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
+    wait_for(lambda: store.get(run_id).status == "done")  # type: ignore[union-attr]
     rec = store.get(run_id)
     assert rec is not None
     t = 2 * PRESETS["exp1"].T
@@ -90,25 +81,25 @@ def test_the_replay_list_is_filtered_by_preset_and_name(tmp_path: Path) -> None:
         live.advance(2)
         ids[executor.save_live(live.trace())] = preset
     for run_id in ids:
-        _wait(lambda run_id=run_id: store.get(run_id).status == "done")  # type: ignore[union-attr,misc]
+        wait_for(lambda run_id=run_id: store.get(run_id).status == "done")  # type: ignore[union-attr,misc]
     named = next(iter(ids))
     store.rename(named, "Sliding on the 45° plane")
     lab = Lab(executor)
     client = None
     try:
         client = RawClient(f"ws://127.0.0.1:{lab.port}")
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         replay = next(iter(lab.sessions.values())).replay
-        _wait(lambda: len(replay.runs) == 3)
+        wait_for(lambda: len(replay.runs) == 3)
         client.update(replay.filter, value="EXP2")  # by preset, case ignored
-        _wait(lambda: list(replay.runs.values()) == [i for i, p in ids.items() if p == "exp2"])
+        wait_for(lambda: list(replay.runs.values()) == [i for i, p in ids.items() if p == "exp2"])
         client.update(replay.filter, value="45° plane")  # by a word of a name
-        _wait(lambda: list(replay.runs.values()) == [named])
+        wait_for(lambda: list(replay.runs.values()) == [named])
         client.update(replay.filter, value="nothing like it")
-        _wait(lambda: replay.runs == {})
+        wait_for(lambda: replay.runs == {})
         assert replay.run.options == ("(no stored run matches the filter)",)
         client.update(replay.filter, value="")
-        _wait(lambda: len(replay.runs) == 3)
+        wait_for(lambda: len(replay.runs) == 3)
     finally:
         if client is not None:
             client.close()
@@ -125,7 +116,7 @@ def test_the_api_gives_each_run_its_label(tmp_path: Path) -> None:
         made = c.post("/api/runs", json={"preset": "exp2", "set": {"duration": 0.05, "mu": 0.3}})
         assert made.status_code == 202, made.text
         url = made.json()["url"]
-        _wait(lambda: c.get(url).json()["status"] == "done")
+        wait_for(lambda: c.get(url).json()["status"] == "done")
         assert c.get(url).json()["label"] == "exp2 · printed gains · duration 0.05 s, μ 0.3"
         run_id = made.json()["id"]
         assert c.patch(url, json={"name": "short exp2"}).status_code == 200

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import re
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +31,7 @@ from app.web.api import validate_settings
 from sim.experiments import PRESETS
 from sim.model.friction import CoulombFriction
 from sim.spec import SETTINGS, Timeline
+from tests.waiting import wait_for
 
 T2 = PRESETS["exp2"].T  # 10 ms
 K_CHANGE = 290  # the friction changes at sample 290: t = 2.9 s
@@ -47,15 +47,6 @@ class Clock:
     def __call__(self) -> float:
         self.now += 1e-6
         return self.now
-
-
-def _wait(cond, timeout: float = 60.0) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +72,7 @@ def live_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunStore, RunRec
     inbox.post(m.SaveRun())
     worker._apply(inbox.take())
     assert worker.saved_run, worker.message
-    _wait(lambda: store.get(worker.saved_run).status == "done")  # type: ignore[union-attr]
+    wait_for(lambda: store.get(worker.saved_run).status == "done")  # type: ignore[union-attr]
     rec = store.get(worker.saved_run)
     assert rec is not None
     return store, rec, worker
@@ -210,26 +201,26 @@ def test_the_panels_forms_come_from_the_table_and_reach_the_run(tmp_path: Path) 
     client = None
     try:
         client = RawClient(f"ws://127.0.0.1:{lab.port}")
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         session = next(iter(lab.sessions.values()))
         panel = session.panel
-        _wait(lambda: panel.snap is not None)  # the first settings shown (they set the boxes)
+        wait_for(lambda: panel.snap is not None)  # the first settings shown (they set the boxes)
         box = panel.sensor_box["force_noise"]
         assert box.label == "force noise [N]" and "eq." not in box.label
         assert "force_noise >= 0" in box.hint and "[N]" in box.hint  # the table's rule
         assert panel.f_b.label == "B_v [N s/m]" and "eq. (50)" in panel.f_b.hint
         client.update(box, value=0.25)
-        _wait(lambda: panel.sensor_box["force_noise"].value == 0.25)
+        wait_for(lambda: panel.sensor_box["force_noise"].value == 0.25)
         client.click(panel.sensor_apply)
-        _wait(lambda: session.live.timeline.initial.sensors.force_noise == 0.25)
+        wait_for(lambda: session.live.timeline.initial.sensors.force_noise == 0.25)
         assert session.live.t == 0.0  # the run has not been played
         # the sensors' change leaves the Friction form as it is: an edit in progress there is
         # not overwritten by the next snapshot (it was, and this test then timed out under load)
         assert panel._shown_world.get("friction") is not None
         client.update(panel.f_mu, value=0.05)  # exp1's LuGre: mu is its mu_c
-        _wait(lambda: panel.f_mu.value == 0.05)
+        wait_for(lambda: panel.f_mu.value == 0.05)
         client.click(panel.f_apply)
-        _wait(lambda: session.live.timeline.initial.friction.mu_c == 0.05)  # type: ignore[attr-defined]
+        wait_for(lambda: session.live.timeline.initial.friction.mu_c == 0.05)  # type: ignore[attr-defined]
         # before the first sample a change is the run's start (no change in its timeline)
         assert session.live.timeline.changes == ()
         assert session.live.timeline.initial.sensors.force_noise == 0.25
