@@ -127,6 +127,47 @@ def scene_shot(page: Page, name: str | None = None) -> np.ndarray:
     return grey(png)
 
 
+#: Two shots whose grey levels differ by less than this on average show the same picture.
+ALIKE = 0.05
+
+
+def settled_shot(
+    page: Page, name: str | None = None, scene: bool = True, timeout: float = 60.0
+) -> np.ndarray:
+    """The scene (or the whole page) once it stopped changing: two shots in a row alike. A
+    wait on what is drawn (a camera's move, a chart's redraw), not a pause of fixed length."""
+    before: np.ndarray | None = None
+    deadline = time.monotonic() + timeout
+    while True:
+        png = page.screenshot(clip=scene_box(page)) if scene else page.screenshot()
+        now = grey(png)
+        if before is not None and before.shape == now.shape:
+            if np.abs(now - before).mean() < ALIKE:
+                break
+        if time.monotonic() > deadline:
+            pytest.fail(f"the {'scene' if scene else 'page'} kept changing for {timeout} s")
+        before = now
+        time.sleep(0.25)
+    if name is not None:
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        (ARTIFACTS / name).write_bytes(png)
+    return now
+
+
+def scene_unlike(
+    page: Page, before: np.ndarray, what: str, name: str | None = None, least: float = 0.3
+) -> np.ndarray:
+    """The scene once it differs from `before` by more than `least` grey levels on average
+    (waited for: the server's change is drawn a few frames later), then settled."""
+
+    def changed() -> bool:
+        now = scene_shot(page)
+        return now.shape == before.shape and float(np.abs(now - before).mean()) > least
+
+    wait_until(what, changed, 60.0)
+    return settled_shot(page, name)
+
+
 def live(client: httpx.Client) -> dict[str, Any]:
     sessions = client.get("/api/live").json()
     assert len(sessions) == 1, sessions

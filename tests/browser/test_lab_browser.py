@@ -41,6 +41,7 @@ from lab_page import (  # noqa: E402
     new_page,
     press_until,
     scene_shot,
+    scene_unlike,
     sim_time_shown,
     wait_until,
 )
@@ -161,9 +162,7 @@ def test_a_student_session_in_chromium(server: str) -> None:
             wait_until("the sphere", lambda: live(api)["surface"] == "sphere")
             # (plane -> sphere restarts the run: the timeline's first change names the surface)
             assert any("surface" in e["detail"] for e in live(api)["events"])
-            time.sleep(3.0)
-            sphere_scene = scene_shot(page, "lab-sphere.png")
-            assert np.abs(sphere_scene - plane_scene).mean() > 2.0, "the scene did not change"
+            scene_unlike(page, plane_scene, "the sphere in the scene", "lab-sphere.png", least=2.0)
 
             # Run Section 5: load sec5 (T = 0.1 ms) and play; its simulated time advances.
             time.sleep(4 * CLIENT_THROTTLE)

@@ -35,7 +35,8 @@ from lab_page import (  # noqa: E402
     new_page,
     open_lab,
     press_until,
-    scene_shot,
+    scene_unlike,
+    settled_shot,
     slider_box,
     wait_until,
 )
@@ -128,7 +129,6 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             page.get_by_text("Replay & compare", exact=True).click()
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_role("button", name="Refresh list").click()
-            time.sleep(1.0)
             choose(page, "Stored run", with_f["id"], exact=False)
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_role("button", name="Load").click()
@@ -137,8 +137,7 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             charts = replay_charts(page)
             assert charts[0]["labels"][1:] == ["λ [N]", "λ_d [N]", *MARK_LABELS, "cursor"]
             assert charts[0]["x"] == 0.0  # the cursor at t = 0 (marks at t = 0 come first)
-            time.sleep(2.0)
-            scene0 = scene_shot(page, "replay-t0.png")
+            scene0 = settled_shot(page, "replay-t0.png")
             plot = page.locator(".uplot").filter(has_text="replay").first
             plot.scroll_into_view_if_needed()
             plot0 = grey(plot.screenshot())
@@ -156,11 +155,11 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                 ),
                 explain=lambda: replay_charts(page),
             )
-            time.sleep(2.0)
-            scene6 = scene_shot(page, "replay-t6.png")
-            plot6 = grey(plot.screenshot())
-            assert np.abs(scene6 - scene0).mean() > 0.3, "the arm did not move with the slider"
-            assert np.abs(plot6 - plot0).mean() > 0.05, "the plot cursor did not move"
+            scene6 = scene_unlike(page, scene0, "the arm to move with the slider", "replay-t6.png")
+            wait_until(
+                "the plot's cursor to move",
+                lambda: np.abs(grey(plot.screenshot()) - plot0).mean() > 0.05,
+            )
 
             # Play the replay: its time advances and the slider follows.
             page.get_by_role("button", name="Play replay").click()
@@ -175,8 +174,7 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                 "the replay at t = 3 s",
                 lambda: (t := replay_time_shown(page)) is not None and abs(t - 3.0) < 0.02,
             )
-            time.sleep(2.0)
-            alone = scene_shot(page)
+            alone = scene_unlike(page, scene6, "the arm back at t = 3 s")
 
             # Overlay the run without friction: ghost arm in the scene, two series per signal.
             choose(page, "Compare with", without["id"], exact=False)
@@ -203,13 +201,10 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                 for f, label in zip(c["finite"], c["labels"][1:], strict=False)
                 if not label.startswith("μλ")
             ), "a series is empty"
-            time.sleep(3.0)
-            ghost = scene_shot(page, "replay-compare-scene.png")
-            assert np.abs(ghost - alone).mean() > 0.3, "no ghost arm in the scene"
+            scene_unlike(page, alone, "the ghost arm in the scene", "replay-compare-scene.png")
             first_plot = page.locator(".uplot").filter(has_text="replay").first
             first_plot.evaluate("e => e.scrollIntoView({block: 'start'})")
-            time.sleep(1.0)
-            page.screenshot(path=ARTIFACTS / "replay-comparison.png")
+            settled_shot(page, "replay-comparison.png", scene=False)
 
             # The contact and orientation overlays at the replay time: arrows, the friction cone
             # of exp1's LuGre contact (mu_c = 0.47), the quaternion's sign and norm drift.
@@ -221,8 +216,7 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             assert page.get_by_text("rounding only", exact=False).count() == 1
             time.sleep(4 * CLIENT_THROTTLE)
             page.get_by_role("button", name="Contact close-up").click()
-            time.sleep(3.0)
-            scene_shot(page, "replay-overlays.png")
+            settled_shot(page, "replay-overlays.png")  # the camera's move to the close-up
             page.get_by_role("button", name="Overview").click()
 
             # The difference a - b replaces the overlays.
@@ -234,9 +228,8 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
             )
             # t, two a−b, a series of marks per kind of change, the cursor
             assert len(replay_charts(page)[0]["labels"]) == 3 + len(MARK_LABELS) + 1
-            time.sleep(1.0)
             first_plot.evaluate("e => e.scrollIntoView({block: 'start'})")
-            page.screenshot(path=ARTIFACTS / "replay-difference.png")
+            settled_shot(page, "replay-difference.png", scene=False)
 
             # Download the run's trace from its link in the page (a real HTTP download).
             link = page.get_by_role("link", name="trace.csv").last

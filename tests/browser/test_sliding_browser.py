@@ -28,6 +28,7 @@ from lab_page import (  # noqa: E402
     live,
     new_page,
     open_lab,
+    settled_shot,
     wait_until,
 )
 from playwright.sync_api import Page, sync_playwright  # noqa: E402
@@ -115,12 +116,9 @@ def test_the_sliding_mode_plots_switch_on_and_carry_the_runs_samples(server: str
             wait_until("axis 2's charts", lambda: sliding_charts(page, "2: y"), 60.0)
             # the picture: the charts from s1 down (the panel scrolls; s and s_d just above)
             page.locator(".u-title", has_text="s₁ = s − s_d").first.scroll_into_view_if_needed()
-            time.sleep(1.0)  # let uPlot finish drawing before the picture (not a wait on data)
-            ARTIFACTS.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=ARTIFACTS / "sliding-plots.png")
+            settled_shot(page, "sliding-plots.png", scene=False)  # uPlot's drawing finished
             page.locator(".u-title", has_text="phase portrait").first.scroll_into_view_if_needed()
-            time.sleep(1.0)
-            page.screenshot(path=ARTIFACTS / "sliding-phase.png")
+            settled_shot(page, "sliding-phase.png", scene=False)
         except BaseException:
             ARTIFACTS.mkdir(parents=True, exist_ok=True)
             for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
