@@ -599,6 +599,32 @@ def test_the_orientation_quaternion_as_the_controller_takes_it() -> None:
     assert rp.orientation_error(1.01 * np.eye(3)).norm_drift > 1e-3
 
 
+def test_a_free_hemisphere_run_shows_the_sign_its_controller_took() -> None:
+    """quaternion_hemisphere = "free" from -3 rad: the controller takes eta < 0 (recorded), and
+    the overlay says so: -q, the same rotation, the long way round (2 pi - 3 rad about -axis)."""
+    axis = np.array([0.0, 0.0, 1.0])
+    R = pin.AngleAxis(3.0, axis).toRotationMatrix()
+    lab = rp.orientation_error(R, eta_used=0.07)
+    assert not lab.negative and lab.eta == rp.orientation_error(R).eta > 0
+    free = rp.orientation_error(R, eta_used=-0.07)
+    assert free.negative and free.eta == pytest.approx(-lab.eta)
+    assert free.angle == pytest.approx(2 * np.pi - 3.0, rel=1e-9)
+    assert free.axis == pytest.approx(-axis, abs=1e-9)
+    # ... read off the live run's recorded eta (the snapshot), as the replay reads its column
+    live = LiveRun("sec5")
+    free_run = with_overrides(live.preset, {"k_eps": 1.0})
+    live.apply(replace(free_run, orientation_error0=-3.0, quaternion_hemisphere="free"))
+    live.advance(10)
+    snap = make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None)
+    assert snap.eta_used is not None and snap.eta_used < 0
+    assert rp.orientation_error(snap.R_d.T @ snap.R_n, snap.eta_used).negative
+    live.apply(replace(free_run, orientation_error0=-3.0))  # the lab's rule: eta >= 0
+    live.advance(10)
+    snap = make_snapshot(live, seq=2, status="paused", speed=1.0, rate=None)
+    assert snap.eta_used is not None and snap.eta_used > 0
+    assert not rp.orientation_error(snap.R_d.T @ snap.R_n, snap.eta_used).negative
+
+
 def _stored(store: RunStore, **overrides: object) -> str:
     preset = with_overrides(PRESETS["exp2"], {"duration": 0.5, **overrides})
     trace = run_headless(preset)

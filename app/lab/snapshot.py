@@ -102,6 +102,7 @@ class Snapshot:
     saved_serial: int = -1  # which run of the session saved_run holds (LiveRun.run_serial)
     failure_detail: str = ""  # a controller of one's own that failed: its traceback
     sliding: SlidingWindow | None = None  # every sample of the last ones: the sliding views
+    eta_used: float | None = None  # the controller's eta at the last sample (None: none yet)
 
 
 def _ro(a: object) -> Vector:
@@ -158,6 +159,15 @@ def plot_window(live: LiveRun) -> PlotWindow:
     )
 
 
+def _last_eta(live: LiveRun) -> float | None:
+    """The eta the controller took at the last sample (the sign shows the hemisphere in use)."""
+    k = live.recorder.k
+    eta = live.recorder.data.get("eta")
+    if k == 0 or eta is None or not math.isfinite(float(eta[k - 1])):
+        return None
+    return float(eta[k - 1])
+
+
 def make_snapshot(
     live: LiveRun,
     *,
@@ -210,6 +220,7 @@ def make_snapshot(
         metrics=metrics,
         saved_serial=saved_serial,
         failure_detail=failure_detail,
+        eta_used=_last_eta(live),
         sliding=sliding_window(
             live.recorder.data, live.recorder.k, live.T, live.gains.vec("lambda_x"), WINDOW
         ),

@@ -171,16 +171,21 @@ def friction_mu(f: ContactFriction) -> float | None:
 class OrientationError:
     """The orientation error as the controller computes it (sim.control.controller, Remark 3.2)."""
 
-    eta: float  # scalar part, eta >= 0 (the controller's choice of the double cover)
+    eta: float  # scalar part, as the controller took it (eta >= 0 unless `negative`)
     eps: Vector  # vector part, in the frame of R_d
-    angle: float  # [rad] 2 atan2(|eps|, eta)
+    angle: float  # [rad] 2 atan2(|eps|, eta): above pi when eta < 0 (the long way round)
     axis: Vector  # unit axis in frame R_d (x if the angle is 0)
     flipped: bool  # the matrix's quaternion had eta < 0: -q is used (same rotation)
     norm_drift: float  # |q| - 1 of the quaternion read off the matrix, before normalising
+    #: the controller took the quaternion with eta < 0 (quaternion_hemisphere = "free", read
+    #: off the run's recorded eta): eq. (44) turns the tool the long way round
+    negative: bool = False
 
 
-def orientation_error(dR: Vector) -> OrientationError:
-    """(eta, eps) of dR = R_d^T R_n, with eta >= 0 as the controller takes it.
+def orientation_error(dR: Vector, eta_used: float | None = None) -> OrientationError:
+    """(eta, eps) of dR = R_d^T R_n as the controller takes it: eta >= 0 (the lab's rule),
+    unless the run records that its controller used eta < 0 (`eta_used`, the trace's eta at
+    this sample: quaternion_hemisphere = "free"); then -q, the same rotation the long way.
 
     The quaternion is computed from a rotation matrix at every sample (not integrated), so its
     norm drift is only rounding and the non-orthogonality of dR: that is what is reported.
@@ -189,12 +194,24 @@ def orientation_error(dR: Vector) -> OrientationError:
     raw = pin.Quaternion(R)
     norm_drift = float(math.sqrt(raw.w**2 + raw.x**2 + raw.y**2 + raw.z**2) - 1.0)
     eta, eps = quaternion_from_rotation(R)
+    negative = eta_used is not None and eta_used < 0.0 and eta > 0.0
+    if negative:
+        eta, eps = -eta, -eps
     angle = quaternion_angle(eta, eps)
     s = float(np.linalg.norm(eps))
     axis = eps / s if s > 1e-15 else np.array([1.0, 0.0, 0.0])
     return OrientationError(
-        eta=eta, eps=eps, angle=angle, axis=axis, flipped=raw.w < 0.0, norm_drift=norm_drift
-    )
+        eta=eta, eps=eps, angle=angle, axis=axis, flipped=raw.w < 0.0, norm_drift=norm_drift,
+        negative=negative,
+    )  # fmt: skip
+
+
+def _recorded(data: dict[str, Vector], column: str, k: int) -> float | None:
+    """A recorded value at sample k, or None where the run has no such column or a NaN."""
+    col = data.get(column)
+    if col is None or k >= len(col) or not math.isfinite(float(col[k])):
+        return None
+    return float(col[k])
 
 
 # --- a stored run ------------------------------------------------------------------------------
@@ -368,6 +385,7 @@ class Pose:
     mu: float | None  # friction coefficient (None: no cone)
     trail: Vector  # (n, 3) tool positions up to this sample (decimated)
     stick: NDArray | None  # per trail point: 1 stick, 0 slip, -1 no cone (None: no cone at all)
+    eta_used: float | None = None  # the controller's eta at this sample (None: not recorded)
 
 
 @dataclass(frozen=True)
@@ -507,7 +525,7 @@ class Comparison:
                 trail=d["p"][trail_idx],
                 stick=None if self._stick is None else self._stick[trail_idx],
             ),
-            orientation=orientation_error(d["dR"][k]),
+            orientation=orientation_error(d["dR"][k], _recorded(d, "eta", k)),
             ghost_poses=ghost,
             ghost_tool=ghost_tool,
         )

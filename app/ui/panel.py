@@ -1006,9 +1006,15 @@ class LabPanel:
         if err is None or not self.ov_orient.value:
             self._set(self.orient_md, "")
             return
-        sign = "η ≥ 0" + (
-            " (the matrix gave η < 0: −q is used, the same rotation)" if err.flipped else ""
-        )
+        if err.negative:
+            sign = (
+                "**η < 0** (quaternion hemisphere free: the controller takes −q, the same "
+                "rotation, and eq. (44) turns the tool the long way round)"
+            )
+        else:
+            sign = "η ≥ 0" + (
+                " (the matrix gave η < 0: −q is used, the same rotation)" if err.flipped else ""
+            )
         self._set(
             self.orient_md,
             f"dR = R_dᵀR_n: η = {err.eta:.6f}, ε = ({', '.join(f'{x:.2e}' for x in err.eps)})  \n"

@@ -539,6 +539,7 @@ class LabScene:
                 mu=snap.mu,
                 trail=w.trail,
                 stick=w.stick,
+                eta_used=snap.eta_used,
             ),
         )
         self.last = snap
@@ -689,7 +690,7 @@ class LabScene:
                 self.factor,
             )
         assert self.orient_arrow is not None
-        err = orientation_error(pose.R_d.T @ pose.R_n)
+        err = orientation_error(pose.R_d.T @ pose.R_n, pose.eta_used)
         self.last_orientation = err
         vec = pose.R_d @ err.axis  # the axis in frame 0
         self.orient_scale = nice_scale(err.angle, self.orient_scale)
