@@ -23,6 +23,7 @@ from app.lab.viser_lab import Lab
 from app.lessons.progress import MAX_ANSWER, Progress, ProgressStore
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore
+from app.web import classview
 from app.web.server import create_app
 from tests.browser.raw_client import RawClient
 
@@ -232,6 +233,105 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         students[1].update(back.choose, value=LABEL)
         _wait(lambda: back.index == 1 and back.answer.value == "It jumps, <i>then</i> settles")
         assert back.predict.value == "It jumps"
+    finally:
+        for raw in students:
+            raw.close()
+
+
+def test_a_student_who_closed_the_tab_today_is_still_listed_as_left(
+    classroom: tuple[TestClient, Lab, Path],
+) -> None:
+    """Every identity seen today stays in the class view: Emmy meets the second step's
+    checkpoint, predicts and closes her tab: her row says "left at HH:MM" with her step,
+    checkpoint, prediction and run (from the saved record); Ada, still connected, is listed once,
+    as connected; progress saved today without a tab seen closing (a restarted server) says
+    "last saved"; a student of yesterday (the record's times set before midnight) is not listed."""
+    client, lab, data = classroom
+    ada, emmy, kept, old = (f"{i:016x}" for i in (0xA1, 0xC3, 0xD4, 0xE5))
+    since = classview.midnight()
+    # yesterday's student: progress and a run, both saved before midnight
+    progress = ProgressStore(data)
+    progress.save(f"id:{old}", Progress("cv", 1, {"second": ["x"]}), label="Yesterday")
+    store = RunStore(data)
+    from app.lab.live import LiveRun
+
+    live = LiveRun("exp1")
+    live.advance(5)
+    old_run = RunExecutor(store).save_live(live.trace(), owner=old)
+    _wait(lambda: store.get(old_run).status == "done")  # type: ignore[union-attr]
+    # a student whose progress was saved today, by a server that has restarted since
+    progress.save(f"id:{kept}", Progress("cv", 0, predicted={"second": "It jumps"}), label="Kim")
+    with sqlite3.connect(data / "forcelab.sqlite") as db:
+        db.execute(
+            "UPDATE lesson_progress SET updated = ? WHERE student = ?", (since - 3600, f"id:{old}")
+        )
+        db.execute("UPDATE runs SET created = ? WHERE id = ?", (since - 7200, old_run))
+    students = []
+    try:
+        for n, identity in enumerate((ada, emmy)):
+            lab.expect(f"l{n}", identity, "127.0.0.1", False)
+            students.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=l{n}"))
+        _wait(lambda: lab.session_count == 2)
+        session = {s.identity: s for s in lab.session_list()}
+        a, c = session[ada].lesson_panel, session[emmy].lesson_panel
+        students[0].update(a.name, value="Ada")
+        students[0].update(a.choose, value=LABEL)
+        _wait(lambda: a.lesson is not None)
+        students[1].update(c.name, value="Emmy <b>E</b>")
+        students[1].update(c.choose, value=LABEL)
+        _wait(lambda: c.lesson is not None)
+        students[1].click(c.next)
+        _wait(lambda: c.index == 1)
+        students[1].update(c.predict, value="It stays near 20 N")
+        serial = session[emmy].live.run_serial
+        students[1].click(c.setup_button)
+        setup = c.step.setup  # type: ignore[union-attr]
+        assert setup is not None
+        _wait(
+            lambda: (
+                session[emmy].live.run_serial > serial
+                and (s := session[emmy].latest()) is not None
+                and not setup.differences(s.preset, s.base_preset)
+            )
+        )
+        students[1].click(session[emmy].panel.play)
+        _wait(lambda: c.met.get("second"), timeout=30.0)
+        # the step's run saved and kept with her progress: then she closes the tab
+        saved = _wait(lambda: progress.load(f"id:{emmy}", "cv").runs.get("second"), timeout=30.0)
+        students[1].close()
+        _wait(lambda: lab.session_count == 1)
+        closed = time.time()
+        got = client.get("/api/class", headers=TEACHER).json()["sessions"]
+        by_id = {r["identity"]: r for r in got}
+        assert emmy in by_id, "a student who closed her tab is not listed"
+        assert [r["identity"] for r in got].count(ada) == 1  # connected: once, as connected
+        assert by_id[ada]["left"] is None and by_id[ada]["mode"] == "sandbox"
+        assert by_id[ada]["client"] is not None and by_id[ada]["name"] == "Ada"
+        assert by_id[ada]["step"]["index"] == 0
+        row = by_id[emmy]
+        assert row["mode"] == "left" and row["client"] is None
+        assert row["left"]["exact"] and abs(row["left"]["at"] - closed) < 5.0
+        hhmm = time.strftime("%H:%M", time.localtime(row["left"]["at"]))
+        assert row["left"]["time"] == hhmm
+        assert row["name"] == "Emmy <b>E</b>"  # as typed: the page shows it as text
+        assert row["lesson"]["id"] == "cv" and row["step"]["index"] == 1
+        assert row["step"]["met"] == ["the tool stays on the surface"]
+        assert row["step"]["prediction"] == "It stays near 20 N"
+        assert row["step"]["run"] == saved and row["run"]["id"] == saved
+        assert row["met_in_lesson"] == 1 and row["t"] is None
+        later = by_id[kept]  # no tab seen closing: the time its record was saved
+        assert later["left"] == {
+            "at": later["left"]["at"],
+            "time": time.strftime("%H:%M", time.localtime(later["left"]["at"])),
+            "exact": False,
+        }
+        assert later["name"] == "Kim" and later["step"]["prediction"] == ""
+        assert later["answers"] == [{"step": 2, "title": "Second step",
+                                     "prediction": "It jumps", "answer": ""}]  # fmt: skip
+        assert old not in by_id  # yesterday's student is not today's
+        assert [r["identity"] for r in got] == [ada, emmy, kept]  # connected, then newest left
+        page = client.get("/class", headers=TEACHER).text
+        assert "left today" in page and "innerHTML" not in page
     finally:
         for raw in students:
             raw.close()

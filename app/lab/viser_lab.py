@@ -14,6 +14,7 @@ import io
 import logging
 import os
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
@@ -49,6 +50,8 @@ MAX_LECTURE_VIEWERS = 150
 MAX_SESSIONS_PER_ADDRESS = int(os.environ.get("FORCELAB_MAX_SESSIONS_PER_ADDRESS", "6"))
 #: Tickets of the relay kept at most (a connection that never reached viser is forgotten).
 MAX_TICKETS = 1000
+#: Most departures remembered (identity -> when its last tab closed; the class view's).
+MAX_DEPARTURES = 1000
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,9 @@ class Lab:
             brand_color=(40, 90, 160),
         )
         self.sessions: dict[int, Session] = {}
+        #: identity -> (time.time() its tab closed, it was the teacher's): since this server
+        #: started, at most MAX_DEPARTURES (the class view's "left at", app.web.classview).
+        self._departures: dict[str, tuple[float, bool]] = {}
         self._lock = threading.Lock()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -257,6 +263,11 @@ class Lab:
             self.visitors.pop(client.client_id, None)
             if session is None and client.client_id in self._starting_ids:
                 self._gone.add(client.client_id)  # _connect closes it once it is built
+            if session is not None and session.identity:
+                self._departures.pop(session.identity, None)  # the newest last
+                self._departures[session.identity] = (time.time(), bool(session.teacher))
+                while len(self._departures) > MAX_DEPARTURES:
+                    del self._departures[next(iter(self._departures))]
         if session is not None:
             session.close()
             self._share_display()
@@ -277,6 +288,12 @@ class Lab:
     def teacher_identities(self) -> set[str]:
         """The identities of the pages open now that gave the teacher token."""
         return {s.identity for s in self.session_list() if s.identity and s.teacher}
+
+    def departures(self) -> dict[str, tuple[float, bool]]:
+        """identity -> (when its last lab page closed, it was the teacher's), since this server
+        started (app.web.classview: "left at HH:MM")."""
+        with self._lock:
+            return dict(self._departures)
 
     def sessions_of(self, identity: str) -> set[int]:
         """The session numbers (as snapshots() gives them) that `identity` may see in detail:

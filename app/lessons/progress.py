@@ -15,7 +15,8 @@ One table of its own (the run store's tables are app/runs/store.py's):
 choice of the step's prediction}, `answers` {step id: the short written answer, at most
 MAX_ANSWER characters}, `runs` {step id: the id of the run saved when the step was measured
 (app.runs.store)}: what the student predicted and wrote is kept with the step's run, under the
-student's identity, for the teacher's class view (app.web.classview). A table of an older
+student's identity, for the teacher's class view (app.web.classview), which lists from it the
+students of today whose tab has closed (identities_since). A table of an older
 ForceLab gets the missing columns when the store opens it.
 """
 
@@ -176,6 +177,25 @@ class ProgressStore:
                 (clean_name(label), clean_name(label), lesson),
             ).fetchone()
         return _progress(lesson, row)
+
+    def identities_since(self, since: float, limit: int) -> list[tuple[str, str, Progress]]:
+        """The identities whose progress was saved at or after `since` (a time.time()), newest
+        first, at most `limit`: (identity, label, its newest lesson's progress) once each (the
+        class view's students of today, app.web.classview; a name-keyed row has no identity)."""
+        with self._lock, self._connect() as db:
+            rows = db.execute(
+                f"SELECT student, label, lesson, {_COLUMNS} FROM lesson_progress AS p "
+                "WHERE updated >= ? AND substr(student, 1, 3) = 'id:' AND updated = "
+                "(SELECT MAX(updated) FROM lesson_progress AS q WHERE q.student = p.student) "
+                "ORDER BY updated DESC LIMIT ?",
+                (since, max(0, int(limit))),
+            ).fetchall()
+        out: dict[str, tuple[str, str, Progress]] = {}
+        for student, label, lesson, *row in rows:
+            identity = str(student)[3:]
+            if identity and identity not in out:
+                out[identity] = (identity, str(label), _progress(str(lesson), row))
+        return list(out.values())
 
     def lessons_of(self, student: str) -> dict[str, Progress]:
         with self._lock, self._connect() as db:

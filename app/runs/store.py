@@ -563,6 +563,18 @@ class RunStore:
             ).fetchall()
         return {rec.owner: rec for rec in map(self._decode, rows)}
 
+    def owners_since(self, since: float, limit: int) -> dict[str, float]:
+        """The owners (identities) with a run created at or after `since` (a time.time()), with
+        the time of their newest run, newest first, at most `limit` (the class view's students
+        of today, app.web.classview)."""
+        with self._connect() as db:
+            rows = db.execute(
+                "SELECT owner, MAX(created) FROM runs WHERE owner != '' AND created >= ? "
+                "GROUP BY owner ORDER BY MAX(created) DESC LIMIT ?",
+                (since, max(0, int(limit))),
+            ).fetchall()
+        return {str(owner): float(created) for owner, created in rows}
+
     def list(self, limit: int = 50, name: str | None = None) -> list[RunRecord]:
         """The latest runs, newest first; with `name`, those whose name holds it (any case)."""
         with self._connect() as db:

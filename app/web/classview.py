@@ -1,7 +1,9 @@
-"""The class view: one page for the teacher, who is connected and where each student is.
+"""The class view: one page for the teacher, who is connected, who was here today, and where
+each student is.
 
     GET  /class               the page (HTML; it asks GET /api/class every POLL_MS)
-    GET  /api/class           the connected lab sessions, now (JSON)
+    GET  /api/class           the lab sessions connected now, then the students of today whose
+                              tabs have closed (JSON)
     POST /api/class/compare   {"run": id}: the run opens in the teacher's own lab tab, in
                               Replay & compare, with the teacher's newest run overlaid
 
@@ -9,30 +11,47 @@ Only the teacher: the request carries the teacher token (X-Teacher-Token, app.we
 its identity cookie is that of a lab page open now that has given the token (the teacher opens
 the lab, types the token, then opens /class in another tab). Everyone else gets 403.
 
-Each row is one lab session (a browser tab): the identity of its cookie and the name typed in
-the Lesson folder, the lesson and step it is at, the checkpoints met, the prediction chosen and
-the short answer written for the step (app.lessons.progress keeps them with the step's run),
-the live run's time and state, and the newest run stored under that identity. The page builds
-its rows with textContent only: a name or an answer is shown as text, never as markup; the
-JSON carries at most MAX_ROWS rows and each text bounded.
+Each connected row is one lab session (a browser tab): the identity of its cookie and the name
+typed in the Lesson folder, the lesson and step it is at, the checkpoints met, the prediction
+chosen and the short answer written for the step (app.lessons.progress keeps them with the
+step's run), the live run's time and state, and the newest run stored under that identity.
+
+A student whose tab has closed does not vanish: every identity with lesson progress saved or a
+run stored since the server's local midnight (app.lessons.progress.ProgressStore.
+identities_since, app.runs.store.RunStore.owners_since) and no page connected now has a row
+built from that record: the name saved with it, the lesson last saved and its step, the
+checkpoints met, the prediction and answer, the newest run, and `left` = when its last tab
+closed (the lab remembers that since it started: "left at HH:MM", server time), else when its
+record was last saved ("last saved HH:MM", after a restart). An identity connected now appears
+once, as connected. Connected rows come first, then those who left, newest first.
+
+The page builds its rows with textContent only: a name or an answer is shown as text, never as
+markup; the JSON carries at most MAX_ROWS rows and each text bounded.
 """
 
 from __future__ import annotations
 
 import html
+import logging
+import time
 from collections.abc import Callable
+from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.lessons.progress import MAX_ANSWER, MAX_NAME
+from app.lessons.library import default_library
+from app.lessons.progress import MAX_ANSWER, MAX_NAME, Progress, ProgressStore
 from app.runs.store import RunStore, run_label
+
+log = logging.getLogger(__name__)
 
 #: How often the page asks [ms]: a student's change shows within a second.
 POLL_MS = 700
-#: Most sessions listed (a lecture has at most app.lab.viser_lab.MAX_LECTURE_VIEWERS).
+#: Most rows listed, connected first (a lecture has at most
+#: app.lab.viser_lab.MAX_LECTURE_VIEWERS), then the students of today who left.
 MAX_ROWS = 200
 #: Longest checkpoint label or title sent [characters].
 MAX_LABEL = 160
@@ -58,53 +77,124 @@ def is_teacher(request: Request, lab: Any) -> bool:
     return bool(identity) and lab is not None and identity in lab.teacher_identities()
 
 
+def _where(
+    name: str,
+    lesson: Any,
+    index: int,
+    met: dict[str, list[str]],
+    predicted: dict[str, str],
+    written: dict[str, str],
+    runs: dict[str, str],
+) -> dict[str, Any]:
+    """Where a student is in a lesson (app.lessons.lesson.Lesson, or None): the row's lesson,
+    step, checkpoints met, predictions and answers."""
+    out: dict[str, Any] = {"name": _cut(name, MAX_NAME), "lesson": None, "step": None}
+    if lesson is None:
+        return out
+    index = max(0, min(len(lesson.steps) - 1, index))
+    step = lesson.steps[index]
+    out["lesson"] = {
+        "id": lesson.id,
+        "number": lesson.number,
+        "title": _cut(lesson.title, MAX_LABEL),
+    }
+    out["step"] = {
+        "index": index,
+        "of": len(lesson.steps),
+        "id": step.id,
+        "title": _cut(step.title, MAX_LABEL),
+        "checkpoints": [_cut(cp.label, MAX_LABEL) for cp in step.checkpoints],
+        "met": [_cut(label, MAX_LABEL) for label in met.get(step.id, [])],
+        "prediction": _cut(predicted.get(step.id, ""), MAX_LABEL),
+        "answer": _cut(written.get(step.id, ""), MAX_ANSWER),
+        "run": _cut(runs.get(step.id, ""), 64),
+    }
+    out["met_in_lesson"] = sum(
+        len(v) for k, v in met.items() if any(s.id == k for s in lesson.steps)
+    )
+    out["checkpoints_in_lesson"] = sum(len(s.checkpoints) for s in lesson.steps)
+    out["answers"] = [
+        {
+            "step": i + 1,
+            "title": _cut(s.title, MAX_LABEL),
+            "prediction": _cut(predicted.get(s.id, ""), MAX_LABEL),
+            "answer": _cut(written.get(s.id, ""), MAX_ANSWER),
+        }
+        for i, s in enumerate(lesson.steps)
+        if predicted.get(s.id) or written.get(s.id)
+    ]
+    return out
+
+
 def _lesson_row(lp: Any) -> dict[str, Any]:
     """Where the session's Lesson folder is (app.ui.lesson_panel.LessonPanel), under its lock."""
     with lp._lock:
-        lesson, index = lp.lesson, lp.index
-        out: dict[str, Any] = {"name": _cut(lp.student, MAX_NAME), "lesson": None, "step": None}
-        if lesson is None:
-            return out
-        step = lesson.steps[index]
-        out["lesson"] = {
-            "id": lesson.id,
-            "number": lesson.number,
-            "title": _cut(lesson.title, MAX_LABEL),
-        }
-        out["step"] = {
-            "index": index,
-            "of": len(lesson.steps),
-            "id": step.id,
-            "title": _cut(step.title, MAX_LABEL),
-            "checkpoints": [_cut(cp.label, MAX_LABEL) for cp in step.checkpoints],
-            "met": [_cut(label, MAX_LABEL) for label in lp.met.get(step.id, [])],
-            "prediction": _cut(lp.answers.get(step.id, ""), MAX_LABEL),
-            "answer": _cut(lp.written.get(step.id, ""), MAX_ANSWER),
-            "run": lp.runs.get(step.id, ""),
-        }
-        out["met_in_lesson"] = sum(len(v) for v in lp.met.values())
-        out["checkpoints_in_lesson"] = sum(len(s.checkpoints) for s in lesson.steps)
-        out["answers"] = [
-            {
-                "step": i + 1,
-                "title": _cut(s.title, MAX_LABEL),
-                "prediction": _cut(lp.answers.get(s.id, ""), MAX_LABEL),
-                "answer": _cut(lp.written.get(s.id, ""), MAX_ANSWER),
-            }
-            for i, s in enumerate(lesson.steps)
-            if lp.answers.get(s.id) or lp.written.get(s.id)
-        ]
-        return out
+        return _where(lp.student, lp.lesson, lp.index, lp.met, lp.answers, lp.written, lp.runs)
+
+
+def _saved_row(label: str, saved: Progress | None, lessons: dict[str, Any]) -> dict[str, Any]:
+    """Where a student's saved progress (app.lessons.progress) left them, as _where says it; a
+    lesson whose file is gone is named by its id, without a step."""
+    if saved is None:
+        return _where(label, None, 0, {}, {}, {}, {})
+    lesson = lessons.get(saved.lesson)
+    out = _where(label, lesson, saved.step, saved.met, saved.predicted, saved.answers, saved.runs)
+    if lesson is None:
+        out["lesson"] = {"id": _cut(saved.lesson, 64), "number": None, "title": "(not loaded)"}
+    return out
+
+
+def _run(rec: Any) -> dict[str, Any] | None:
+    if rec is None:
+        return None
+    return {"id": rec.id, "name": _cut(run_label(rec), 80), "preset": rec.preset}
+
+
+def midnight(now: float | None = None) -> float:
+    """The time.time() of the server's local midnight that began the day of `now`."""
+    day = datetime.fromtimestamp(time.time() if now is None else now).astimezone()
+    return day.replace(hour=0, minute=0, second=0, microsecond=0).timestamp()
+
+
+def _lessons(lab: Any) -> dict[str, Any]:
+    """The lessons the lab shows now (its folder's, else the built-in lessons/)."""
+    library = getattr(lab, "lessons", None) or default_library()
+    try:
+        return dict(library.current().lessons)
+    except Exception:  # a folder that cannot be read: the rows say the lesson by its id
+        log.exception("class view: the lessons")
+        return {}
 
 
 def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
-    """The class now: one row per connected lab session (the JSON of GET /api/class)."""
+    """The class today (the JSON of GET /api/class): one row per connected lab session, then
+    one per identity seen since midnight whose pages have all closed, newest first."""
     sessions = lab.session_list()[:MAX_ROWS]
-    newest = store.newest_of({s.identity for s in sessions if s.identity}) if store else {}
+    connected = {s.identity for s in sessions if s.identity}
+    since = midnight()
+    room = MAX_ROWS - len(sessions)
+    # who was here today: saved lesson progress and runs since midnight, under an identity
+    saved: dict[str, tuple[str, Progress | None]] = {}
+    owners: dict[str, float] = {}
+    if store is not None and room > 0:
+        wanted = room + len(connected)  # the connected ones are among them: skipped below
+        for identity, label, progress in ProgressStore(store.data_dir).identities_since(
+            since, wanted
+        ):
+            saved[identity] = (label, progress)
+        owners = store.owners_since(since, wanted)
+    departed = lab.departures() if hasattr(lab, "departures") else {}
+    last = {i: p.updated for i, (_, p) in saved.items() if p is not None}
+    for owner, created in owners.items():
+        last[owner] = max(last.get(owner, 0.0), created)
+    for identity, (gone, _) in departed.items():  # the lab saw its tab close today
+        if identity in last and gone >= since:
+            last[identity] = gone
+    left = sorted((i for i in last if i not in connected), key=lambda i: -last[i])[: max(0, room)]
+    newest = store.newest_of(connected | set(left)) if store else {}
     rows = []
     for s in sessions:
         snap = s.latest()
-        rec = newest.get(s.identity)
         mode = "sandbox" if s.lecture is None else ("branch" if s.branched else "lecture")
         rows.append(
             {
@@ -112,13 +202,36 @@ def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
                 "identity": s.identity,
                 "teacher": s.teacher,
                 "mode": mode,
+                "left": None,
                 **_lesson_row(s.lesson_panel),
                 "t": None if snap is None else round(snap.t, 3),
                 "status": "" if snap is None else snap.status,
                 "preset": "" if snap is None else snap.base_preset,
-                "run": None
-                if rec is None
-                else {"id": rec.id, "name": _cut(run_label(rec), 80), "preset": rec.preset},
+                "run": _run(newest.get(s.identity)),
+            }
+        )
+    lessons = _lessons(lab) if left else {}
+    for identity in left:
+        label, record = saved.get(identity, ("", None))
+        gone, teacher = departed.get(identity, (0.0, False))
+        exact = gone >= since  # the lab saw the tab close (since it started), else: last saved
+        at = last[identity]  # that time, or the record's
+        rows.append(
+            {
+                "client": None,
+                "identity": _cut(identity, 64),
+                "teacher": teacher and exact,
+                "mode": "left",
+                "left": {
+                    "at": round(at, 3),
+                    "time": datetime.fromtimestamp(at).astimezone().strftime("%H:%M"),
+                    "exact": exact,
+                },
+                **_saved_row(label, record, lessons),
+                "t": None,
+                "status": "",
+                "preset": "",
+                "run": _run(newest.get(identity)),
             }
         )
     return {"lecture": lab.lecture is not None, "sessions": rows, "poll_ms": POLL_MS}
@@ -157,8 +270,8 @@ def make_router(lab: Any, store: RunStore) -> APIRouter:
 
     @router.get(
         "/api/class",
-        summary="The connected lab sessions: identity, name, lesson, step, checkpoints, "
-        "prediction and answer, latest run (the teacher only)",
+        summary="The connected lab sessions, then the students of today who left: identity, "
+        "name, lesson, step, checkpoints, prediction and answer, latest run (the teacher only)",
         responses={403: {"description": "not the teacher"}},
     )
     def class_json(request: Request) -> dict[str, Any]:
@@ -215,6 +328,8 @@ th { text-align: left; font-size: 14px; color: #5b6575; padding: 6px 10px;
 td { padding: 7px 10px; border-bottom: 1px solid #e0e4ea; vertical-align: top;
      overflow-wrap: anywhere; background: #fff; }
 tr.teacher td { background: #eef3fb; }
+tr.left td { background: #f3f4f6; color: #5b6575; }
+.gone { color: #b35c00; font-weight: 600; font-size: 14px; }
 .who { font-weight: 600; font-size: 18px; }
 .id { font: 12px ui-monospace, monospace; color: #7a8494; }
 .step { font-weight: 600; }
@@ -260,21 +375,26 @@ async function compare(run) {
       : String(j.detail || r.status);
   } catch (e) { note.textContent = "could not reach the server"; }
 }
+function leftText(s) {
+  return s.left.exact ? "left at " + s.left.time : "left · last saved " + s.left.time;
+}
 function row(s) {
-  const tr = el("tr", null, s.teacher ? "teacher" : "");
+  const tr = el("tr", null, s.left ? "left" : (s.teacher ? "teacher" : ""));
   tr.dataset.identity = s.identity;
   const who = el("td");
   who.append(el("div", s.name || "(no name yet)", s.name ? "who" : "who muted"));
-  who.append(el("div", (s.identity || "anonymous") + " · " + s.mode
+  who.append(el("div", (s.identity || "anonymous") + " · " + (s.left ? "left" : s.mode)
     + (s.teacher ? " · teacher" : ""), "id"));
+  if (s.left) who.append(el("div", leftText(s), "gone"));
   tr.append(who);
   const where = el("td");
   if (s.lesson && s.step) {
     where.append(el("div", "Lesson " + s.lesson.number + ": " + s.lesson.title));
     where.append(el("div", "Step " + (s.step.index + 1) + " of " + s.step.of + ": "
       + s.step.title, "step"));
-  } else where.append(el("div", "no lesson open", "muted"));
-  const live = (s.preset ? s.preset + " · " : "") + (s.status || "") +
+  } else if (s.lesson) where.append(el("div", "Lesson " + s.lesson.id + " " + s.lesson.title));
+  else where.append(el("div", "no lesson open", "muted"));
+  const live = s.left ? leftText(s) : (s.preset ? s.preset + " · " : "") + (s.status || "") +
     (s.t !== null ? " · t = " + s.t.toFixed(2) + " s" : "");
   where.append(el("div", live, "muted"));
   tr.append(where);
@@ -315,9 +435,10 @@ async function poll() {
       document.getElementById("summary").textContent = "not allowed (" + r.status + ")";
     } else {
       const j = await r.json();
-      const students = j.sessions.filter(s => !s.teacher).length;
+      const connected = j.sessions.filter(s => !s.teacher && !s.left).length;
+      const left = j.sessions.filter(s => !s.teacher && s.left).length;
       document.getElementById("summary").textContent = (j.lecture ? "lecture" : "sandbox")
-        + " · " + students + " student page(s) connected";
+        + " · " + connected + " connected, " + left + " left today";
       const body = document.getElementById("rows");
       body.replaceChildren(...j.sessions.map(row));
       document.getElementById("updated").textContent =
