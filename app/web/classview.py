@@ -394,9 +394,9 @@ function row(s) {
       + s.step.title, "step"));
   } else if (s.lesson) where.append(el("div", "Lesson " + s.lesson.id + " " + s.lesson.title));
   else where.append(el("div", "no lesson open", "muted"));
-  const live = s.left ? leftText(s) : (s.preset ? s.preset + " · " : "") + (s.status || "") +
+  const live = (s.preset ? s.preset + " · " : "") + (s.status || "") +
     (s.t !== null ? " · t = " + s.t.toFixed(2) + " s" : "");
-  where.append(el("div", live, "muted"));
+  if (!s.left) where.append(el("div", live, "muted"));  // a left row says when, under the name
   tr.append(where);
   const cps = el("td");
   if (s.step) {

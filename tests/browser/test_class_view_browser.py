@@ -5,7 +5,8 @@ with an identity of its own: they type a name (one with markup in it), open the 
 prediction and write an answer; one goes on to the next step, one stores a run. The teacher's
 Chromium context sends the teacher token: its lab page is the teacher's, and /class lists the
 three students, shows the markup as text, follows a change within about a second, and its
-"Compare in my lab" opens the student's run in the teacher's lab.
+"Compare in my lab" opens the student's run in the teacher's lab. A student who closes the tab
+stays listed, marked "left at HH:MM", with the step and run (app.web.classview).
 """
 
 from __future__ import annotations
@@ -90,6 +91,16 @@ def test_the_class_view_lists_the_students_and_follows_them(server: str) -> None
             trace_link = lab.locator(f'a[href="/api/runs/{run}/trace.csv"]')
             wait_until("the run replayed in the teacher's lab", lambda: trace_link.count() > 0)
             lab.screenshot(path=str(ARTIFACTS / "class-view-teacher-lab.png"))
+            # Emmy closes her tab: her row stays, marked as left, with her step and run
+            students[2].close()
+            left = page.locator("#rows tr.left")
+            wait_until("Emmy's row marked as left", lambda: left.count() == 1, 15.0)
+            summary = page.locator("#summary")
+            wait_until("the summary", lambda: "2 connected, 1 left today" in summary.inner_text())
+            assert rows.count() == 4 and "Emmy" in left.inner_text()
+            assert re.search(r"left at \d\d:\d\d", left.inner_text())
+            assert "Step 2 of" in left.inner_text() and "Compare in my lab" in left.inner_text()
+            page.screenshot(path=str(ARTIFACTS / "class-view-left-1366x768.png"))
         finally:
             for raw in students:
                 raw.close()
