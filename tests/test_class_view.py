@@ -249,7 +249,7 @@ def test_a_student_who_closed_the_tab_today_is_still_listed_as_left(
     live = LiveRun("exp1")
     live.advance(5)
     old_run = RunExecutor(store).save_live(live.trace(), owner=old)
-    _wait(lambda: store.get(old_run).status == "done")  # type: ignore[union-attr]
+    wait_for(lambda: store.get(old_run).status == "done")  # type: ignore[union-attr]
     # a student whose progress was saved today, by a server that has restarted since
     progress.save(f"id:{kept}", Progress("cv", 0, predicted={"second": "It jumps"}), label="Kim")
     with sqlite3.connect(data / "forcelab.sqlite") as db:
@@ -262,23 +262,23 @@ def test_a_student_who_closed_the_tab_today_is_still_listed_as_left(
         for n, identity in enumerate((ada, emmy)):
             lab.expect(f"l{n}", identity, "127.0.0.1", False)
             students.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=l{n}"))
-        _wait(lambda: lab.session_count == 2)
+        wait_for(lambda: lab.session_count == 2)
         session = {s.identity: s for s in lab.session_list()}
         a, c = session[ada].lesson_panel, session[emmy].lesson_panel
         students[0].update(a.name, value="Ada")
         students[0].update(a.choose, value=LABEL)
-        _wait(lambda: a.lesson is not None)
+        wait_for(lambda: a.lesson is not None)
         students[1].update(c.name, value="Emmy <b>E</b>")
         students[1].update(c.choose, value=LABEL)
-        _wait(lambda: c.lesson is not None)
+        wait_for(lambda: c.lesson is not None)
         students[1].click(c.next)
-        _wait(lambda: c.index == 1)
+        wait_for(lambda: c.index == 1)
         students[1].update(c.predict, value="It stays near 20 N")
         serial = session[emmy].live.run_serial
         students[1].click(c.setup_button)
         setup = c.step.setup  # type: ignore[union-attr]
         assert setup is not None
-        _wait(
+        wait_for(
             lambda: (
                 session[emmy].live.run_serial > serial
                 and (s := session[emmy].latest()) is not None
@@ -286,11 +286,11 @@ def test_a_student_who_closed_the_tab_today_is_still_listed_as_left(
             )
         )
         students[1].click(session[emmy].panel.play)
-        _wait(lambda: c.met.get("second"), timeout=30.0)
+        wait_for(lambda: c.met.get("second"), timeout=30.0)
         # the step's run saved and kept with her progress: then she closes the tab
-        saved = _wait(lambda: progress.load(f"id:{emmy}", "cv").runs.get("second"), timeout=30.0)
+        saved = wait_for(lambda: progress.load(f"id:{emmy}", "cv").runs.get("second"), timeout=30.0)
         students[1].close()
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         closed = time.time()
         got = client.get("/api/class", headers=TEACHER).json()["sessions"]
         by_id = {r["identity"]: r for r in got}
