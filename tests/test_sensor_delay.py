@@ -287,25 +287,25 @@ def test_the_labs_sensors_form_has_a_box_for_the_delay(tmp_path: Path) -> None:
     setting it to 2 and pressing Apply changes the live run's sensors."""
     from app.lab.viser_lab import Lab
     from tests.browser.raw_client import RawClient
-    from tests.test_run_readers import _wait
+    from tests.waiting import wait_for
 
     assert "sensor_delay" in SENSOR_SETTINGS
     lab = Lab(RunExecutor(RunStore(tmp_path)))
     client = None
     try:
         client = RawClient(f"ws://127.0.0.1:{lab.port}")
-        _wait(lambda: lab.session_count == 1)
+        wait_for(lambda: lab.session_count == 1)
         session = next(iter(lab.sessions.values()))
         panel = session.panel
-        _wait(lambda: panel.snap is not None)
+        wait_for(lambda: panel.snap is not None)
         box = panel.sensor_box["sensor_delay"]
         assert box.label == "delay [samples]" and "sensor_delay >= 0" in box.hint
         client.update(box, value=2)
-        _wait(lambda: panel.sensor_box["sensor_delay"].value == 2)
+        wait_for(lambda: panel.sensor_box["sensor_delay"].value == 2)
         client.click(panel.sensor_apply)
         # before the first sample the change is the run's start (sim.spec.Timeline.initial);
         # wait on the timeline itself: the worker builds the new run after its settings
-        _wait(lambda: session.live.timeline.initial.sensors.delay == 2)
+        wait_for(lambda: session.live.timeline.initial.sensors.delay == 2)
         assert session.live.settings.sensors.delay == 2 and session.live.timeline.changes == ()
     finally:
         if client is not None:
