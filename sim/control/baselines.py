@@ -22,7 +22,16 @@ from typing import NamedTuple
 
 from numba import njit
 
-from sim.control.observer import S_COND, S_DELTA_F, S_LAM, S_LAM_D, measure_pose, mul_Q, projections
+from sim.control.observer import (
+    S_COND,
+    S_DELTA_F,
+    S_LAM,
+    S_LAM_D,
+    backward_difference,
+    measure_pose,
+    mul_Q,
+    projections,
+)
 from sim.engine.dynamics import cond, dynamics, lu_solve
 from sim.model.kernel import KERNEL
 from sim.model.surfaces import surface_curvature
@@ -69,9 +78,7 @@ class ModelBased:
 def model_based_step(mp, chain, viscous, smodel, vpt, T, q, lam, D, r, st, out, W):  # noqa: E501
     """One sample of the computed-torque baseline (see the module docstring)."""
     n = 6
-    started = st.flags[0] != 0.0
-    for i in range(n):  # backward difference of q (before measure_pose overwrites q_prev)
-        W.dq[i] = (q[i] - st.q_prev[i]) / T if started else 0.0
+    backward_difference(q, st, T, W.dq)
     measure_pose(chain, q, st, out, W, D, r, True)
     dynamics(chain, W.wk, W.dq, out.R_n, W.M, W.nle, W.acc)
     projections(smodel, W)

@@ -199,6 +199,15 @@ def controller_work():
     )  # fmt: skip
 
 
+@njit(**INLINED)
+def backward_difference(q, st, T, out):
+    """out = (q(k) - q(k-1)) / T, the sampled angles' rate without an observer (0 at the first
+    sample); call before measure_pose, which moves st.q_prev on to q(k)."""
+    started = st.flags[0] != 0.0
+    for i in range(q.shape[0]):
+        out[i] = (q[i] - st.q_prev[i]) / T if started else 0.0
+
+
 @njit(**KERNEL)
 def measure_pose(chain, q, st, out, W, D, r, positive_eta):
     """Kinematics, x = [p; phi_o] (eq. 4 with Section 4's phi_o), R_d and the quaternion
@@ -277,9 +286,8 @@ def observer_step(
     """
     n = 6
     started = st.flags[0] != 0.0
-    if difference:  # (q(k) - q(k-1)) / T, before measure_pose moves q_prev on
-        for i in range(n):
-            W.dq[i] = (q[i] - st.q_prev[i]) / T if started else 0.0
+    if difference:
+        backward_difference(q, st, T, W.dq)
     measure_pose(chain, q, st, out, W, D, r, positive_eta)
     # x_a and its derivative, eq. (44) (or the eq. 46 loop's omega_a)
     for a in range(3):
