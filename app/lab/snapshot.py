@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from app.lab.live import LiveRun, World
 from app.lab.sliding import SlidingWindow, sliding_window
-from app.runs.replay import classify_stick, friction_mu, surfaces_of
+from app.runs.replay import classify_stick, friction_mu, recorded_value, surfaces_of
 from sim.control.controller import Gains
 from sim.engine.runner import Event
 from sim.experiments import Preset
@@ -159,15 +159,6 @@ def plot_window(live: LiveRun) -> PlotWindow:
     )
 
 
-def _last_eta(live: LiveRun) -> float | None:
-    """The eta the controller took at the last sample (the sign shows the hemisphere in use)."""
-    k = live.recorder.k
-    eta = live.recorder.data.get("eta")
-    if k == 0 or eta is None or not math.isfinite(float(eta[k - 1])):
-        return None
-    return float(eta[k - 1])
-
-
 def make_snapshot(
     live: LiveRun,
     *,
@@ -220,7 +211,8 @@ def make_snapshot(
         metrics=metrics,
         saved_serial=saved_serial,
         failure_detail=failure_detail,
-        eta_used=_last_eta(live),
+        # the eta the controller took at the last sample: its sign is the hemisphere in use
+        eta_used=recorded_value(live.recorder.data, "eta", live.recorder.k - 1),
         sliding=sliding_window(
             live.recorder.data, live.recorder.k, live.T, live.gains.vec("lambda_x"), WINDOW
         ),

@@ -206,10 +206,10 @@ def orientation_error(dR: Vector, eta_used: float | None = None) -> OrientationE
     )  # fmt: skip
 
 
-def _recorded(data: dict[str, Vector], column: str, k: int) -> float | None:
-    """A recorded value at sample k, or None where the run has no such column or a NaN."""
+def recorded_value(data: dict[str, Vector], column: str, k: int) -> float | None:
+    """A recorded value at sample k, or None where there is no such sample, column or value."""
     col = data.get(column)
-    if col is None or k >= len(col) or not math.isfinite(float(col[k])):
+    if col is None or not 0 <= k < len(col) or not math.isfinite(float(col[k])):
         return None
     return float(col[k])
 
@@ -525,7 +525,7 @@ class Comparison:
                 trail=d["p"][trail_idx],
                 stick=None if self._stick is None else self._stick[trail_idx],
             ),
-            orientation=orientation_error(d["dR"][k], _recorded(d, "eta", k)),
+            orientation=orientation_error(d["dR"][k], recorded_value(d, "eta", k)),
             ghost_poses=ghost,
             ghost_tool=ghost_tool,
         )
