@@ -29,8 +29,6 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
-SMALL_SCREEN = {"width": 1366, "height": 768}
-
 
 def logged(api: httpx.Client, name: str, value: object) -> bool:
     return any(e["detail"].get(name) == value for e in live(api)["events"])
@@ -43,7 +41,7 @@ def test_the_baseline_form_sets_its_gains_and_model(server: str) -> None:
     ):
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
-            page = new_page(browser, viewport=SMALL_SCREEN)
+            page = new_page(browser)
             open_lab(page, api, server)
             choose(page, "Controller", "model_based", exact=False)
             wait_until("the baseline's run", lambda: live(api)["controller"] == "model_based", 60)

@@ -21,14 +21,13 @@ import pytest
 if not Path("/usr/bin/chromium").exists():
     pytest.skip("Chromium is not installed at /usr/bin/chromium", allow_module_level=True)
 
-from lab_page import ARTIFACTS, CHROMIUM, FLAGS, open_lab, wait_until  # noqa: E402
+from lab_page import ARTIFACTS, CHROMIUM, FLAGS, VIEWPORT, open_lab, wait_until  # noqa: E402
 from playwright.sync_api import sync_playwright  # noqa: E402
 from raw_client import RawClient  # noqa: E402
 
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
 TOUR = "0 · A tour of the lab: the A465, its frames, the surface and the contact force"
-PROJECTOR = {"width": 1366, "height": 768}
 NAMES = ["Ada", "Grace <b>bold</b>", "Emmy"]
 
 
@@ -61,7 +60,7 @@ def test_the_class_view_lists_the_students_and_follows_them(server: str) -> None
             students[2].click_label("Step")
             students[2].click_label("Save run")
 
-            context = browser.new_context(viewport=PROJECTOR, extra_http_headers=TEACHER_HEADERS)
+            context = browser.new_context(viewport=VIEWPORT, extra_http_headers=TEACHER_HEADERS)
             lab = context.new_page()
             lab.set_default_timeout(60_000)
             open_lab(lab, api, server, sessions=4)  # the teacher's lab: the token on its upgrade

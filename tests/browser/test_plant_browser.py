@@ -37,7 +37,6 @@ from sim.experiments import PRESETS, with_overrides  # noqa: E402
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
 HOSTILE = "<img src=x onerror=alert(1)>"
-SMALL_SCREEN = {"width": 1366, "height": 768}
 
 
 def status_line(page: Page) -> str:
@@ -52,7 +51,7 @@ def test_the_plant_switches_and_the_run_restarts_on_it(server: str) -> None:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         dialogs: list[str] = []
         try:
-            page = new_page(browser, viewport=SMALL_SCREEN)
+            page = new_page(browser)
             page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
             open_lab(page, api, server)
             wait_until("the plant named", lambda: "plausible plant" in status_line(page))
@@ -114,7 +113,7 @@ def test_an_exported_page_shows_a_hostile_name_as_text(tmp_path: Path) -> None:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         dialogs: list[str] = []
         try:
-            page = new_page(browser, viewport=SMALL_SCREEN)
+            page = new_page(browser)
             page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
             page.goto(out.resolve().as_uri())
             page.wait_for_function("() => document.body.dataset.ready === '1'")

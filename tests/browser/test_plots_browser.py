@@ -23,6 +23,7 @@ from lab_page import (  # noqa: E402
     ARTIFACTS,
     CHROMIUM,
     FLAGS,
+    VIEWPORT,
     choose,
     live,
     new_page,
@@ -38,7 +39,6 @@ from tests.serving import TEACHER_HEADERS  # noqa: E402
 #: The lab as students see it (tests/browser/conftest.py): shadows and the sky's light.
 GRAPHICS = "full"
 
-SMALL = {"width": 1366, "height": 768}
 
 #: Each live chart of the page: title, y range, box, whether shown, its series (label, stroke)
 #: and how many finite points each has.
@@ -79,7 +79,7 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
     ):
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
-            page = new_page(browser, viewport=SMALL)
+            page = new_page(browser)
             open_lab(page, api, server)
 
             # 1. The scene and the force and position plots, together, nothing scrolled.
@@ -90,9 +90,9 @@ def test_scene_and_plots_side_by_side_with_marks_and_axes(server: str) -> None:
             assert position is not None
             left, right = canvas["x"], canvas["x"] + canvas["width"]
             assert canvas["width"] >= 450 and canvas["height"] >= 600, canvas
-            assert inside([left, canvas["y"], right, canvas["y"] + canvas["height"]], SMALL)
+            assert inside([left, canvas["y"], right, canvas["y"] + canvas["height"]], VIEWPORT)
             for c in (force, position):
-                assert inside(c["box"], SMALL), c  # on screen without scrolling
+                assert inside(c["box"], VIEWPORT), c  # on screen without scrolling
                 beside = c["box"][2] <= left + 1 or c["box"][0] >= right - 1
                 assert beside, (c, canvas)  # beside the scene, not over it
                 assert c["box"][2] - c["box"][0] >= 380, c  # wide enough to read

@@ -1,7 +1,7 @@
 """The 3D scene at a laptop's 1366x768, in Chromium: Play frames the contact (the close-up that
 follows the tool), Overview goes back, projector mode makes the labels, arrows and the plots'
 lines and type larger. The shots (overview, close-up, projector) are saved under
-$FORCELAB_SCENE_SHOTS (default /tmp/scene-shots) to be looked at: the contact, the arrows and
+tmp/artifacts/scene-*.png (or $FORCELAB_ARTIFACTS) to be looked at: the contact, the arrows and
 the labels must be readable and the labels must not cover the tool.
 
 Every wait is on content: the server's state (GET /api/live), the camera's distance from the
@@ -10,7 +10,6 @@ tool in the page (three.js), the scene's props as the client holds them.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +39,6 @@ from tests.serving import TEACHER_HEADERS  # noqa: E402
 #: The lab as students see it (tests/browser/conftest.py): shadows and the sky's light.
 GRAPHICS = "full"
 
-SHOTS = Path(os.environ.get("FORCELAB_SCENE_SHOTS", "/tmp/scene-shots"))
-LAPTOP = {"width": 1366, "height": 768}
 
 #: The camera's distance from the tool frame R_n in the page [m] (three.js world; the distance
 #: does not depend on viser's z-up to y-up turn).
@@ -84,8 +81,8 @@ def tick(page: Page, label: str) -> None:
 
 
 def shot(page: Page, name: str) -> None:
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=SHOTS / name)
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=ARTIFACTS / f"scene-{name}")
 
 
 @pytest.mark.slow
@@ -96,7 +93,7 @@ def test_the_scene_frames_the_contact_and_a_projector_enlarges_it(server: str) -
     ):
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
-            page = new_page(browser, viewport=LAPTOP)
+            page = new_page(browser)
             open_lab(page, api, server)
             wait_until("the tool frame in the page", lambda: page.evaluate(CAMERA_TO_TOOL))
             far = float(page.evaluate(CAMERA_TO_TOOL))
