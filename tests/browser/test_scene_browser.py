@@ -58,12 +58,13 @@ def props(page: Page, name: str) -> dict[str, Any]:
     return out
 
 
-def plot_widths(page: Page) -> list[float]:
-    """The line width of the first quantity of every live chart shown."""
+def lambda_widths(page: Page) -> list[float]:
+    """The line width of λ in every live chart shown that plots it (the charts' order changes:
+    a chart whose y range changes is replaced by a new one)."""
     widths: list[float] = page.evaluate(
         "() => Object.values(window.__viserTestpoints?.uplots ?? {})"
         ".filter(p => p.chart.root.offsetParent !== null)"
-        ".map(p => p.chart.series[1].width)"
+        ".flatMap(p => p.chart.series.filter(s => s.label === 'λ [N]').map(s => s.width))"
     )
     return widths
 
@@ -133,8 +134,10 @@ def test_the_scene_frames_the_contact_and_a_projector_enlarges_it(server: str) -
 
             # Projector mode: the page's type, the plots' lines, the scene's arrows and labels.
             type_before = root_font_px(page)
-            widths_before = plot_widths(page)
-            assert widths_before and widths_before[0] == pytest.approx(STYLES["lambda"].width)
+            widths_before = lambda_widths(page)
+            assert widths_before and widths_before == pytest.approx(
+                [STYLES["lambda"].width] * len(widths_before)
+            )
             tick(page, "Projector mode")
             wait_until(
                 "larger labels",
@@ -151,8 +154,8 @@ def test_the_scene_frames_the_contact_and_a_projector_enlarges_it(server: str) -
             wait_until(
                 "thicker plot lines",
                 lambda: (
-                    (w := plot_widths(page))
-                    and w[0] == pytest.approx(STYLES["lambda"].width * PROJECTOR_WIDTH)
+                    (w := lambda_widths(page))
+                    and w == pytest.approx([STYLES["lambda"].width * PROJECTOR_WIDTH] * len(w))
                 ),
             )
             wait_until(
