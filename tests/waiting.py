@@ -15,14 +15,22 @@ DEADLINE = 60.0
 
 
 def wait_for(
-    cond: Callable[[], T], timeout: float = DEADLINE, every: float = 0.02, what: str = ""
+    cond: Callable[[], T],
+    timeout: float = DEADLINE,
+    every: float = 0.02,
+    what: str = "",
+    explain: Callable[[], object] | None = None,
 ) -> T:
-    """cond()'s first truthy value, polled every `every` s; AssertionError after `timeout` s."""
+    """cond()'s first truthy value, polled every `every` s; AssertionError after `timeout` s,
+    naming `what` and, if given, what `explain()` says of the state then."""
     deadline = time.monotonic() + timeout
     while True:
         value = cond()
         if value:
             return value
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what or 'a condition'}")
+            state = f"; state: {explain()}" if explain is not None else ""
+            raise AssertionError(
+                f"timed out after {timeout} s waiting for {what or 'a condition'}{state}"
+            )
         time.sleep(every)

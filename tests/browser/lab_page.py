@@ -16,6 +16,8 @@ import pytest
 from PIL import Image
 from playwright.sync_api import Browser, FloatRect, Locator, Page
 
+from tests.waiting import wait_for
+
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = Path(os.environ.get("FORCELAB_ARTIFACTS", ROOT / "tmp" / "artifacts"))
@@ -58,14 +60,8 @@ def wait_until(
     timeout: float = 30.0,
     explain: Callable[[], Any] | None = None,
 ) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(0.25)
-    extra = f"; state: {explain()}" if explain is not None else ""
-    pytest.fail(f"timed out after {timeout} s waiting for {what}{extra}")
+    """tests.waiting.wait_for in the walks' order (what first), polled as a page changes."""
+    return wait_for(cond, timeout, every=0.25, what=what, explain=explain)
 
 
 #: Viser's client sends all GUI messages through one throttle (50 ms) that keeps only the
