@@ -17,6 +17,9 @@ from numpy.typing import NDArray
 
 Vector = NDArray[np.float64]
 
+#: [s] The time the lab's plots span, the last WINDOW seconds (app.lab.snapshot), live and in a
+#: replay; the sliding-mode views show at most that.
+WINDOW = 10.0
 #: Samples shown by the sliding-mode views (every one of them).
 SLIDING_SAMPLES = 1000
 #: The recorded groups the views show (sim.engine.trace.VECTOR_COLUMNS keys), 6 columns each;
@@ -42,7 +45,7 @@ def _ro(a: Any) -> Vector:
 
 
 def sliding_window(
-    data: dict[str, Vector], k_end: int, T: float, lambda_x: Any, window: float = 10.0
+    data: dict[str, Vector], k_end: int, T: float, lambda_x: Any, window: float = WINDOW
 ) -> SlidingWindow | None:
     """The views' samples of a recorder's arrays up to sample k_end (None before 2 samples)."""
     n = min(SLIDING_SAMPLES, max(2, int(round(window / T))))

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.lab.live import LiveRun, World
-from app.lab.sliding import SlidingWindow, sliding_window
+from app.lab.sliding import WINDOW, SlidingWindow, sliding_window
 from app.runs.replay import classify_stick, friction_mu, recorded_value, surfaces_of
 from sim.control.controller import Gains
 from sim.engine.runner import Event
@@ -32,8 +32,6 @@ from sim.study.contact import friction_parts
 Vector = NDArray[np.float64]
 Status = Literal["paused", "playing", "finished", "failed"]
 
-#: Moving window of the live plots [s of simulated time].
-WINDOW = 10.0
 #: Most points per plotted series (display only).
 MAX_POINTS = 500
 #: Events listed in the panel.
