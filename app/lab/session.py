@@ -164,8 +164,10 @@ class Publisher(threading.Thread):
             self.join(timeout)
 
     def show(self, snap: Snapshot) -> None:
-        """One frame: the scene unless a replay has it, then the panel."""
-        with self.lock:
+        """One frame: the scene unless a replay has it, then the panel. One atomic block: viser
+        wakes its sending loop once per frame, not once per message (each wake is a write to
+        its event loop's socket)."""
+        with self.lock, self.scene.client.atomic():
             if not self.panel.replaying:
                 self.scene.show(snap)
             self.panel.show(snap)

@@ -34,12 +34,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 import viser
-import viser.transforms as vtf
 from numpy.typing import NDArray
 
 from app.lab.live import World
 from app.lab.snapshot import MAX_POINTS, Snapshot
 from app.runs.replay import Frame, OrientationError, Pose, orientation_error
+from sim.control.quaternion import quaternion_from_rotation
 from sim.model.robot import LINK_NAMES, URDF_PATH
 from sim.model.surfaces import Surface
 from sim.study.style import PROJECTOR_FONT, PROJECTOR_WIDTH, STYLES
@@ -154,7 +154,10 @@ def link_meshes(urdf_path: Path = URDF_PATH) -> tuple[LinkMesh, ...]:
 
 
 def wxyz(R: Vector) -> NDArray[np.float64]:
-    return np.asarray(vtf.SO3.from_matrix(np.asarray(R)).wxyz)
+    """Viser's (w, x, y, z) of a rotation matrix: the controller's compiled quaternion (eta >= 0),
+    about 20 times cheaper than viser.transforms' per frame and link."""
+    eta, eps = quaternion_from_rotation(R)
+    return np.array((eta, eps[0], eps[1], eps[2]))
 
 
 def _segments(points: Vector, count: int) -> NDArray[np.float32]:
