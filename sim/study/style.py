@@ -209,20 +209,28 @@ STEADY_QUANTILE = 0.01
 def axis_range(t: Any, ys: Sequence[Any], mode: str = AXES_STEADY) -> tuple[float, float]:
     """The y range that shows `ys` (arrays over the times t): every finite value (fit all), or
     in the steady state those after STEADY_AFTER s, without the extreme 1 % at each end and
-    widened by a third of their span, so a start spike does not flatten a ±0.4 N error."""
+    widened by a third of their span, so a start spike does not flatten a ±0.4 N error.
+    (Computed for every chart of every frame: one partition, not np.quantile's sort.)"""
     import numpy as np
 
     t = np.asarray(t, dtype=float)
     arrays = [np.asarray(y, dtype=float) for y in ys]
-    if mode == AXES_STEADY:
+    if mode == AXES_STEADY and arrays:
         late = t >= STEADY_AFTER
-        vals = np.concatenate([y[late] for y in arrays]) if arrays else np.zeros(0)
+        vals = np.concatenate([y[late] for y in arrays])
         vals = vals[np.isfinite(vals)]
-        if len(vals) >= 4:
-            lo, hi = np.quantile(vals, [STEADY_QUANTILE, 1.0 - STEADY_QUANTILE])
+        n = len(vals)
+        if n >= 4:
+            # np.quantile's linear interpolation at q and 1 - q, from the order statistics
+            at = np.array([STEADY_QUANTILE, 1.0 - STEADY_QUANTILE]) * (n - 1)
+            below = np.floor(at).astype(int)
+            above = np.minimum(below + 1, n - 1)
+            order = np.partition(vals, np.unique(np.concatenate(([0, n - 1], below, above))))
+            frac = at - below
+            lo, hi = order[below] + frac * (order[above] - order[below])
             span = max(float(hi - lo), 1e-6 * max(1.0, abs(float(hi))))
-            lo = max(float(vals.min()), float(lo) - span / 3)
-            hi = min(float(vals.max()), float(hi) + span / 3)
+            lo = max(float(order[0]), float(lo) - span / 3)
+            hi = min(float(order[-1]), float(hi) + span / 3)
             return _padded(lo, hi)
     vals = np.concatenate(arrays) if arrays else np.zeros(0)
     vals = vals[np.isfinite(vals)]
@@ -289,12 +297,11 @@ def with_marks(
     # where the inserted points are in x2: insert() puts them before x[pos]
     at = pos + np.arange(len(ins))
     far = 10.0 * max(hi - lo, 1e-9)
-    above, below = hi + far, lo - far
-    marks_out: dict[str, Any] = {}
-    for fam in EVENT_KINDS_SHOWN:
-        m = np.full(len(x2), np.nan)
-        for j, f in enumerate(fams):
-            if f == fam:
-                m[at[3 * j]], m[at[3 * j + 1]], m[at[3 * j + 2]] = above, below, above
-        marks_out[fam] = m
+    row = {fam: i for i, fam in enumerate(EVENT_KINDS_SHOWN)}
+    rows = np.repeat([row.get(f, -1) for f in fams], 3)
+    heights = np.tile([hi + far, lo - far, hi + far], len(fams))  # above, below, above
+    mine = rows >= 0
+    lines = np.full((len(EVENT_KINDS_SHOWN), len(x2)), np.nan)
+    lines[rows[mine], at[mine]] = heights[mine]
+    marks_out: dict[str, Any] = dict(zip(EVENT_KINDS_SHOWN, lines, strict=True))
     return x2, out, marks_out
