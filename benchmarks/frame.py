@@ -1,15 +1,18 @@
 """What one display frame costs the server: the CPU of showing a snapshot to one client.
 
     .venv/bin/python benchmarks/frame.py               # exp1 and sec5, 150 frames each
-    .venv/bin/python benchmarks/frame.py --frames 300 --profile   # and where the time goes
+    .venv/bin/python benchmarks/frame.py --profile     # and where the time goes (cumulative)
+    .venv/bin/python benchmarks/frame.py --profile tottime   # by each function's own time
 
 A real lab (app.lab.viser_lab.Lab, in this process) and one client speaking viser's protocol
-(tests/load/viser_client.py) on loopback. The client presses Play and the run plays at 1x
-for a second; then its publisher thread is stopped and this script shows the latest
-snapshots itself, one per 1/30 s as the publisher does, through the session's own
-Publisher.show (scene and panel: every message viser sends). CPU is this thread's
-(time.thread_time), so the worker's loop and viser's sending thread are not counted, but the
-serialisation into viser's queue is. Issue 19 asks for at most 1 ms per frame.
+(tests/load/viser_client.py) in a process of its own, on loopback. The client presses Play;
+the run plays at 1x while the snapshots its worker publishes are collected (the session's
+publisher is stopped); then the run is paused and the collected snapshots are shown one per
+1/30 s through the session's own Publisher.show (scene and panel), as the publisher does.
+
+Two figures per frame: the publisher's thread (time.thread_time: building viser's messages)
+and the whole server process (time.process_time: that plus viser's thread that encodes,
+compresses and sends them; the paused worker costs nothing). Issue 19 asks for at most 1 ms.
 
 Not a test: the machine's load moves these numbers; run it when it is quiet.
 """
@@ -25,40 +28,33 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[0] = str(ROOT)
 
 import argparse  # noqa: E402
-import asyncio  # noqa: E402
 import cProfile  # noqa: E402
 import pstats  # noqa: E402
 import statistics  # noqa: E402
-import threading  # noqa: E402
+import subprocess  # noqa: E402
 import time  # noqa: E402
 
+from app.lab import messages as m  # noqa: E402
 from app.lab.session import DISPLAY_HZ, Session  # noqa: E402
+from app.lab.snapshot import Snapshot  # noqa: E402
 from app.lab.viser_lab import Lab  # noqa: E402
-from tests.load.viser_client import LabClient  # noqa: E402
 
+#: The client: connects, presses Play, then reads (decoding few frames) until stdin closes.
+CLIENT = """
+import asyncio, sys
+from tests.load.viser_client import LabClient
 
-def _client_thread(url: str, stop: threading.Event, ready: threading.Event) -> threading.Thread:
-    """A client on its own event loop: connects, presses Play, reads until told to stop."""
+async def main():
+    client = LabClient(sys.argv[1], name="bench")
+    await client.connect()
+    await client.play()
+    client.decode_every = 1000  # playing: count the frames, decode few (not the server's cost)
+    print("playing", flush=True)
+    await asyncio.get_running_loop().run_in_executor(None, sys.stdin.read)
+    await client.close()
 
-    async def main() -> None:
-        client = LabClient(url, name="bench")
-        await client.connect()
-        await client.play()
-        client.decode_every = 1000  # playing: count the frames, decode few (not the server's cost)
-        ready.set()
-        while not stop.is_set():
-            await asyncio.sleep(0.1)
-        await client.close()
-
-    def run() -> None:
-        try:
-            asyncio.run(main())
-        except Exception as exc:  # say why, then let the waiting thread time out
-            print(f"the benchmark's client failed: {exc!r}", file=sys.stderr, flush=True)
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
-    return thread
+asyncio.run(main())
+"""
 
 
 def _session(lab: Lab, timeout: float = 60.0) -> Session:
@@ -71,53 +67,74 @@ def _session(lab: Lab, timeout: float = 60.0) -> Session:
     raise TimeoutError("no session started")
 
 
-def measure(preset: str, frames: int, profile: bool) -> dict[str, float]:
-    lab = Lab()
-    stop, ready = threading.Event(), threading.Event()
-    try:
-        session = None
-        thread = _client_thread(f"ws://127.0.0.1:{lab.port}/", stop, ready)
-        session = _session(lab)
-        if preset != "exp1":
-            from app.lab import messages as m
+def _collect(session: Session, count: int, timeout: float = 120.0) -> list[Snapshot]:
+    """`count` successive snapshots of the playing run, as its worker publishes them."""
+    out: list[Snapshot] = []
+    seq = -1
+    deadline = time.monotonic() + timeout
+    while len(out) < count and time.monotonic() < deadline:
+        snap = session.slot.wait_newer(seq, timeout=1.0)
+        if snap is not None:
+            seq = snap.seq
+            out.append(snap)
+    if len(out) < count:
+        raise TimeoutError(f"only {len(out)} snapshots in {timeout} s")
+    return out
 
+
+def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
+    lab = Lab()
+    client = subprocess.Popen(
+        [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{lab.port}/"],
+        cwd=ROOT,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        session = _session(lab)
+        if client.stdout is None or client.stdout.readline().strip() != "playing":
+            raise RuntimeError("the benchmark's client did not get to play")
+        session.publisher.stop()
+        if preset != "exp1":
             session.inbox.post(m.LoadPreset(preset))
             session.inbox.post(m.Play())
-        if not ready.wait(90.0):
-            raise TimeoutError("the client did not get to play")
         time.sleep(1.0)  # the run plays at 1x; the plots fill
-        session.publisher.stop()
+        snaps = _collect(session, frames)
+        session.inbox.post(m.Pause())
+        time.sleep(0.5)
         period = 1.0 / DISPLAY_HZ
-        cpu: list[float] = []
+        thread_cpu: list[float] = []
         profiler = cProfile.Profile() if profile else None
-        seq = -1
-        for _ in range(frames):
-            snap = session.slot.latest()
-            assert snap is not None
-            if snap.seq == seq:  # the worker had not published a newer one: wait for it
-                snap = session.slot.wait_newer(seq, timeout=1.0) or snap
-            seq = snap.seq
+        process_start = time.process_time()
+        for snap in snaps:
             start = time.thread_time()
             if profiler is not None:
                 profiler.enable()
             session.publisher.show(snap)
             if profiler is not None:
                 profiler.disable()
-            cpu.append(time.thread_time() - start)
+            thread_cpu.append(time.thread_time() - start)
             time.sleep(period)
-        cpu.sort()
+        time.sleep(0.2)  # viser's thread sends the last frame
+        process_cpu = time.process_time() - process_start
         result = {
             "frames": float(frames),
-            "median_ms": 1e3 * statistics.median(cpu),
-            "p90_ms": 1e3 * cpu[int(0.9 * (len(cpu) - 1))],
-            "mean_ms": 1e3 * statistics.fmean(cpu),
+            "thread_ms": 1e3 * statistics.fmean(thread_cpu),
+            "thread_median_ms": 1e3 * statistics.median(thread_cpu),
+            "process_ms": 1e3 * process_cpu / frames,
         }
         if profiler is not None:
-            print(f"--- {preset}: where a frame's time goes (cumulative, top 25)")
-            pstats.Stats(profiler).sort_stats("cumulative").print_stats(25)
+            print(f"--- {preset}: where a frame's time goes (by {profile}, top 25)")
+            pstats.Stats(profiler).sort_stats(profile).print_stats(25)
         return result
     finally:
-        stop.set()
+        if client.stdin is not None:
+            client.stdin.close()
+        try:
+            client.wait(10.0)
+        except subprocess.TimeoutExpired:
+            client.kill()
         lab.stop()
 
 
@@ -125,14 +142,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--presets", default="exp1,sec5")
-    parser.add_argument("--profile", action="store_true", help="print a profile of the frames")
+    parser.add_argument(
+        "--profile",
+        nargs="?",
+        const="cumulative",
+        default="",
+        help="print a profile of the frames, sorted by this pstats key (cumulative, tottime)",
+    )
     args = parser.parse_args()
     for preset in args.presets.split(","):
         r = measure(preset, args.frames, args.profile)
         print(
-            f"{preset}: one frame to one client: median {r['median_ms']:.2f} ms CPU, "
-            f"90th percentile {r['p90_ms']:.2f} ms, mean {r['mean_ms']:.2f} ms "
-            f"({int(r['frames'])} frames)",
+            f"{preset}: one frame to one client: {r['process_ms']:.2f} ms of the server "
+            f"process's CPU, of which {r['thread_ms']:.2f} ms in the publisher "
+            f"(median {r['thread_median_ms']:.2f} ms; {int(r['frames'])} frames)",
             flush=True,
         )
 
