@@ -6,7 +6,8 @@ import io
 import os
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ import httpx
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import Browser, FloatRect, Locator, Page
+from playwright.sync_api import Browser, FloatRect, Locator, Page, sync_playwright
 
 from tests.waiting import wait_for
 
@@ -43,6 +44,17 @@ MIN_SCENE_STD = 10.0  # grey-level standard deviation of a drawn scene (blank: a
 #: an action returns as soon as it is done. A screenshot needs a new WebGL frame, drawn on the
 #: CPU by SwiftShader; at a load of 8 on 2 cores one took more than Playwright's default 30 s.
 ACTION_TIMEOUT_MS = 180_000
+
+
+@contextmanager
+def chromium() -> Iterator[Browser]:
+    """Debian's Chromium, headless with FLAGS, closed when the walk ends (or fails)."""
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
 
 
 def new_page(browser: Browser, **options: Any) -> Page:

@@ -16,16 +16,14 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
-    FLAGS,
     choose,
+    chromium,
     enter,
     live,
     new_page,
     open_lab,
     wait_until,
 )
-from playwright.sync_api import sync_playwright  # noqa: E402
 
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
@@ -36,22 +34,18 @@ def logged(api: httpx.Client, name: str, value: object) -> bool:
 
 def test_the_baseline_form_sets_its_gains_and_model(server: str) -> None:
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=30.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
-        try:
-            page = new_page(browser)
-            open_lab(page, api, server)
-            choose(page, "Controller", "model_based", exact=False)
-            wait_until("the baseline's run", lambda: live(api)["controller"] == "model_based", 60)
-            box = page.get_by_label("k_x [1/s^2]", exact=True)
-            box.scroll_into_view_if_needed()
-            enter(box, "10000")
-            wait_until("k_x = 10000 in force", lambda: logged(api, "mb_kx", 10000.0), 60)
-            enter(page.get_by_label("mass and inertia factor", exact=True), "1.5")
-            wait_until("the model error in force", lambda: logged(api, "mb_mass_scale", 1.5), 60)
-            ARTIFACTS.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(ARTIFACTS / "lab-baseline-1366.png"))
-        finally:
-            browser.close()
+        page = new_page(browser)
+        open_lab(page, api, server)
+        choose(page, "Controller", "model_based", exact=False)
+        wait_until("the baseline's run", lambda: live(api)["controller"] == "model_based", 60)
+        box = page.get_by_label("k_x [1/s^2]", exact=True)
+        box.scroll_into_view_if_needed()
+        enter(box, "10000")
+        wait_until("k_x = 10000 in force", lambda: logged(api, "mb_kx", 10000.0), 60)
+        enter(page.get_by_label("mass and inertia factor", exact=True), "1.5")
+        wait_until("the model error in force", lambda: logged(api, "mb_mass_scale", 1.5), 60)
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "lab-baseline-1366.png"))

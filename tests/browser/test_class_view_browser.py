@@ -21,8 +21,7 @@ import pytest
 if not Path("/usr/bin/chromium").exists():
     pytest.skip("Chromium is not installed at /usr/bin/chromium", allow_module_level=True)
 
-from lab_page import ARTIFACTS, CHROMIUM, FLAGS, VIEWPORT, open_lab, wait_until  # noqa: E402
-from playwright.sync_api import sync_playwright  # noqa: E402
+from lab_page import ARTIFACTS, VIEWPORT, chromium, open_lab, wait_until  # noqa: E402
 from raw_client import RawClient  # noqa: E402
 
 from tests.serving import TEACHER_HEADERS  # noqa: E402
@@ -35,10 +34,9 @@ def test_the_class_view_lists_the_students_and_follows_them(server: str) -> None
     students: list[RawClient] = []
     ws_url = re.sub(r"^http", "ws", server) + "/lab"
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
             assert httpx.get(f"{server}/class").status_code == 403  # no token: refused
             for name in NAMES:
@@ -103,4 +101,3 @@ def test_the_class_view_lists_the_students_and_follows_them(server: str) -> None
         finally:
             for raw in students:
                 raw.close()
-            browser.close()

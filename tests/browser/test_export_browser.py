@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import Page, Route, sync_playwright
+from playwright.sync_api import Page, Route
 
 from app.cli import main as forcelab
 from app.runs.jobs import RunExecutor
@@ -26,9 +26,8 @@ from sim.experiments import PRESETS, with_overrides
 from tests.browser.lab_page import (
     ACTION_TIMEOUT_MS,
     ARTIFACTS,
-    CHROMIUM,
-    FLAGS,
     MIN_SCENE_STD,
+    chromium,
     new_page,
 )
 
@@ -61,8 +60,7 @@ def browser_page() -> Iterator[tuple[Page, list[str], list[str]]]:
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     requests: list[str] = []
     blocked: list[str] = []
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+    with chromium() as browser:
         page = new_page(browser)
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
@@ -77,10 +75,7 @@ def browser_page() -> Iterator[tuple[Page, list[str], list[str]]]:
                 route.abort()
 
         page.route("**/*", guard)
-        try:
-            yield page, requests, blocked
-        finally:
-            browser.close()
+        yield page, requests, blocked
         assert not errors, errors
 
 

@@ -30,11 +30,10 @@ if not Path("/usr/bin/chromium").exists():
 from lab_page import (  # noqa: E402
     ACTION_TIMEOUT_MS,
     ARTIFACTS,
-    CHROMIUM,
     CLIENT_THROTTLE,
-    FLAGS,
     MIN_SCENE_STD,
     SCENE_TIMEOUT,
+    chromium,
     enter,
     grey,
     live,
@@ -45,7 +44,7 @@ from lab_page import (  # noqa: E402
     sim_time_shown,
     wait_until,
 )
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page  # noqa: E402
 
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
@@ -66,10 +65,9 @@ def plot_x_range(page: Page) -> tuple[float, float]:
 
 def test_a_student_session_in_chromium(server: str) -> None:
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
             page = new_page(browser)
             page.goto(f"{server}/lab/")
@@ -178,5 +176,3 @@ def test_a_student_session_in_chromium(server: str) -> None:
                 ARTIFACTS.mkdir(parents=True, exist_ok=True)
                 pg.screenshot(path=ARTIFACTS / f"lab-failure-{i}.png", full_page=True)
             raise
-        finally:
-            browser.close()

@@ -24,8 +24,7 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
-    FLAGS,
+    chromium,
     enter,
     live,
     new_page,
@@ -34,7 +33,6 @@ from lab_page import (  # noqa: E402
     sim_time_shown,
     wait_until,
 )
-from playwright.sync_api import sync_playwright  # noqa: E402
 from raw_client import RawClient  # noqa: E402
 
 from tests.serving import running_server  # noqa: E402
@@ -62,8 +60,7 @@ def lecture_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[s
 def test_only_the_teacher_controls_a_lecture(lecture_server: tuple[str, Path]) -> None:
     server, log_path = lecture_server
     other: RawClient | None = None
-    with sync_playwright() as pw, httpx.Client(base_url=server, timeout=10.0) as api:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+    with chromium() as browser, httpx.Client(base_url=server, timeout=10.0) as api:
         try:
             page = new_page(browser)
             open_lab(page, api, server)
@@ -140,7 +137,6 @@ def test_only_the_teacher_controls_a_lecture(lecture_server: tuple[str, Path]) -
         finally:
             if other is not None:
                 other.close()
-            browser.close()
     log_lines = log_path.read_text().splitlines()
     assert sum(TOKEN in line for line in log_lines) == 1  # the start-up line only
     assert any(line.strip() == f"teacher token: {TOKEN}" for line in log_lines)

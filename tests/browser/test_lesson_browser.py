@@ -26,15 +26,14 @@ if not Path("/usr/bin/chromium").exists():
 from lab_page import (  # noqa: E402
     ACTION_TIMEOUT_MS,
     ARTIFACTS,
-    CHROMIUM,
     CLIENT_THROTTLE,
-    FLAGS,
+    chromium,
     enter,
     live,
     new_page,
     wait_until,
 )
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page  # noqa: E402
 
 from app.lessons.lesson import LESSONS_DIR, load_lesson  # noqa: E402
 from tests.serving import TEACHER_HEADERS, running_server  # noqa: E402
@@ -105,10 +104,9 @@ def panel_shot(page: Page, name: str) -> None:
 def test_lesson_1_from_set_up_to_green(lesson_server: tuple[str, Path]) -> None:
     server, data = lesson_server
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
             page = new_page(browser)
             page.goto(f"{server}/lab/")
@@ -204,5 +202,3 @@ def test_lesson_1_from_set_up_to_green(lesson_server: tuple[str, Path]) -> None:
                 ARTIFACTS.mkdir(parents=True, exist_ok=True)
                 pg.screenshot(path=ARTIFACTS / f"lesson-failure-{i}.png", full_page=True)
             raise
-        finally:
-            browser.close()

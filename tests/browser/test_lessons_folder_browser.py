@@ -17,8 +17,7 @@ import pytest
 if not Path("/usr/bin/chromium").exists():
     pytest.skip("Chromium is not installed at /usr/bin/chromium", allow_module_level=True)
 
-from lab_page import ARTIFACTS, CHROMIUM, CLIENT_THROTTLE, FLAGS, new_page, wait_until  # noqa: E402
-from playwright.sync_api import sync_playwright  # noqa: E402
+from lab_page import ARTIFACTS, CLIENT_THROTTLE, chromium, new_page, wait_until  # noqa: E402
 
 from app.lessons.lesson import LESSONS_DIR, load_lesson  # noqa: E402
 from app.ui.lesson_panel import lesson_label  # noqa: E402
@@ -47,40 +46,36 @@ def course_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[st
 def test_a_teachers_folder_in_the_lesson_list(course_server: tuple[str, Path]) -> None:
     server, folder = course_server
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
-        try:
-            page = new_page(browser)
-            page.goto(f"{server}/lab/")
-            wait_until("the live session", lambda: api.get("/api/live").json(), 60.0)
-            page.get_by_text("Lesson", exact=True).first.click()
-            # the loader's message under the list, as text: the name's <b> is not a tag
-            message = page.get_by_text("key 'number'", exact=False).first
-            message.wait_for()
-            assert BROKEN in message.inner_text()
-            assert page.locator("b", has_text="broken").count() == 0
-            time.sleep(4 * CLIENT_THROTTLE)
+        page = new_page(browser)
+        page.goto(f"{server}/lab/")
+        wait_until("the live session", lambda: api.get("/api/live").json(), 60.0)
+        page.get_by_text("Lesson", exact=True).first.click()
+        # the loader's message under the list, as text: the name's <b> is not a tag
+        message = page.get_by_text("key 'number'", exact=False).first
+        message.wait_for()
+        assert BROKEN in message.inner_text()
+        assert page.locator("b", has_text="broken").count() == 0
+        time.sleep(4 * CLIENT_THROTTLE)
+        page.get_by_label("Lesson", exact=True).click()
+        page.get_by_role("option", name=FRICTION).wait_for()
+        page.get_by_role("option", name=f"⚠ {BROKEN}: not loaded").wait_for()
+        assert page.get_by_role("option", name=SLOWER).count() == 0  # lessons/ not shown
+        page.screenshot(path=ARTIFACTS / "lessons-folder-list.png")
+        page.keyboard.press("Escape")
+
+        # the teacher adds a lesson while the page is open: the list follows
+        shutil.copy(LESSONS_DIR / "02-slower.md", folder)
+
+        def listed() -> bool:
             page.get_by_label("Lesson", exact=True).click()
-            page.get_by_role("option", name=FRICTION).wait_for()
-            page.get_by_role("option", name=f"⚠ {BROKEN}: not loaded").wait_for()
-            assert page.get_by_role("option", name=SLOWER).count() == 0  # lessons/ not shown
-            page.screenshot(path=ARTIFACTS / "lessons-folder-list.png")
+            shown = page.get_by_role("option", name=SLOWER).count() > 0
             page.keyboard.press("Escape")
+            return shown
 
-            # the teacher adds a lesson while the page is open: the list follows
-            shutil.copy(LESSONS_DIR / "02-slower.md", folder)
-
-            def listed() -> bool:
-                page.get_by_label("Lesson", exact=True).click()
-                shown = page.get_by_role("option", name=SLOWER).count() > 0
-                page.keyboard.press("Escape")
-                return shown
-
-            wait_until("the new lesson in the list", listed, 30.0)
-        finally:
-            browser.close()
+        wait_until("the new lesson in the list", listed, 30.0)
 
 
 def test_a_lessons_formulas_are_typeset(course_server: tuple[str, Path]) -> None:
@@ -89,53 +84,49 @@ def test_a_lessons_formulas_are_typeset(course_server: tuple[str, Path]) -> None
     server, folder = course_server
     shutil.copy(LESSONS_DIR / "06-quaternion.md", folder)
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
-        try:
-            page = new_page(browser)
-            page.goto(f"{server}/lab/")
-            wait_until("the live session", lambda: api.get("/api/live").json(), 60.0)
-            page.get_by_text("Lesson", exact=True).first.click()
-            time.sleep(4 * CLIENT_THROTTLE)
+        page = new_page(browser)
+        page.goto(f"{server}/lab/")
+        wait_until("the live session", lambda: api.get("/api/live").json(), 60.0)
+        page.get_by_text("Lesson", exact=True).first.click()
+        time.sleep(4 * CLIENT_THROTTLE)
 
-            def chosen() -> bool:
-                page.get_by_label("Lesson", exact=True).click()
-                option = page.get_by_role("option", name=QUATERNION)
-                if option.count() == 0:
-                    page.keyboard.press("Escape")
-                    return False
-                option.click()
-                return True
+        def chosen() -> bool:
+            page.get_by_label("Lesson", exact=True).click()
+            option = page.get_by_role("option", name=QUATERNION)
+            if option.count() == 0:
+                page.keyboard.press("Escape")
+                return False
+            option.click()
+            return True
 
-            wait_until("lesson 6 in the list", chosen, 30.0)
-            page.get_by_text("Theory recap", exact=True).click()
-            formulas = page.locator("span.formula")
-            wait_until(
-                "the recap's formulas drawn",
-                lambda: (
-                    formulas.count() >= 5
-                    and all(
-                        formulas.nth(i).evaluate(
-                            "e => getComputedStyle(e).backgroundImage.startsWith("
-                            "'url(\"data:image/svg+xml')"
-                        )
-                        for i in range(formulas.count())
+        wait_until("lesson 6 in the list", chosen, 30.0)
+        page.get_by_text("Theory recap", exact=True).click()
+        formulas = page.locator("span.formula")
+        wait_until(
+            "the recap's formulas drawn",
+            lambda: (
+                formulas.count() >= 5
+                and all(
+                    formulas.nth(i).evaluate(
+                        "e => getComputedStyle(e).backgroundImage.startsWith("
+                        "'url(\"data:image/svg+xml')"
                     )
-                ),
-                30.0,
-            )
-            recap = page.locator("p", has=formulas.first).first
-            assert "$" not in recap.inner_text()  # no TeX source left in the page
-            recap.scroll_into_view_if_needed()
-            inline = formulas.first.bounding_box()
-            assert inline is not None and 10 < inline["height"] < 40, inline  # a line's height
-            assert inline["width"] < 200, inline  # its own width, not the panel's
-            shown = formulas.nth(2).bounding_box()  # eq. (44), on a line of its own
-            assert shown is not None and shown["width"] > 150, shown  # not shrunk to a smudge
-            page.screenshot(path=ARTIFACTS / "lesson-formulas-1366.png")
-            # the recap's formulas themselves (the panel scrolls them into view)
-            recap.screenshot(path=ARTIFACTS / "lesson-formulas-recap.png")
-        finally:
-            browser.close()
+                    for i in range(formulas.count())
+                )
+            ),
+            30.0,
+        )
+        recap = page.locator("p", has=formulas.first).first
+        assert "$" not in recap.inner_text()  # no TeX source left in the page
+        recap.scroll_into_view_if_needed()
+        inline = formulas.first.bounding_box()
+        assert inline is not None and 10 < inline["height"] < 40, inline  # a line's height
+        assert inline["width"] < 200, inline  # its own width, not the panel's
+        shown = formulas.nth(2).bounding_box()  # eq. (44), on a line of its own
+        assert shown is not None and shown["width"] > 150, shown  # not shrunk to a smudge
+        page.screenshot(path=ARTIFACTS / "lesson-formulas-1366.png")
+        # the recap's formulas themselves (the panel scrolls them into view)
+        recap.screenshot(path=ARTIFACTS / "lesson-formulas-recap.png")

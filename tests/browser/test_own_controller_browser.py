@@ -18,16 +18,14 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
-    FLAGS,
     choose,
+    chromium,
     live,
     new_page,
     open_lab,
     press_until,
     wait_until,
 )
-from playwright.sync_api import sync_playwright  # noqa: E402
 
 from sim.control.user import source_of  # noqa: E402
 from tests.serving import ROOT, TEACHER_HEADERS, running_server  # noqa: E402
@@ -57,28 +55,24 @@ def test_the_lab_runs_a_students_controller(own_server: tuple[str, Path]) -> Non
     paper = source_of(folder / "paper.py", "Paper").name
     raises = source_of(folder / "broken.py", "Raises").name
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
-        try:
-            page = new_page(browser)
-            open_lab(page, api, server)
-            choose(page, "Controller", paper)
-            wait_until("the worked answer chosen", lambda: live(api)["controller"] == paper, 60.0)
-            # (its process starts first: seconds on a busy machine)
-            press_until(page, "Play", lambda: live(api)["t"] > 0.3, patience=60.0)
-            assert live(api)["failure"] == ""
-            choose(page, "Controller", raises)
-            wait_until("the broken one chosen", lambda: live(api)["controller"] == raises, 60.0)
-            press_until(page, "Play", lambda: live(api)["status"] == "failed", patience=60.0)
-            assert "a bug of mine" in live(api)["failure"]
-            # its traceback, as text, beside the run
-            page.get_by_text('raise ValueError("a bug of mine")', exact=False).first.wait_for()
-            page.screenshot(path=ARTIFACTS / "own-controller-failed.png")
-            # the session goes on: the paper's controller runs again
-            choose(page, "Controller", "paper")
-            wait_until("back to paper", lambda: live(api)["controller"] == "paper", 60.0)
-            press_until(page, "Play", lambda: live(api)["status"] == "playing")
-        finally:
-            browser.close()
+        page = new_page(browser)
+        open_lab(page, api, server)
+        choose(page, "Controller", paper)
+        wait_until("the worked answer chosen", lambda: live(api)["controller"] == paper, 60.0)
+        # (its process starts first: seconds on a busy machine)
+        press_until(page, "Play", lambda: live(api)["t"] > 0.3, patience=60.0)
+        assert live(api)["failure"] == ""
+        choose(page, "Controller", raises)
+        wait_until("the broken one chosen", lambda: live(api)["controller"] == raises, 60.0)
+        press_until(page, "Play", lambda: live(api)["status"] == "failed", patience=60.0)
+        assert "a bug of mine" in live(api)["failure"]
+        # its traceback, as text, beside the run
+        page.get_by_text('raise ValueError("a bug of mine")', exact=False).first.wait_for()
+        page.screenshot(path=ARTIFACTS / "own-controller-failed.png")
+        # the session goes on: the paper's controller runs again
+        choose(page, "Controller", "paper")
+        wait_until("back to paper", lambda: live(api)["controller"] == "paper", 60.0)
+        press_until(page, "Play", lambda: live(api)["status"] == "playing")

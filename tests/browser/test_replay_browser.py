@@ -25,10 +25,9 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
     CLIENT_THROTTLE,
-    FLAGS,
     choose,
+    chromium,
     enter,
     grey,
     live,
@@ -40,7 +39,7 @@ from lab_page import (  # noqa: E402
     slider_box,
     wait_until,
 )
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page  # noqa: E402
 
 from sim.study.style import EVENT_KINDS_SHOWN, PLOTS  # noqa: E402
 from tests.serving import TEACHER_HEADERS  # noqa: E402
@@ -102,10 +101,9 @@ def record_run(page: Page, api: httpx.Client, friction: str | None) -> None:
 
 def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
             page = new_page(browser, accept_downloads=True)
             open_lab(page, api, server)
@@ -259,5 +257,3 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
                 ARTIFACTS.mkdir(parents=True, exist_ok=True)
                 pg.screenshot(path=ARTIFACTS / f"replay-failure-{i}.png", full_page=True)
             raise
-        finally:
-            browser.close()

@@ -21,15 +21,14 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
-    FLAGS,
+    chromium,
     live,
     new_page,
     open_lab,
     press_until,
     wait_until,
 )
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page  # noqa: E402
 
 from app.ui.plots import CONTROL_WIDTH  # noqa: E402
 from app.ui.scene import ARROW_SIZES, LABEL_FONT, PROJECTOR_FACTOR  # noqa: E402
@@ -89,10 +88,9 @@ def shot(page: Page, name: str) -> None:
 @pytest.mark.slow
 def test_the_scene_frames_the_contact_and_a_projector_enlarges_it(server: str) -> None:
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
             page = new_page(browser)
             open_lab(page, api, server)
@@ -182,5 +180,3 @@ def test_the_scene_frames_the_contact_and_a_projector_enlarges_it(server: str) -
             for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
                 pg.screenshot(path=ARTIFACTS / f"scene-failure-{i}.png")
             raise
-        finally:
-            browser.close()

@@ -21,17 +21,16 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
     CLIENT_THROTTLE,
-    FLAGS,
     choose,
+    chromium,
     live,
     new_page,
     open_lab,
     settled_shot,
     wait_until,
 )
-from playwright.sync_api import Page, sync_playwright  # noqa: E402
+from playwright.sync_api import Page  # noqa: E402
 
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
@@ -81,10 +80,9 @@ def sliding_charts(page: Page, axis: str) -> dict[str, dict[str, Any]] | None:
 
 def test_the_sliding_mode_plots_switch_on_and_carry_the_runs_samples(server: str) -> None:
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=10.0, headers=TEACHER_HEADERS) as api,
     ):
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
         try:
             page = new_page(browser, viewport={"width": 1366, "height": 768})
             open_lab(page, api, server)
@@ -124,5 +122,3 @@ def test_the_sliding_mode_plots_switch_on_and_carry_the_runs_samples(server: str
             for i, pg in enumerate(browser.contexts[0].pages if browser.contexts else []):
                 pg.screenshot(path=ARTIFACTS / f"sliding-failure-{i}.png", full_page=True)
             raise
-        finally:
-            browser.close()
