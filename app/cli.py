@@ -332,7 +332,7 @@ def _cmd_csv(args: argparse.Namespace) -> int:
     """A bundle's trace as CSV, offline: read (and checked) as an import reads it, written by
     the same Trace.to_csv as the server's GET /api/runs/{id}/trace.csv."""
     from app.runs.bundle import BundleError, read_bundle
-    from app.runs.store import write_atomic
+    from app.runs.store import decimation_text, write_atomic
     from sim.engine.trace import Trace
 
     source = Path(args.bundle)
@@ -352,6 +352,12 @@ def _cmd_csv(args: argparse.Namespace) -> int:
     write_atomic(out, trace.to_csv)
     out.chmod(0o644)
     print(f"wrote {out} ({len(trace)} samples, {out.stat().st_size / 1e6:.1f} MB)")
+    if rec.decimation:
+        print(
+            f"the bundle's trace is decimated: {decimation_text(rec.decimation)}, with the "
+            "first, the last and the samples around each change; the full-rate CSV is GET "
+            "/api/runs/<id>/trace.csv on the server that made it"
+        )
     return 0
 
 

@@ -566,10 +566,9 @@ def test_the_envelope_of_a_long_line_keeps_every_extreme() -> None:
 @pytest.mark.slow
 def test_a_sec5_bundle_is_light_and_quick(tmp_path: Path) -> None:
     """Issue 17, item 9: sec5 as printed (80 000 samples at T = 0.1 ms) bundled the first time
-    (figures not yet made) in at most 5 s of CPU time (process time: the machine is shared),
-    with no CSV inside; its arrays come back exactly. Size: the exact float64 arrays deflate
-    to about 40 MB (docs/performance.md: no lossless coder tried got them below 17 MB); the
-    bound holds the archive to its trace.npz plus 2 MB of figures and page."""
+    (figures not yet made) in at most 5 s of CPU time (process time: the machine is shared) and
+    at most 10 MB: its exact arrays deflate to 51 MB, so its trace.npz is decimated, and run.json
+    says so; the full bundle beside it holds every sample exactly."""
     store = RunStore(tmp_path)
     rec = store_run(store, "sec5", {})
     start = time.process_time()
@@ -579,14 +578,21 @@ def test_a_sec5_bundle_is_light_and_quick(tmp_path: Path) -> None:
     with zipfile.ZipFile(path) as zf:
         npz = zf.getinfo("trace.npz").compress_size
         assert "trace.csv" not in zf.namelist()
-    print(f"sec5 bundle: {size / 1e6:.1f} MB (trace.npz {npz / 1e6:.1f} MB), {cpu:.2f} s CPU")
+        dec = json.loads(zf.read("run.json"))["decimation"]
+    print(
+        f"sec5 bundle: {size / 1e6:.2f} MB (trace.npz {npz / 1e6:.2f} MB), {cpu:.2f} s CPU, {dec}"
+    )
     assert cpu <= 5.0
-    assert size <= npz + 2_000_000
+    assert size <= 10_000_000
+    assert dec["samples"] == 80_000 and dec["every"] >= 2
     got = read_bundle(path)
+    assert len(got.arrays["t"]) == dec["kept"]
     arrays = store.load_arrays(rec.id)
     assert len(arrays["t"]) == 80_000
+    full = read_bundle(bundle_file(store, rec, full=True))
+    assert full.record.decimation is None
     for key in arrays:
-        np.testing.assert_array_equal(got.arrays[key], arrays[key])
+        np.testing.assert_array_equal(full.arrays[key], arrays[key])
 
 
 def test_a_live_run_restarted_by_a_change_of_settings_imports(tmp_path: Path) -> None:

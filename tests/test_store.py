@@ -39,10 +39,11 @@ def test_an_old_database_gains_the_new_columns_and_keeps_its_runs(tmp_path: Path
     store = RunStore(tmp_path)
     with sqlite3.connect(store.db_path) as db:
         columns = [row[1] for row in db.execute("PRAGMA table_info(runs)")]
-    assert columns[-5:] == ["name", "seed", "code_version", "owner", "process"]
+    assert columns[-6:] == ["name", "seed", "code_version", "owner", "process", "decimation"]
     rec = store.get("00aa11bb22cc")
     assert rec is not None
     assert (rec.name, rec.seed, rec.code_version) == ("", None, None)  # unknown for old runs
+    assert rec.decimation is None  # every sample (no run of an older store was decimated)
     assert rec.settings == {"xi2": 0.001}
     assert rec.metrics == {"samples": 20}
     RunStore(tmp_path)  # opening again changes nothing

@@ -3,17 +3,30 @@
     forcelab-<id>.zip
         README.txt             what each member is and how to read it (README_TEXT)
         run.json               every field of the record (app.runs.store.RunRecord.to_json)
-        trace.npz              the trace: every column of sim.engine.runner at every sample, float64
-                               exactly as stored (a compressed numpy archive, no pickles; np.load)
+        trace.npz              the trace: every column of sim.engine.runner, float64 exactly as
+                               stored (a compressed numpy archive, no pickles; np.load), at every
+                               sample when that fits BUDGET, else decimated (below)
         figures/<name>.png     each figure of app.runs.figures.FIGURES
         figures/<name>.svg
         replay.html            the run played without a server (app.runs.export)
 
-The arrays are the primary trace, full-rate and exact. The CSV is not in the archive (FORMAT 2):
-it is the same arrays as text, from GET /api/runs/{id}/trace.csv (the store writes it when the
-run is stored) or offline from the archive by `forcelab csv forcelab-<id>.zip --out trace.csv`.
-sec5 as printed (80 000 samples of 80 columns) was 74 MB with its 91 MB CSV inside; it is 40 MB
-now, the size of its exact arrays deflated (docs/performance.md).
+The arrays are the primary trace, exact. The CSV is not in the archive (since FORMAT 2): it is
+the same arrays as text, from GET /api/runs/{id}/trace.csv (the store writes it when the run is
+stored) or offline from the archive by `forcelab csv forcelab-<id>.zip --out trace.csv`.
+
+A bundle weighs at most BUDGET (10 MB, issue 17 item 9). A run whose exact arrays fit is bundled
+whole: every sample, bit for bit (exp1..exp5 at T = 10 ms: about 1 MB). A run whose arrays do not
+fit (sec5 as printed: 80 000 samples, 40 MB of deflated float64; no lossless coder gets them
+under 17 MB, docs/performance.md) carries a decimated trace.npz (FORMAT 3): the rows of every
+k-th sample from the first, the last sample, and the three samples around each event and change
+of settings (so that a step stays at its time), k the smallest that fits. Rows are chosen, never
+made: every value kept is the float64 the simulation wrote. run.json's `decimation` says so
+({"every": k, "samples": N, "kept": n, "T": T}; null for a whole trace), and so do README.txt,
+replay.html and, once imported, the lab's run list and replay. The figures and replay.html of
+such a bundle are drawn from the full-rate arrays. The full-rate arrays stay beside it: GET
+/api/runs/{id}/trace.npz (and trace.csv), and GET /api/runs/{id}/bundle.zip?full=true, the
+whole archive at every sample whatever its size (write_bundle(full=True), cached as
+bundle-full.zip).
 
 `read_bundle` takes such an archive back, strictly: a size limit on the archive and on what it
 unpacks to (the arrays inside trace.npz too, by the sizes their members declare, before any is
@@ -31,7 +44,9 @@ import dataclasses
 import hashlib
 import io
 import json
+import math
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -39,15 +54,18 @@ from typing import IO, Any
 import numpy as np
 
 from app.runs import import_schema as schema
-from app.runs.export import replay_html
+from app.runs.export import page_json, render_page, trace_json
 from app.runs.figures import FIGURES, Format, render_formats
 from app.runs.store import (
     RunRecord,
     RunStore,
     StoreError,
     check_name,
+    count,
+    decimation_text,
     figure_title,
     json_safe,
+    ordinal,
     run_label,
     write_atomic,
     write_npz,
@@ -60,8 +78,13 @@ from sim.experiments import PRESETS
 from sim.spec import PresetError, Timeline
 
 #: Bump when the archive's layout changes (part of every cached bundle's key). 2: no trace.csv,
-#: trace.npz compressed, README.txt.
-FORMAT = 2
+#: trace.npz compressed, README.txt. 3: at most BUDGET, trace.npz decimated if need be
+#: (run.json's `decimation`).
+FORMAT = 3
+#: The most a bundle weighs [bytes] (issue 17, item 9), unless asked for in full.
+BUDGET = 10_000_000
+#: Room kept in BUDGET for README.txt, run.json and the zip's headers and directory [bytes].
+HEADROOM = 64 * 1024
 #: Largest archive accepted by an import [bytes] (sec5 as printed: 74 MB in FORMAT 1, with CSV).
 MAX_ARCHIVE_BYTES = 256 * 1024 * 1024
 #: Largest total size its members may unpack to [bytes].
@@ -131,9 +154,10 @@ def figure_file(
 
 # --- writing --------------------------------------------------------------------------------
 def record_key(rec: RunRecord, *more: RunRecord) -> str:
-    """A hash of what a bundle or replay of these records shows (changes with a rename)."""
+    """A hash of what a bundle or replay of these records shows (changes with a rename, and
+    with the budget that decides a bundle's decimation)."""
     text = json.dumps(
-        [FORMAT, *(json_safe(r.to_json()) for r in (rec, *more))], sort_keys=True
+        [FORMAT, BUDGET, *(json_safe(r.to_json()) for r in (rec, *more))], sort_keys=True
     ).encode()
     return hashlib.sha256(text).hexdigest()[:16]
 
@@ -142,17 +166,33 @@ README_TEXT = """\
 A ForceLab run (bundle format {format}), run {id}.
 
 run.json      the run's record: preset, controller, settings at t = 0 and their timeline of
-              changes, events, metrics, seed, code version, name.
-trace.npz     the trace, the primary record: one row per control sample (T = {T} s), every
-              column at full rate, float64 exactly as the simulation wrote it. Read it with
+              changes, events, metrics, seed, code version, name; `decimation` says whether
+              trace.npz holds every sample (null) or not.
+trace.npz     the trace, the primary record: {rows}
+              float64 exactly as the simulation wrote it. Read it with
                   import numpy as np
                   arrays = dict(np.load("trace.npz"))   # t, lambda, q (n x 6), ...
 trace.csv     not included (it was 91 MB for sec5): the same arrays as text come from
               GET /api/runs/<id>/trace.csv on a ForceLab server, or offline from
                   forcelab csv <this zip> --out trace.csv
 figures/      PNG and SVG figures; replay.html plays the run in a browser without a server.
-
+{drawn}
 A ForceLab server imports this zip as a new run: POST /api/imports.
+"""
+WHOLE_ROWS = """one row per control sample, every sample ({n} at T = {T} ms),
+              every column at full rate,"""
+DECIMATED_ROWS = """DECIMATED to fit {budget} MB: {text}, that is
+              the rows of every {k_th} sample from the first, the last sample and the three
+              samples around each event and change of settings ({kept} rows of {n}); rows are
+              chosen, no value is made up: every column,"""
+DRAWN_FULL = """\
+              The figures and replay.html were drawn from all {n} samples. The full-rate
+              arrays: GET /api/runs/<id>/trace.npz, or the whole archive at every sample,
+              GET /api/runs/<id>/bundle.zip?full=true, on the server that made this bundle.
+"""
+DRAWN_IMPORTED = """\
+              This run was imported from a decimated bundle: the figures and replay.html
+              show the rows kept; the full-rate arrays are on the server that made it.
 """
 
 
@@ -173,26 +213,134 @@ def trace_npz(store: RunStore, rec: RunRecord, arrays: dict[str, np.ndarray]) ->
     return npz_bytes(arrays)
 
 
-def write_bundle(store: RunStore, rec: RunRecord, dest: Path) -> None:
-    """The archive of a done run, written to `dest` (a temporary file of write_atomic)."""
+def marks_of(rec: RunRecord) -> list[float]:
+    """The times [s] of the run's events and of the changes of its settings (its timeline)."""
+    times = [float(e["t"]) for e in rec.events or [] if isinstance(e.get("t"), int | float)]
+    try:
+        timeline = rec.timeline()
+        times += [float(c.t) for c in timeline.changes] + [float(m.t) for m in timeline.marks]
+    except (PresetError, ValueError, TypeError, KeyError):
+        pass  # an older record: its events hold its changes
+    return [x for x in times if math.isfinite(x)]
+
+
+def kept_rows(t: np.ndarray, marks: list[float], every: int) -> np.ndarray:
+    """The rows of a decimated trace, in order: every `every`-th sample from the first, the
+    last sample, and at each mark the sample nearest it with its two neighbours (a step in the
+    force or a gain stays at its sample). Indices into the trace: no value is made."""
+    n = len(t)
+    keep = np.zeros(n, dtype=bool)
+    keep[::every] = True
+    keep[-1] = True
+    if marks and n:
+        at = np.clip(np.searchsorted(t, np.asarray(marks, dtype=np.float64)), 0, n - 1)
+        before = np.clip(at - 1, 0, n - 1)  # the nearer of the two samples around the mark
+        nearest = np.where(np.abs(t[before] - marks) < np.abs(t[at] - marks), before, at)
+        for shift in (-1, 0, 1):
+            keep[np.clip(nearest + shift, 0, n - 1)] = True
+    return np.flatnonzero(keep)
+
+
+def _rows(arrays: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndarray]:
+    return {k: (v if k == "T" else v[rows]) for k, v in arrays.items()}
+
+
+def fitted_trace(
+    store: RunStore, rec: RunRecord, arrays: dict[str, np.ndarray], budget: int
+) -> tuple[bytes, dict[str, Any] | None]:
+    """trace.npz at most `budget` bytes, and the record's decimation: the stored file as it is
+    if it fits (the record's own decimation: None for a run of this store), else the rows of
+    kept_rows for the smallest `every` whose compressed archive fits."""
+    whole = trace_npz(store, rec, arrays)
+    if len(whole) <= budget:
+        return whole, rec.decimation
+    t = np.asarray(arrays["t"])
+    n, marks = len(t), marks_of(rec)
+    tried: dict[int, tuple[bytes, int]] = {}
+
+    def attempt(every: int) -> int:
+        if every not in tried:
+            rows = kept_rows(t, marks, every)
+            tried[every] = (npz_bytes(_rows(arrays, rows)), len(rows))
+        return len(tried[every][0])
+
+    # the size falls about as 1/every: start from that estimate, go up until it fits, then
+    # down while the next smaller one fits too
+    every = max(2, math.ceil(len(whole) / budget))
+    while attempt(every) > budget:
+        if every >= n:
+            raise BundleError(f"run {rec.id}: no decimation of its trace fits {budget} bytes")
+        every = min(n, max(every + 1, math.ceil(every * attempt(every) / budget)))
+    while every > 2 and attempt(every - 1) <= budget:
+        every -= 1
+    data, kept = tried[every]
+    before = rec.decimation  # an imported run decimated already: of the first run's samples
+    T = float(arrays["T"]) if "T" in arrays else float("nan")
+    return data, {
+        "every": every * (int(before["every"]) if before else 1),
+        "samples": int(before["samples"]) if before else n,
+        "kept": kept,
+        "T": float(before["T"]) if before else T,
+    }
+
+
+def _zip_size(zf: zipfile.ZipFile) -> int:
+    """Bytes the members written so far take in the archive (local headers and directory
+    entries included)."""
+    return sum(i.compress_size + 2 * len(i.filename) + 30 + 46 for i in zf.infolist())
+
+
+def write_bundle(store: RunStore, rec: RunRecord, dest: Path, full: bool = False) -> None:
+    """The archive of a done run, written to `dest` (a temporary file of write_atomic): at
+    most BUDGET bytes, its trace decimated if the whole one does not fit (module docstring);
+    `full`: every sample, whatever the size."""
     arrays = store.load_arrays(rec.id)
+    n = len(arrays["t"])
     with zipfile.ZipFile(dest, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-        T = float(arrays["T"]) if "T" in arrays else float("nan")
-        zf.writestr("README.txt", README_TEXT.format(format=FORMAT, id=rec.id, T=f"{T:g}"))
-        zf.writestr("run.json", json.dumps(json_safe(rec.to_json()), indent=2) + "\n")
-        # compressed already: stored as it is (deflating it again would cost time for nothing)
-        zf.writestr("trace.npz", trace_npz(store, rec, arrays), compress_type=zipfile.ZIP_STORED)
         for name in FIGURES:
             for fmt in ("png", "svg"):
                 fmt_: Format = "png" if fmt == "png" else "svg"
                 zf.write(figure_file(store, rec, name, fmt_, arrays), f"figures/{name}.{fmt}")
-        zf.writestr("replay.html", replay_html(store, rec))
+        page = page_json([(rec, arrays, run_label(rec))])
+        if full:
+            npz, decimation = trace_npz(store, rec, arrays), rec.decimation
+        else:
+            # the page's size hardly depends on the decimation (one line of text): measured
+            # as it would be deflated, before the trace is fitted into what is left
+            html_size = len(zlib.compress(render_page(page).encode(), 6))
+            left = BUDGET - _zip_size(zf) - html_size - HEADROOM
+            npz, decimation = fitted_trace(store, rec, arrays, left)
+        out = dataclasses.replace(rec, decimation=decimation)
+        here = decimation is not None and decimation is not rec.decimation  # decimated now
+        T = float(arrays["T"]) if "T" in arrays else float("nan")
+        page["runs"][0]["trace"] = trace_json(out, n, T, drawn_from_full=here)
+        zf.writestr("replay.html", render_page(page))
+        if decimation is None:
+            rows = WHOLE_ROWS.format(n=count(n), T=f"{T * 1e3:g}")
+        else:
+            rows = DECIMATED_ROWS.format(
+                budget=BUDGET // 1_000_000,
+                text=decimation_text(decimation),
+                k_th=ordinal(int(decimation["every"])),
+                kept=count(decimation["kept"]),
+                n=count(decimation["samples"]),
+            )
+        drawn = DRAWN_FULL.format(n=count(n)) if here else DRAWN_IMPORTED if decimation else ""
+        readme = README_TEXT.format(format=FORMAT, id=rec.id, rows=rows, drawn=drawn)
+        zf.writestr("README.txt", readme)
+        zf.writestr("run.json", json.dumps(json_safe(out.to_json()), indent=2) + "\n")
+        # compressed already: stored as it is (deflating it again would cost time for nothing)
+        zf.writestr("trace.npz", npz, compress_type=zipfile.ZIP_STORED)
 
 
-def bundle_file(store: RunStore, rec: RunRecord) -> Path:
-    """The run's archive, made once per state of its record (cached under its directory)."""
+def bundle_file(store: RunStore, rec: RunRecord, full: bool = False) -> Path:
+    """The run's archive, made once per state of its record (cached under its directory):
+    at most BUDGET bytes, or (`full`) every sample."""
     return store.cached(
-        rec.id, record_key(rec), "bundle.zip", lambda tmp: write_bundle(store, rec, tmp)
+        rec.id,
+        record_key(rec),
+        "bundle-full.zip" if full else "bundle.zip",
+        lambda tmp: write_bundle(store, rec, tmp, full),
     )
 
 
@@ -261,6 +409,7 @@ def _record(doc: Any) -> RunRecord:
             name=name,
             seed=schema.check_seed(doc.get("seed")),
             code_version=version,
+            decimation=schema.check_decimation(doc.get("decimation")),
         )
     except schema.SchemaError as exc:
         raise BundleError(str(exc)) from None
@@ -402,6 +551,15 @@ def read_bundle(source: Path | IO[bytes]) -> Bundle:
     ]  # the header of a trace recorded before ADDED_COLUMNS
     if header is not None and header not in (expected, before):
         raise BundleError("trace.csv does not have the columns of sim.engine.runner's trace")
+    dec = record.decimation
+    if dec is not None:
+        if dec["kept"] != len(arrays["t"]):
+            raise BundleError(
+                f"run.json: decimation.kept = {dec['kept']}, but trace.npz has "
+                f"{len(arrays['t'])} samples"
+            )
+        if dec["T"] != float(arrays["T"]):
+            raise BundleError(f"run.json: decimation.T = {dec['T']:g} is not trace.npz's T")
     return Bundle(record, arrays)
 
 

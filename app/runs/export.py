@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.runs.store import RunRecord, RunStore, json_safe, run_label
+from app.runs.store import RunRecord, RunStore, count, decimation_text, json_safe, run_label
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.robot import A465, LINK_NAMES
 from sim.model.surfaces import Surface
@@ -210,6 +210,27 @@ def _event_text(e: dict[str, Any]) -> str:
     return str(e.get("kind", "")) + (": " + ", ".join(parts) if parts else "")
 
 
+def trace_json(rec: RunRecord, n: int, T: float, drawn_from_full: bool = False) -> dict[str, Any]:
+    """What the page says of the trace's samples: all n, or (a record's decimation) which.
+    `drawn_from_full`: a bundle's page, drawn from the n samples of which its trace.npz keeps
+    some (app.runs.bundle); else the page shows the samples the run has."""
+    dec = rec.decimation
+    if not dec:
+        return {"decimated": False, "text": f"every sample ({count(n)} at T = {T * 1e3:g} ms)"}
+    kept = "with the first, the last and the samples around each change"
+    if drawn_from_full:
+        text = (
+            f"this bundle's trace.npz holds {decimation_text(dec)}, {kept} ({count(dec['kept'])} "
+            f"rows, to fit 10 MB); this page and the figures are drawn from all {count(n)} samples"
+        )
+    else:
+        text = (
+            f"{decimation_text(dec)}, {kept} ({count(dec['kept'])} rows): imported from a bundle "
+            "decimated to fit 10 MB; the full-rate trace is on the server that made it"
+        )
+    return {"decimated": True, "text": text}
+
+
 def run_json(rec: RunRecord, arrays: dict[str, NDArray[Any]], label: str) -> dict[str, Any]:
     """What the page needs of one run: frames of link poses, path, trail, series, events."""
     robot = A465()
@@ -297,6 +318,7 @@ def run_json(rec: RunRecord, arrays: dict[str, NDArray[Any]], label: str) -> dic
         "code_version": rec.code_version,
         "created": rec.created,
         "T": float(arrays["T"]) if "T" in arrays else preset.T,
+        "trace": trace_json(rec, len(t), float(arrays["T"]) if "T" in arrays else preset.T),
         "t0": t0,
         "t1": t1,
         "frames": {"t": _rounded(ft, 5), "poses": _rounded(np.asarray(poses), 5)},

@@ -16,6 +16,9 @@ imported run can make a page, a figure or the lab's panel slow, huge or broken:
 * `events` at most MAX_EVENTS, each {t, kind, detail}: t finite and >= 0, kind one of
   sim.engine.trace.EVENT_KINDS (the set the run's emitters are held to), detail an object of
   at most MAX_DETAIL scalars (or lists of at most 6 numbers);
+* `decimation` null (every sample) or {every, samples, kept, T}: integers 2 <= every <=
+  samples <= MAX_RUN_SAMPLES, 1 <= kept <= samples, T finite and positive (app.runs.bundle
+  checks that kept is trace.npz's length and T its T);
 * trace.npz: at most MAX_SAMPLES samples (the live lab's cap, app.lab.live.MAX_LIVE_SAMPLES), `t`
   finite and strictly increasing, T finite and positive.
 
@@ -41,6 +44,9 @@ MAX_DEPTH = 12
 #: Most samples of an imported trace: the live lab's cap (app.lab.live.MAX_LIVE_SAMPLES;
 #: tests/test_hostile.py checks they agree). sec5 as printed is 80 000.
 MAX_SAMPLES = 100_000
+#: Most samples the run a decimated trace was taken from may have had (a `decimation`'s
+#: `samples`): a bound on a number shown, not on anything stored.
+MAX_RUN_SAMPLES = 10**9
 MAX_EVENTS = 2_000
 MAX_DETAIL = 16
 MAX_KEYS = 64
@@ -254,6 +260,27 @@ def check_events(value: Any) -> list[dict[str, Any]] | None:
     return out
 
 
+def _count(value: Any, what: str, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise SchemaError(f"run.json: {what} is not an integer in {low} .. {high}")
+    return value
+
+
+def check_decimation(value: Any) -> dict[str, Any] | None:
+    """A bundle's `decimation`: null, or which samples of how many its trace.npz holds."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) != {"every", "samples", "kept", "T"}:
+        raise SchemaError("run.json: decimation is not null or an object {every, samples, kept, T}")
+    samples = _count(value["samples"], "decimation.samples", 2, MAX_RUN_SAMPLES)
+    every = _count(value["every"], "decimation.every", 2, samples)
+    kept = _count(value["kept"], "decimation.kept", 1, min(samples, MAX_SAMPLES))
+    T = check_number(value["T"], "decimation.T")
+    if not T > 0.0:
+        raise SchemaError("run.json: decimation.T is not positive")
+    return {"every": every, "samples": samples, "kept": kept, "T": T}
+
+
 def check_arrays(arrays: Mapping[str, np.ndarray]) -> None:
     """The bounds on trace.npz beyond its columns and shapes (app.runs.bundle checks those)."""
     t = np.asarray(arrays["t"])
@@ -277,6 +304,7 @@ __all__ = [
     "MAX_SAMPLES",
     "SchemaError",
     "check_arrays",
+    "check_decimation",
     "check_events",
     "check_metrics",
     "check_object",

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from app.lab.live import World
 from app.lab.sliding import SlidingWindow, sliding_window
-from app.runs.store import run_label
+from app.runs.store import ordinal, run_label
 from sim.control.controller import quaternion_angle, quaternion_from_rotation
 from sim.experiments import Preset, PresetError
 from sim.model.friction import ContactFriction
@@ -83,7 +83,9 @@ def list_label(rec: Any) -> str:
     was made and its id: 'exp1 · printed gains · coulomb μ 0.2 at 2.91 s · 09:12 · 91960c20aad3'."""
     when = time.strftime("%H:%M", time.localtime(rec.created))
     status = "" if rec.status == "done" else f" ({rec.status})"
-    return f"{run_label(rec)} · {when} · {rec.id}{status}"
+    dec = getattr(rec, "decimation", None)  # an imported decimated trace (app.runs.bundle)
+    thinned = f" · decimated: every {ordinal(int(dec['every']))} sample" if dec else ""
+    return f"{run_label(rec)} · {when} · {rec.id}{thinned}{status}"
 
 
 def series_of(
@@ -228,6 +230,8 @@ class StoredRun:
     timeline: Timeline  # the settings at t = 0 and each change (sim.spec)
     surfaces: tuple[tuple[float, Surface], ...]  # (from t, surface) in time order
     mus: tuple[tuple[float, float | None], ...]  # (from t, mu of the contact friction)
+    #: None: every sample; else the record's decimation (an imported decimated bundle)
+    decimation: dict[str, Any] | None = None
 
     @property
     def t(self) -> Vector:
@@ -331,6 +335,7 @@ def load_run(store: RunSource, run_id: str) -> StoredRun:
         timeline=timeline,
         surfaces=tuple(surfaces),
         mus=tuple(mus),
+        decimation=getattr(rec, "decimation", None),
     )
 
 

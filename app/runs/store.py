@@ -65,8 +65,11 @@ from sim.spec import SETTINGS, PresetError, RunSettings, Timeline, diff, make_su
 
 log = logging.getLogger(__name__)
 
-#: Files derived from a run and cached under its directory.
-CACHED_FILES = ("bundle.zip", "replay.html")
+#: Files derived from a run and cached under its directory (bundle-full.zip: every sample
+#: whatever its size; bundle.zip: decimated if that does not fit, app.runs.bundle).
+CACHED_FILES = ("bundle.zip", "bundle-full.zip", "replay.html")
+#: The fields of a record's `decimation` (RunRecord).
+DECIMATION_KEYS = ("every", "samples", "kept", "T")
 
 RunStatus = Literal["queued", "running", "done", "failed", "interrupted"]
 
@@ -92,7 +95,9 @@ CREATE TABLE IF NOT EXISTS runs (
     seed INTEGER,                    -- see the module docstring: runs are deterministic
     code_version TEXT,               -- package version, git commit, dirty or not
     owner TEXT NOT NULL DEFAULT '',  -- identity of the client that made it ('' = nobody)
-    process TEXT NOT NULL DEFAULT '' -- the process computing it (process_token; '' = unknown)
+    process TEXT NOT NULL DEFAULT '', -- the process computing it (process_token; '' = unknown)
+    decimation TEXT                  -- JSON {every, samples, kept, T} of an imported decimated
+                                     -- trace (Decimation); NULL: every sample
 );
 """
 
@@ -103,6 +108,7 @@ _ADDED_COLUMNS = (
     ("code_version", "TEXT"),
     ("owner", "TEXT NOT NULL DEFAULT ''"),
     ("process", "TEXT NOT NULL DEFAULT ''"),
+    ("decimation", "TEXT"),
 )
 
 #: [s] A run directory without a row is removed when a store opens only if nothing was written
@@ -288,6 +294,10 @@ class RunRecord:
     #: Why the stored row could not be read ('' for a sound one): such a record is listed as
     #: failed, its files are never served.
     damaged: str = ""
+    #: None: the trace holds every sample of the run. A run imported from a bundle whose trace
+    #: was decimated to fit (app.runs.bundle) holds only some: {"every": k, "samples": N,
+    #: "kept": n, "T": T} (decimation_text says it for a person).
+    decimation: dict[str, Any] | None = None
 
     def timeline(self) -> Timeline:
         """The run as sim.spec models it: its settings at t = 0 and the changes in time.
@@ -344,6 +354,7 @@ class RunRecord:
             "name": self.name,
             "seed": self.seed,
             "code_version": self.code_version,
+            "decimation": self.decimation,
         }
 
 
@@ -423,6 +434,28 @@ def run_summary(rec: RunRecord) -> str:
 def run_label(rec: RunRecord) -> str:
     """How comparisons, legends and figures name a run: its name, else its summary."""
     return rec.name or run_summary(rec)
+
+
+def ordinal(k: int) -> str:
+    """1st, 2nd, 3rd, 4th, 11th, 12th, 21st, ..."""
+    if 10 <= k % 100 <= 20:
+        return f"{k}th"
+    return f"{k}{ {1: 'st', 2: 'nd', 3: 'rd'}.get(k % 10, 'th') }"
+
+
+def decimation_text(decimation: dict[str, Any] | None) -> str:
+    """A decimated trace as a person reads it: 'every 5th sample of 80 000 (T = 0.1 ms)';
+    '' for a trace of every sample."""
+    if not decimation:
+        return ""
+    every, samples = int(decimation["every"]), int(decimation["samples"])
+    T = float(decimation["T"])
+    return f"every {ordinal(every)} sample of {count(samples)} (T = {T * 1e3:g} ms)"
+
+
+def count(n: int) -> str:
+    """A count as the lab writes it: 80 000."""
+    return f"{int(n):,}".replace(",", " ")
 
 
 def figure_title(rec: RunRecord) -> str:
@@ -635,7 +668,8 @@ class RunStore:
             db.execute(
                 "INSERT INTO runs (id, source, preset, controller, settings, status, progress, "
                 "created, started, finished, metrics, events, error, name, seed, code_version, "
-                "owner) VALUES (?, ?, ?, ?, ?, 'done', 1.0, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "owner, decimation) "
+                "VALUES (?, ?, ?, ?, ?, 'done', 1.0, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (
                     rec.id,
                     rec.source,
@@ -652,6 +686,7 @@ class RunStore:
                     rec.seed,
                     rec.code_version,
                     rec.owner,
+                    json.dumps(json_safe(rec.decimation)) if rec.decimation else None,
                 ),
             )
 
@@ -854,6 +889,12 @@ def _decode_row(row: sqlite3.Row) -> RunRecord:
     if seed is not None and not isinstance(seed, int):
         raise StoreError("seed is not an integer")
     name = row["name"] or ""
+    decimation = json.loads(row["decimation"]) if row["decimation"] else None
+    if decimation is not None and not (
+        isinstance(decimation, dict)
+        and all(isinstance(decimation.get(k), int | float) for k in DECIMATION_KEYS)
+    ):
+        raise StoreError("decimation is not an object {every, samples, kept, T}")
     return RunRecord(
         id=check_id(row["id"]),
         source=_text(row["source"], "?", 16),
@@ -872,6 +913,7 @@ def _decode_row(row: sqlite3.Row) -> RunRecord:
         seed=seed,
         code_version=_text(row["code_version"], "", 200) if row["code_version"] else None,
         owner=_text(row["owner"], "", 64) if "owner" in row.keys() else "",
+        decimation=decimation,
     )
 
 

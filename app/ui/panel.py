@@ -38,6 +38,7 @@ from app.runs.replay import (
     list_label,
     load_run,
 )
+from app.runs.store import count, decimation_text
 from app.ui.look import GRAPHICS, PageLook
 from app.ui.plots import (
     CONTROL_WIDTH,
@@ -419,6 +420,16 @@ class LabPanel:
                 "mu |lambda|; lugre: ref. [8]; polished_rolling and unpolished_finger: the two "
                 "set-ups of Fig. 3",
             )
+            # Inject right under the choice (issue 17, item 1): choosing and injecting sit
+            # together above the fold at 1366 x 768 (tests/browser/test_panel_fold_browser.py);
+            # the numbers follow
+            self.f_apply = gui.add_button(
+                "Inject",
+                icon=viser.Icon.BOLT,
+                hint="apply the friction chosen here and the numbers below from the next sample "
+                "(Enter in a box does too)",
+            )
+            self.friction_msg = gui.add_markdown("")
             self.f_mu = setting_number(gui, "mu", 0.47)
             self.f_b = setting_number(gui, "b", 0.61)
             self.f_cb = setting_number(gui, "cb", 0.47)
@@ -426,12 +437,6 @@ class LabPanel:
             self.j_coul = setting_number(gui, "joint_coulomb", 0.0)
             self.p_amp = setting_number(gui, "perturbation_amplitude", 0.0)
             self.p_freq = setting_number(gui, "perturbation_frequency", 1.0)
-            self.f_apply = gui.add_button(
-                "Inject",
-                icon=viser.Icon.BOLT,
-                hint="apply the numbers above from the next sample (Enter in a box does too)",
-            )
-            self.friction_msg = gui.add_markdown("")
 
         with gui.add_folder("Surface"):
             self.surface = gui.add_dropdown(
@@ -1522,6 +1527,14 @@ class ReplayPanel:
             f"Replaying **{md_text(a.run_id)}** ({md_text(a.preset.name)}, "
             f"{md_text(a.controller)}, {a.duration:g} s)"
         ]
+        for run in (a, b):
+            if run is not None and run.decimation:
+                dec = run.decimation
+                lines.append(
+                    f"⚠ run **{md_text(run.run_id)}** holds **{md_text(decimation_text(dec))}** "
+                    f"({count(dec['kept'])} rows, with the first, the last and those around "
+                    "each change): imported from a bundle decimated to fit 10 MB"
+                )
         if b is not None:
             what = (
                 "a − b plotted"
@@ -1544,7 +1557,9 @@ class ReplayPanel:
             )
         lines.append(
             f"download: [trace.csv](/api/runs/{a.run_id}/trace.csv)"
-            f" · [bundle.zip](/api/runs/{a.run_id}/bundle.zip)"
+            f" · [trace.npz](/api/runs/{a.run_id}/trace.npz)"
+            f" · [bundle.zip](/api/runs/{a.run_id}/bundle.zip) (at most 10 MB)"
+            f" · [every sample](/api/runs/{a.run_id}/bundle.zip?full=true)"
             f" · [status](/api/runs/{a.run_id})"
         )
         content = "  \n".join(lines)

@@ -10,8 +10,11 @@
     PATCH /api/runs/{id}                {"name": "exp1 with friction"}
     DELETE /api/runs/{id}
     GET  /api/runs/{id}/trace.csv
+    GET  /api/runs/{id}/trace.npz       the arrays, every sample, exact (np.load)
     GET  /api/runs/{id}/figures/{name}.png   (and .svg)
-    GET  /api/runs/{id}/bundle.zip      the whole run: run.json, trace, figures, replay.html
+    GET  /api/runs/{id}/bundle.zip      the whole run: run.json, trace, figures, replay.html, at
+                                        most 10 MB (the trace decimated if need be: run.json's
+                                        `decimation`); ?full=true: every sample, any size
     GET  /api/runs/{id}/replay.html     the run played offline, one self-contained page
     POST /api/imports                   a bundle.zip as the body: stored as a new run
     GET  /api/compare/{a}/{b}/figures/{name}.png   (and .svg; ?diff=true for a - b)
@@ -151,6 +154,12 @@ class RunInfo(BaseModel):
     )
     seed: int | None = Field(description="seed of the run (runs are deterministic; see store)")
     code_version: str | None = Field(description="ForceLab version and git commit of the run")
+    decimation: dict[str, Any] | None = Field(
+        None,
+        description="null: the trace holds every sample. A run imported from a decimated "
+        "bundle: {every: k, samples: N, kept: n, T} (every k-th sample of N, plus the first, "
+        "the last and those around each change)",
+    )
     links: dict[str, str]
 
 
@@ -346,7 +355,9 @@ def _info(rec: RunRecord, max_events: int | None = None) -> RunInfo:
     links = {"self": base}
     if rec.status == "done":
         links["trace.csv"] = f"{base}/trace.csv"
+        links["trace.npz"] = f"{base}/trace.npz"
         links["bundle.zip"] = f"{base}/bundle.zip"
+        links["bundle.zip full"] = f"{base}/bundle.zip?full=true"
         links["replay.html"] = f"{base}/replay.html"
         links.update({f"figure {n}": f"{base}/figures/{n}.png" for n in FIGURES})
         links.update({f"figure {n} svg": f"{base}/figures/{n}.svg" for n in FIGURES})
@@ -377,6 +388,7 @@ def _info(rec: RunRecord, max_events: int | None = None) -> RunInfo:
         label=run_label(rec),
         seed=rec.seed,
         code_version=rec.code_version,
+        decimation=rec.decimation,
         links=links,
     )
 
@@ -677,7 +689,9 @@ def make_router(
 
     @router.get(
         "/runs/{run_id}/bundle.zip",
-        summary="The run as one archive: run.json, trace.csv, trace.npz, figures, replay.html",
+        summary="The run as one archive: run.json, trace.npz, figures, replay.html; at most "
+        "10 MB, its trace decimated if the whole one does not fit (run.json's decimation says "
+        "so); full=true: every sample, whatever the size",
         response_class=FileResponse,
         responses={
             404: {"description": "no such run"},
@@ -685,10 +699,15 @@ def make_router(
             **RENDER_RESPONSES,
         },
     )
-    def bundle(run_id: RunId) -> FileResponse:
+    def bundle(run_id: RunId, full: bool = False) -> FileResponse:
         rec = get_done(run_id)
-        path = cached_or_made(rec, "bundle.zip", lambda tmp: write_bundle(store, rec, tmp))
-        return FileResponse(path, media_type="application/zip", filename=f"forcelab-{run_id}.zip")
+        name = "bundle-full.zip" if full else "bundle.zip"
+        path = cached_or_made(rec, name, lambda tmp: write_bundle(store, rec, tmp, full))
+        return FileResponse(
+            path,
+            media_type="application/zip",
+            filename=f"forcelab-{run_id}{'-full' if full else ''}.zip",
+        )
 
     @router.get(
         "/runs/{run_id}/replay.html",
@@ -776,6 +795,20 @@ def make_router(
         get_done(run_id)
         return FileResponse(
             store.trace_csv(run_id), media_type="text/csv", filename=f"forcelab-{run_id}.csv"
+        )
+
+    @router.get(
+        "/runs/{run_id}/trace.npz",
+        summary="The trace's arrays, every sample, float64 exactly as computed (np.load)",
+        response_class=FileResponse,
+        responses={404: {"description": "no such run"}, 409: {"description": "not done yet"}},
+    )
+    def trace_npz(run_id: RunId) -> FileResponse:
+        get_done(run_id)
+        return FileResponse(
+            store.trace_npz(run_id),
+            media_type="application/octet-stream",
+            filename=f"forcelab-{run_id}.npz",
         )
 
     def run_figure(run_id: str, name: str, fmt: Format) -> Response:
