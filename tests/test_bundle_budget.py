@@ -37,6 +37,7 @@ from app.runs.jobs import RunExecutor
 from app.runs.replay import list_label, load_run
 from app.runs.store import RunRecord, RunStore
 from app.web.api import make_router
+from app.web.costly import RenderGate
 from sim.engine.runner import Event, Trace, run
 from sim.experiments import PRESETS, with_overrides
 
@@ -219,6 +220,23 @@ def test_the_routes_serve_the_light_the_full_bundle_and_the_arrays(
         assert "-full.zip" in full.headers["content-disposition"]
         assert members_of(full.content)["trace.npz"] == npz.content
         assert http.get("/api/runs/ffffffffffff/trace.npz").status_code == 404
+
+
+def test_the_full_bundle_waits_for_a_render_slot_like_the_other_costly_answers(
+    store: RunStore, rec: RunRecord, budget: int
+) -> None:
+    """app.web.costly: a full bundle not made yet is made under the render gate; with every
+    slot taken the request is a 503 with Retry-After, not a second build at once."""
+    gate = RenderGate(slots=1, wait_s=0.2)
+    app = FastAPI()
+    app.include_router(make_router(store, RunExecutor(store), gate=gate))
+    for made in (store.run_dir(rec.id) / "cache").glob("*-bundle-full.zip"):
+        made.unlink()
+    with TestClient(app) as http, gate.slot():
+        busy = http.get(f"/api/runs/{rec.id}/bundle.zip?full=true")
+        assert busy.status_code == 503 and "Retry-After" in busy.headers
+    with TestClient(app) as http:
+        assert http.get(f"/api/runs/{rec.id}/bundle.zip?full=true").status_code == 200
 
 
 # --- importing a decimated bundle ----------------------------------------------------------------
