@@ -83,8 +83,9 @@ from sim.spec import PresetError, Timeline
 FORMAT = 3
 #: The most a bundle weighs [bytes] (issue 17, item 9), unless asked for in full.
 BUDGET = 10_000_000
-#: Room kept in BUDGET for README.txt, run.json and the zip's headers and directory [bytes].
-HEADROOM = 64 * 1024
+#: Room kept in BUDGET for README.txt (deflated: under 1 kB), run.json's `decimation` and the
+#: zip's headers and directory [bytes]; run.json itself is measured.
+HEADROOM = 8 * 1024
 #: Largest archive accepted by an import [bytes] (sec5 as printed: 74 MB in FORMAT 1, with CSV).
 MAX_ARCHIVE_BYTES = 256 * 1024 * 1024
 #: Largest total size its members may unpack to [bytes].
@@ -308,7 +309,8 @@ def write_bundle(store: RunStore, rec: RunRecord, dest: Path, full: bool = False
             # the page's size hardly depends on the decimation (one line of text): measured
             # as it would be deflated, before the trace is fitted into what is left
             html_size = len(zlib.compress(render_page(page).encode(), 6))
-            left = BUDGET - _zip_size(zf) - html_size - HEADROOM
+            record = json.dumps(json_safe(rec.to_json()), indent=2).encode()
+            left = BUDGET - _zip_size(zf) - html_size - len(zlib.compress(record, 6)) - HEADROOM
             npz, decimation = fitted_trace(store, rec, arrays, left)
         out = dataclasses.replace(rec, decimation=decimation)
         here = decimation is not None and decimation is not rec.decimation  # decimated now
@@ -319,7 +321,7 @@ def write_bundle(store: RunStore, rec: RunRecord, dest: Path, full: bool = False
             rows = WHOLE_ROWS.format(n=count(n), T=f"{T * 1e3:g}")
         else:
             rows = DECIMATED_ROWS.format(
-                budget=BUDGET // 1_000_000,
+                budget=f"{BUDGET / 1e6:g}",
                 text=decimation_text(decimation),
                 k_th=ordinal(int(decimation["every"])),
                 kept=count(decimation["kept"]),
