@@ -5,7 +5,8 @@
     DATA_DIR/runs/<id>/trace.npz      the same arrays, exact (compressed, write_npz), for figures
                                       and bundles
     DATA_DIR/runs/<id>/<figure>.png   figures, made on first request (and <figure>.svg)
-    DATA_DIR/runs/<id>/cache/         bundle.zip and replay.html, keyed by the record's hash
+    DATA_DIR/runs/<id>/cache/         bundle.zip (at most 10 MB), bundle-full.zip (every sample)
+                                      and replay.html, keyed by the record's hash
     DATA_DIR/procs/<token>.lock       one per process using the store, locked while it lives
 
 A run is one bundle: its row (settings, events, metrics, seed, code version, name, status and
