@@ -143,6 +143,7 @@ def test_the_decimated_bundle_fits_and_states_k(light: bytes, budget: int, rec: 
     page = page_data(members["replay.html"].decode())["runs"][0]["trace"]
     assert page["decimated"] is True and text in page["text"], page
     assert "drawn from all 500 samples" in page["text"]
+    assert f"to fit {budget / 1e6:g} MB" in page["text"] and f"to fit {budget / 1e6:g} MB" in readme
 
 
 def test_the_decimated_trace_keeps_first_last_and_event_samples_exactly(

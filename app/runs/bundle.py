@@ -315,7 +315,7 @@ def write_bundle(store: RunStore, rec: RunRecord, dest: Path, full: bool = False
         out = dataclasses.replace(rec, decimation=decimation)
         here = decimation is not None and decimation is not rec.decimation  # decimated now
         T = float(arrays["T"]) if "T" in arrays else float("nan")
-        page["runs"][0]["trace"] = trace_json(out, n, T, drawn_from_full=here)
+        page["runs"][0]["trace"] = trace_json(out, n, T, drawn_from_full=here, budget=BUDGET)
         zf.writestr("replay.html", render_page(page))
         if decimation is None:
             rows = WHOLE_ROWS.format(n=count(n), T=f"{T * 1e3:g}")

@@ -210,10 +210,12 @@ def _event_text(e: dict[str, Any]) -> str:
     return str(e.get("kind", "")) + (": " + ", ".join(parts) if parts else "")
 
 
-def trace_json(rec: RunRecord, n: int, T: float, drawn_from_full: bool = False) -> dict[str, Any]:
+def trace_json(
+    rec: RunRecord, n: int, T: float, drawn_from_full: bool = False, budget: float = 10e6
+) -> dict[str, Any]:
     """What the page says of the trace's samples: all n, or (a record's decimation) which.
     `drawn_from_full`: a bundle's page, drawn from the n samples of which its trace.npz keeps
-    some (app.runs.bundle); else the page shows the samples the run has."""
+    some to fit `budget` bytes (app.runs.bundle); else the page shows the samples the run has."""
     dec = rec.decimation
     if not dec:
         return {"decimated": False, "text": f"every sample ({count(n)} at T = {T * 1e3:g} ms)"}
@@ -221,12 +223,13 @@ def trace_json(rec: RunRecord, n: int, T: float, drawn_from_full: bool = False) 
     if drawn_from_full:
         text = (
             f"this bundle's trace.npz holds {decimation_text(dec)}, {kept} ({count(dec['kept'])} "
-            f"rows, to fit 10 MB); this page and the figures are drawn from all {count(n)} samples"
+            f"rows, to fit {budget / 1e6:g} MB); this page and the figures are drawn from all "
+            f"{count(n)} samples"
         )
     else:
         text = (
             f"{decimation_text(dec)}, {kept} ({count(dec['kept'])} rows): imported from a bundle "
-            "decimated to fit 10 MB; the full-rate trace is on the server that made it"
+            "decimated to fit its size limit; the full-rate trace is on the server that made it"
         )
     return {"decimated": True, "text": text}
 

@@ -1533,7 +1533,7 @@ class ReplayPanel:
                 lines.append(
                     f"⚠ run **{md_text(run.run_id)}** holds **{md_text(decimation_text(dec))}** "
                     f"({count(dec['kept'])} rows, with the first, the last and those around "
-                    "each change): imported from a bundle decimated to fit 10 MB"
+                    "each change): imported from a bundle decimated to fit its size limit"
                 )
         if b is not None:
             what = (
