@@ -234,9 +234,10 @@ def kept_rows(t: np.ndarray, marks: list[float], every: int) -> np.ndarray:
     keep[::every] = True
     keep[-1] = True
     if marks and n:
-        at = np.clip(np.searchsorted(t, np.asarray(marks, dtype=np.float64)), 0, n - 1)
+        m = np.asarray(marks, dtype=np.float64)
+        at = np.clip(np.searchsorted(t, m), 0, n - 1)
         before = np.clip(at - 1, 0, n - 1)  # the nearer of the two samples around the mark
-        nearest = np.where(np.abs(t[before] - marks) < np.abs(t[at] - marks), before, at)
+        nearest = np.where(np.abs(t[before] - m) < np.abs(t[at] - m), before, at)
         for shift in (-1, 0, 1):
             keep[np.clip(nearest + shift, 0, n - 1)] = True
     return np.flatnonzero(keep)
