@@ -20,15 +20,13 @@ if not Path("/usr/bin/chromium").exists():
 
 from lab_page import (  # noqa: E402
     ARTIFACTS,
-    CHROMIUM,
     CLIENT_THROTTLE,
-    FLAGS,
     choose,
+    chromium,
     new_page,
     open_lab,
     wait_until,
 )
-from playwright.sync_api import sync_playwright  # noqa: E402
 
 from app.runs import bundle as bundle_module  # noqa: E402
 from app.runs.bundle import bundle_file  # noqa: E402
@@ -56,7 +54,7 @@ def test_an_imported_decimated_run_is_marked_in_the_list_and_the_replay(
 ) -> None:
     archive = decimated_bundle(tmp_path, monkeypatch)
     with (
-        sync_playwright() as pw,
+        chromium() as browser,
         httpx.Client(base_url=server, timeout=60.0, headers=TEACHER_HEADERS) as api,
     ):
         r = api.post("/api/imports", content=archive, headers={"content-type": "application/zip"})
@@ -68,29 +66,25 @@ def test_an_imported_decimated_run_is_marked_in_the_list_and_the_replay(
         assert said.startswith("every ") and "of 200" in said
         page_html = api.get(f"/api/runs/{info['id']}/replay.html").text
         assert said in page_html and "imported from a bundle decimated" in page_html
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
-        try:
-            page = new_page(browser)
-            open_lab(page, api, server)
-            page.get_by_text("Replay & compare", exact=True).click()
-            time.sleep(4 * CLIENT_THROTTLE)
-            page.get_by_role("button", name="Refresh list").click()
-            choose(page, "Stored run", info["id"], exact=False)
-            chosen = page.get_by_label("Stored run", exact=True)
-            wait_until(
-                "the list to name it decimated",
-                lambda: "decimated: every" in (chosen.input_value() or ""),
-                30.0,
-                explain=lambda: chosen.input_value(),
-            )
-            time.sleep(4 * CLIENT_THROTTLE)
-            page.get_by_role("button", name="Load").click()
-            told = page.get_by_text("imported from a bundle decimated to fit")
-            wait_until("the replay to say it is decimated", lambda: told.count() >= 1, 60.0)
-            text = told.first.inner_text()
-            assert said in text, text
-            told.first.scroll_into_view_if_needed()
-            ARTIFACTS.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(ARTIFACTS / "replay-decimated.png"))
-        finally:
-            browser.close()
+        page = new_page(browser)
+        open_lab(page, api, server)
+        page.get_by_text("Replay & compare", exact=True).click()
+        time.sleep(4 * CLIENT_THROTTLE)
+        page.get_by_role("button", name="Refresh list").click()
+        choose(page, "Stored run", info["id"], exact=False)
+        chosen = page.get_by_label("Stored run", exact=True)
+        wait_until(
+            "the list to name it decimated",
+            lambda: "decimated: every" in (chosen.input_value() or ""),
+            30.0,
+            explain=lambda: chosen.input_value(),
+        )
+        time.sleep(4 * CLIENT_THROTTLE)
+        page.get_by_role("button", name="Load").click()
+        told = page.get_by_text("imported from a bundle decimated to fit")
+        wait_until("the replay to say it is decimated", lambda: told.count() >= 1, 60.0)
+        text = told.first.inner_text()
+        assert said in text, text
+        told.first.scroll_into_view_if_needed()
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "replay-decimated.png"))
