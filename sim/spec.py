@@ -155,6 +155,10 @@ class RunSettings:
     #: [rad] the tool turned by this angle about the surface normal at t = 0: an initial
     #: orientation error for eq. (45) to remove (0: the desired orientation).
     orientation_error0: float = 0.0
+    #: [m] the tool tip displaced by this distance from the desired start point at t = 0, along
+    #: the surface's tangent (R_d(0)'s x axis projected onto the tangent plane), then onto the
+    #: true surface: an initial position error, still in contact (0: on the path; Remark 3.1).
+    position_error0: float = 0.0
     #: Where the control-observer's velocity comes from (sim.control.observer.VELOCITIES):
     #: "observer", x_hat dot of eqs. (23)-(24) (the paper); "difference", no observer: the
     #: backward difference J(q) (q(k) - q(k-1)) / T of the sampled angles in its place.
@@ -676,6 +680,11 @@ def _settings() -> dict[str, Setting]:
         S("orientation_error0", "number", "rad", "the tool turned about the surface normal at "
           "t = 0 (an initial orientation error)", "plant", *_field("orientation_error0"),
           "eq. (45)", lo=-math.pi, hi=math.pi, restart=True, label="initial orientation error"),
+        S("position_error0", "number", "m", "the tool tip displaced at t = 0 from the desired "
+          "start point along the surface's tangent (R_d(0)'s x axis in the tangent plane), still "
+          "on the surface, orientation R_d(0) kept (an initial position error)", "plant",
+          *_field("position_error0"), "Remark 3.1", lo=-0.1, hi=0.1, restart=True,
+          label="initial position error"),
         S("velocity", "choice", "", "where the controller's velocity comes from: observer (the "
           "paper's x_hat dot, no velocity measured) or difference (no observer: the backward "
           "difference (q(k) - q(k-1)) / T of the sampled angles, mapped by J(q), in its place; the "

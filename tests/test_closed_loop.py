@@ -246,3 +246,30 @@ def test_the_initial_orientation_error_setting_turns_the_tool_about_the_normal()
     slow = run("sec5", duration=1.0, orientation_error0=0.3, k_eps=0.05)
     slow_rate = window_metrics(slow.data, 0.0, 1.0, False)["orientation_decay_rate"]
     assert slow_rate == pytest.approx(0.025, rel=0.2)
+
+
+@pytest.mark.parametrize(("preset", "e0"), [("exp2", 0.01), ("exp4", 0.01), ("exp4", -0.03)])
+def test_the_initial_position_error_setting_moves_the_tool_along_the_surface(
+    preset: str, e0: float
+) -> None:
+    """position_error0 = e0: the tool tip starts |e0| from the desired start point (on the sphere
+    of radius 0.2 m a little less: the chord projected back), on the true surface (phi = 0, so
+    in contact, pressing with lambda_d at the rest start), along the surface's tangent (no part
+    along the normal), with R_d(0) kept (no orientation error); e0 = 0 starts on the path."""
+    from sim.engine.runner import run
+
+    plain = run(preset, duration=0.02)
+    moved = run(preset, duration=0.02, position_error0=e0)
+    d = moved.data["p"][0] - moved.data["pd"][0]
+    assert np.linalg.norm(plain.data["dx"][0, :3]) < 1e-6
+    assert np.linalg.norm(d) == pytest.approx(abs(e0), rel=0.01)
+    assert np.linalg.norm(moved.data["dx"][0, :3]) == pytest.approx(abs(e0), rel=0.01)
+    assert abs(moved.data["phi"][0]) < 1e-9
+    assert moved.data["orient_err"][0] == pytest.approx(0.0, abs=1e-6)
+    assert moved.data["lambda"][0] == pytest.approx(20.0, abs=1.0)
+    surface = get_preset(preset).surface
+    normal = surface.normal(moved.data["pd"][0])
+    # along the tangent: nothing along the normal on the plane; on the sphere (r = 0.2 m) the
+    # sagitta of the chord, e0^2 / (2 r)
+    assert abs(d @ normal) < (1e-9 if preset == "exp2" else 1.05 * e0**2 / (2 * 0.2))
+    np.testing.assert_allclose(moved.data["pd"][0], plain.data["pd"][0], atol=1e-12)

@@ -23,12 +23,12 @@ The settings object is read by field only: T, gains, task, surface, surface_mode
 joint_friction, perturbation, max_step, alpha, beta, q_guess, n_samples, sensors (ideal if
 absent) and contact ("bilateral" if absent; "unilateral" lets the tool lift off, eq. 52).
 `apply` takes a whole new settings object and applies what changed from the next sample on;
-T, the task, q_guess, plant, start, orientation_error0, velocity (the observer's x_hat dot or
-a backward difference of q) and quaternion_hemisphere need a restart (RestartNeeded), and so
-does the controller (an argument of the engine, not a setting). A run starts as
-sim.engine.initial says for settings.start: "rest" holds V_hold from before the first sample
-and starts the controller's integral at sigma(0), so that lambda(0) = lambda_d(0) at rest;
-"zero" holds V = 0.
+T, the task, q_guess, plant, start, orientation_error0, position_error0, velocity (the
+observer's x_hat dot or a backward difference of q) and quaternion_hemisphere need a restart
+(RestartNeeded), and so does the controller (an argument of the engine, not a setting). A run
+starts as sim.engine.initial says for settings.start: "rest" holds V_hold from before the first
+sample and starts the controller's integral at sigma(0), so that lambda(0) = lambda_d(0) at
+rest; "zero" holds V = 0.
 """
 
 from __future__ import annotations
@@ -138,8 +138,8 @@ CHUNK = 1000  # samples per compiled call in run() (progress is reported between
 DESIRED_BLOCK = 256
 #: Fields of the settings a running engine cannot change (a new run is needed).
 RESTART_FIELDS = (
-    "T", "task", "q_guess", "plant", "start", "orientation_error0", "velocity",
-    "quaternion_hemisphere",
+    "T", "task", "q_guess", "plant", "start", "orientation_error0", "position_error0",
+    "velocity", "quaternion_hemisphere",
 )  # fmt: skip
 #: Fields of the settings `Engine.apply` changes between two samples (from the next one on),
 #: each with the kind of the event that logs such a change: the gains, the controller's model
@@ -340,13 +340,29 @@ def believed_chain(baseline: ModelBased, plant_robot: A465) -> Chain:
     return chain
 
 
+def tangent_direction(surface: Any, p: Vector, R: Any) -> Vector:
+    """The unit vector of the surface's tangent plane at p along the tool's x axis R[:, 0] (its
+    y axis where x is nearly normal): the direction of position_error0."""
+    n = surface.normal(p)
+    for axis in (R[:, 0], R[:, 1]):
+        u = axis - (axis @ n) * n
+        if np.linalg.norm(u) > 0.1:
+            return np.asarray(u / np.linalg.norm(u), dtype=float)
+    raise ValueError("the tool's x and y axes are both nearly normal to the surface")
+
+
 def initial_configuration(settings: Any, robot: A465) -> Vector:
-    """q(0) with the tool on the path start, at the desired orientation turned by the setting
+    """q(0) with the tool on the path start, displaced by the setting position_error0 [m] along
+    the surface's tangent (tangent_direction, then projected back onto the true surface: still
+    in contact; 0: on the path), at the desired orientation turned by the setting
     orientation_error0 about the surface normal there (0: no initial orientation error; the
-    tool tip stays where it is, on the surface)."""
+    tool tip stays where it is, on the surface). Remark 3.1: Theorem 3.1 is local in y(0)."""
     d0 = settings.task(0.0)
     p0 = settings.surface.project(d0.p)  # on the true surface (exp5: the dish)
     R0 = d0.R
+    e0 = float(getattr(settings, "position_error0", 0.0))
+    if e0 != 0.0:
+        p0 = settings.surface.project(p0 + e0 * tangent_direction(settings.surface, p0, R0))
     theta0 = float(getattr(settings, "orientation_error0", 0.0))
     if theta0 != 0.0:
         R0 = axis_rotation(settings.surface.normal(p0), theta0) @ d0.R
