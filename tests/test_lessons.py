@@ -38,12 +38,12 @@ LESSONS = load_lessons()
 
 def test_the_issue_lessons_exist_in_order() -> None:
     numbers = [lesson.number for lesson in LESSONS.values()]
-    assert numbers == sorted(numbers) and set(range(13)) <= set(numbers)
+    assert numbers == sorted(numbers) and set(range(14)) <= set(numbers)
     for lesson in LESSONS.values():
         assert lesson.section and lesson.objectives and lesson.body.strip()
         # lesson 7 reproduces a claim, not a figure; lesson 9 shows s and sigma (eqs. 16, 31),
-        # which the paper never plots
-        assert lesson.figures or lesson.number in (7, 9)
+        # which the paper never plots; lesson 13 starts off the path, which no figure does
+        assert lesson.figures or lesson.number in (7, 9, 13)
 
 
 @pytest.mark.parametrize("lesson_id", list(LESSONS))

@@ -8,7 +8,10 @@ A step may set up the lab (`setup`: a preset and a settings change in the flat v
 sim.spec.SETTINGS: gain set, controller, T, surface, friction, gains, sensors, ...),
 ask a question (`predict`), say how long to run (`run`, seconds of simulated time) and hold
 checkpoints: a metric of sim.study.metrics over a time window, below and/or above a threshold, or as
-a ratio to the same metric of an earlier step (`relative_to`).
+a ratio to the same metric of an earlier step (`relative_to`). A step may also hold a sweep
+(`sweep`: one setting at a few values, each run headless as long as the step, by
+sim.study.sweep.setting_sweep); its checkpoints with `at` (the metric at one value) or
+`first_above` (the first value whose metric is above it) read the sweep's table.
 
 The set-up is expressed as the lab's own messages (app.lab.messages: LoadPreset, then one
 ChangeSettings), so the lab and the headless check (`check_lesson`) go through the same Worker
@@ -31,11 +34,13 @@ from app.lab import messages as m
 from app.lab.live import LiveRun, LoopFailed
 from app.lab.snapshot import SnapshotSlot
 from app.lab.worker import Worker
+from app.runs.jobs import MAX_SWEEP_RUNS, MAX_SWEEP_SECONDS
 from sim.control.controller import GainError
 from sim.control.user import SampledController, is_user_name
 from sim.experiments import GAIN_NAMES, PRESETS, PresetError, get_preset, with_overrides
 from sim.spec import SETTINGS, RunSettings, describe, diff, scheduled_timeline
 from sim.study.metrics import METRICS, window_metrics
+from sim.study.sweep import SweepPoint, setting_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 LESSONS_DIR = ROOT / "lessons"
@@ -45,11 +50,20 @@ FENCE = "+++"
 LESSON_KEYS = {"id", "number", "title", "section", "figures", "objectives", "steps"}
 STEP_KEYS = {
     "id", "title", "text", "setup", "predict", "run", "checkpoints", "negative", "schedule",
+    "sweep",
 }  # fmt: skip
 #: A set-up's keys: the preset, every flat setting (sim.spec.SETTINGS), and the older spellings.
 SETUP_KEYS = {"preset", "gain_set", "controller_knows", *SETTINGS}
 PREDICT_KEYS = {"question", "choices", "answer", "explain"}
-CHECKPOINT_KEYS = {"label", "metric", "from", "to", "below", "above", "relative_to", "ref_window"}
+CHECKPOINT_KEYS = {
+    "label", "metric", "from", "to", "below", "above", "relative_to", "ref_window", "at",
+    "first_above",
+}  # fmt: skip
+SWEEP_KEYS = {"setting", "values", "metric"}
+#: A sweep's bounds (app.runs.jobs enforces the same when the lab runs one): at most this many
+#: values, and at most this many seconds of simulated time in all (values x the step's run).
+MAX_SWEEP_VALUES = MAX_SWEEP_RUNS
+MAX_SWEEP_TIME = MAX_SWEEP_SECONDS
 
 
 #: A step's `controller = "student"`: the controller the student chose (a controller of one's
@@ -141,6 +155,13 @@ class Checkpoint:
     relative_to: str | None = None  # a step id: the value is the ratio to that step's
     ref_from: float | None = None  # the window of that step's metric (default: the same)
     ref_to: float | None = None
+    at: float | None = None  # a sweep's value: the metric of that value's run
+    first_above: float | None = None  # a sweep: the first value whose metric is above this
+
+    @property
+    def on_sweep(self) -> bool:
+        """The checkpoint reads the step's sweep table, not the live run."""
+        return self.at is not None or self.first_above is not None
 
     @property
     def window(self) -> tuple[float, float]:
@@ -158,6 +179,8 @@ class Checkpoint:
             parts.append(f"> {self.above:g}")
         if self.below is not None:
             parts.append(f"< {self.below:g}")
+        if self.first_above is not None:  # a value of the swept setting, not the metric
+            return " and ".join(parts)
         unit = "" if self.relative_to else METRICS[self.metric][0]
         what = f" x {self.relative_to}" if self.relative_to else (f" {unit}" if unit else "")
         return " and ".join(parts) + what
@@ -181,6 +204,18 @@ class Negative:
 
 
 @dataclass(frozen=True)
+class Sweep:
+    """[steps.sweep]: the step's set-up run with `setting` at each of `values` (the step's run
+    long each), the table value -> `metric` shown to the student; `negative_values`: the values
+    of the negative control's sweep (default: the same)."""
+
+    setting: str
+    values: tuple[float, ...]
+    metric: str
+    negative_values: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
 class Step:
     id: str
     title: str
@@ -190,6 +225,21 @@ class Step:
     run: float = 0.0  # [s] of simulated time to run (0: nothing to run)
     checkpoints: tuple[Checkpoint, ...] = ()
     negative: Negative | None = None
+    sweep: Sweep | None = None
+
+    @property
+    def live_checkpoints(self) -> tuple[Checkpoint, ...]:
+        """The checkpoints the live run (the lab's Play) decides."""
+        return tuple(c for c in self.checkpoints if not c.on_sweep)
+
+    @property
+    def sweep_checkpoints(self) -> tuple[Checkpoint, ...]:
+        """The checkpoints the sweep's table decides."""
+        return tuple(c for c in self.checkpoints if c.on_sweep)
+
+    def sweep_windows(self) -> tuple[tuple[float, float], ...]:
+        """The windows the sweep measures: its checkpoints' and the whole run."""
+        return tuple(sorted({(0.0, self.run), *(c.window for c in self.sweep_checkpoints)}))
 
 
 @dataclass(frozen=True)
@@ -336,7 +386,14 @@ def _predict(where: _Where, table: Any) -> Predict:
     return Predict(question, choices, answer, explain)
 
 
-def _checkpoint(where: _Where, table: Any, i: int, run: float, earlier: dict[str, Step]) -> Any:
+def _checkpoint(
+    where: _Where,
+    table: Any,
+    i: int,
+    run: float,
+    earlier: dict[str, Step],
+    sweep: Sweep | None = None,
+) -> Any:
     key = f"checkpoints[{i}]"
     if not isinstance(table, dict):
         raise where.err(key, "needs a table")
@@ -379,11 +436,67 @@ def _checkpoint(where: _Where, table: Any, i: int, run: float, earlier: dict[str
                 f"{key}.relative_to",
                 f"{ref!r} is not an earlier step of this lesson (earlier: {', '.join(earlier)})",
             )
-        if not earlier[ref].run:
-            raise where.err(f"{key}.relative_to", f"step {ref!r} runs nothing")
+        if not earlier[ref].run or earlier[ref].sweep and not earlier[ref].live_checkpoints:
+            raise where.err(f"{key}.relative_to", f"step {ref!r} plays no live run")
         if earlier[ref].run + 1e-9 < (t_to if ref_to is None else ref_to):
             raise where.err(f"{key}.relative_to", f"step {ref!r} does not run that long")
-    return Checkpoint(label, metric, t_from, t_to, below, above, ref, ref_from, ref_to)
+    at = _number(where, f"{key}.at", table["at"]) if "at" in table else None
+    first = None
+    if "first_above" in table:
+        first = _number(where, f"{key}.first_above", table["first_above"])
+    if at is not None or first is not None:
+        if sweep is None:
+            raise where.err(f"{key}.{'at' if at is not None else 'first_above'}",
+                            "only in a step with a [steps.sweep]")  # fmt: skip
+        if at is not None and first is not None:
+            raise where.err(key, "needs at or first_above, not both")
+        if ref is not None:
+            raise where.err(f"{key}.relative_to", "not with a sweep's at or first_above")
+        if at is not None and not any(math.isclose(at, v) for v in sweep.values):
+            raise where.err(f"{key}.at", f"{at:g} is not a value of the sweep {sweep.values}")
+    return Checkpoint(label, metric, t_from, t_to, below, above, ref, ref_from, ref_to, at, first)
+
+
+def _sweep(where: _Where, table: Any, setup: Setup | None, run: float, raw_negative: Any) -> Sweep:
+    """[steps.sweep]: setting (a number setting of sim.spec.SETTINGS), values (2..the bound,
+    each one sim accepts for the step's set-up), metric; the negative control may give its own
+    `values`."""
+    if not isinstance(table, dict):
+        raise where.err("sweep", "needs a table ([steps.sweep])")
+    _unknown(where, table, SWEEP_KEYS, "sweep.")
+    if setup is None or run <= 0.0:
+        raise where.err("sweep", "a sweep needs the step's [steps.setup] and run")
+    if setup.student:
+        raise where.err("sweep", "a sweep runs the lab's controllers, not the student's own")
+    setting = _str(where, table, "setting")
+    if setting not in SETTINGS or SETTINGS[setting].kind != "number":
+        numbers = sorted(n for n, x in SETTINGS.items() if x.kind == "number")
+        raise where.err("sweep.setting", f"needs a number setting; settings: {', '.join(numbers)}")
+    metric = _str(where, table, "metric")
+    if metric not in METRICS:
+        raise where.err("sweep.metric", f"unknown metric {metric!r}; metrics: {', '.join(METRICS)}")
+
+    def values_of(key: str, raw: Any) -> tuple[float, ...]:
+        if not isinstance(raw, list) or not 2 <= len(raw) <= MAX_SWEEP_VALUES:
+            raise where.err(key, f"needs a list of 2 to {MAX_SWEEP_VALUES} numbers, got {raw!r}")
+        values = tuple(_number(where, key, v) for v in raw)
+        if len(set(values)) != len(values):
+            raise where.err(key, "lists a value twice")
+        if len(values) * run > MAX_SWEEP_TIME + 1e-9:
+            raise where.err(key, f"{len(values)} runs of {run:g} s are more than the "
+                            f"{MAX_SWEEP_TIME:g} s of simulated time a sweep may take")  # fmt: skip
+        for v in values:
+            try:
+                with_overrides(setup.settings(), {setting: v})
+            except (PresetError, GainError) as exc:
+                raise where.err(key, str(exc)) from None
+        return values
+
+    values = values_of("sweep.values", table.get("values"))
+    negative_values = None
+    if isinstance(raw_negative, dict) and "values" in raw_negative:
+        negative_values = values_of("negative.values", raw_negative["values"])
+    return Sweep(setting, values, metric, negative_values)
 
 
 def _step(where: _Where, table: Any, i: int, earlier: dict[str, Step]) -> Step:
@@ -415,37 +528,48 @@ def _step(where: _Where, table: Any, i: int, earlier: dict[str, Step]) -> Step:
         raise where.err(
             "run", f"{run:g} s is longer than the run ({setup.preset_after().duration:g} s)"
         )
+    sweep = (
+        _sweep(where, table["sweep"], setup, run, table.get("negative"))
+        if "sweep" in table
+        else None
+    )
     raw = table.get("checkpoints", [])
     if not isinstance(raw, list):
         raise where.err("checkpoints", "needs an array of tables ([[steps.checkpoints]])")
-    cps = tuple(_checkpoint(where, c, j, run, earlier) for j, c in enumerate(raw))
-    negative = _negative(where, table, setup, cps) if "negative" in table else None
+    cps = tuple(_checkpoint(where, c, j, run, earlier, sweep) for j, c in enumerate(raw))
+    negative = _negative(where, table, setup, cps, sweep) if "negative" in table else None
     where.step = None
-    return Step(step_id, title, text, setup, predict, run, cps, negative)
+    return Step(step_id, title, text, setup, predict, run, cps, negative, sweep)
 
 
 def _negative(
-    where: _Where, table: dict[str, Any], setup: Setup | None, cps: tuple[Checkpoint, ...]
+    where: _Where,
+    table: dict[str, Any],
+    setup: Setup | None,
+    cps: tuple[Checkpoint, ...],
+    sweep: Sweep | None = None,
 ) -> Negative:
     """[steps.negative]: `removed` (what of the cause is taken away) and the set-up keys that
-    change, merged over the step's own [steps.setup] (a gains table is merged gain by gain)."""
+    change, merged over the step's own [steps.setup] (a gains table is merged gain by gain);
+    in a step with a sweep, `values` gives the negative control's sweep its own values."""
     raw = table["negative"]
     if not isinstance(raw, dict):
         raise where.err("negative", "needs a table ([steps.negative])")
     if setup is None or not cps:
         raise where.err("negative", "only a step with a setup and checkpoints has one")
-    _unknown(where, raw, {"removed", *SETUP_KEYS}, "negative.")
+    _unknown(where, raw, {"removed", *SETUP_KEYS, *(("values",) if sweep else ())}, "negative.")
     removed = _str(where, raw, "removed")
     merged = dict(table["setup"])
     for key, value in raw.items():
-        if key == "removed":
+        if key in ("removed", "values"):
             continue
         if key == "gains" and isinstance(value, dict) and isinstance(merged.get("gains"), dict):
             merged["gains"] = {**merged["gains"], **value}
         else:
             merged[key] = value
     negative = Negative(removed, _setup(where, merged))
-    if not diff(negative.setup.settings(), setup.settings()):
+    other_values = sweep is not None and sweep.negative_values not in (None, sweep.values)
+    if not diff(negative.setup.settings(), setup.settings()) and not other_values:
         raise where.err("negative", "changes nothing of the step's set-up")
     return negative
 
@@ -530,10 +654,11 @@ def evaluate(
     metrics_by_window: dict[tuple[float, float], dict[str, float]],
     earlier: dict[str, dict[tuple[float, float], dict[str, float]]],
 ) -> list[CheckpointResult | None]:
-    """Each checkpoint of a step against measured metrics; None where it cannot be told yet
-    (its window was not measured, or the step it is relative to has no result)."""
+    """Each live checkpoint of a step (Step.live_checkpoints) against measured metrics; None
+    where it cannot be told yet (its window was not measured, or the step it is relative to
+    has no result). A sweep's checkpoints: evaluate_sweep."""
     out: list[CheckpointResult | None] = []
-    for cp in step.checkpoints:
+    for cp in step.live_checkpoints:
         mine = metrics_by_window.get(cp.window)
         if mine is None:
             out.append(None)
@@ -550,6 +675,47 @@ def evaluate(
     return out
 
 
+def sweep_rows(step: Step, points: Iterable[SweepPoint]) -> list[tuple[float, float]]:
+    """The sweep's table: (value, the sweep's metric over the whole run) per value."""
+    assert step.sweep is not None
+    return [(p.value, p.metrics[(0.0, step.run)][step.sweep.metric]) for p in points]
+
+
+def evaluate_sweep(step: Step, points: list[SweepPoint]) -> list[CheckpointResult]:
+    """Each sweep checkpoint of a step on the sweep's points: `at` reads the metric of that
+    value's run; `first_above` gives the first value (in the sweep's order) whose metric is
+    above it (NaN if none), and below/above bound that value."""
+    out = []
+    for cp in step.sweep_checkpoints:
+        if cp.at is not None:
+            at = cp.at
+            point = next((p for p in points if math.isclose(p.value, at)), None)
+            value = math.nan if point is None else point.metrics[cp.window][cp.metric]
+        else:
+            assert cp.first_above is not None
+            limit = cp.first_above
+            value = next(
+                (p.value for p in points if p.metrics[cp.window][cp.metric] > limit), math.nan
+            )
+        out.append(CheckpointResult(step.id, cp, value, cp.passes(value)))
+    return out
+
+
+def run_sweep(
+    step: Step, negative: bool = False, progress: Callable[[float], None] | None = None
+) -> list[SweepPoint]:
+    """The step's sweep, headless (the one engine, sim.study.sweep.setting_sweep): its set-up
+    (or its negative control's, with the negative's values) at each value."""
+    assert step.sweep is not None and step.setup is not None
+    setup, values = step.setup, step.sweep.values
+    if negative:
+        assert step.negative is not None
+        setup, values = step.negative.setup, step.sweep.negative_values or values
+    return setting_sweep(
+        setup.settings(), step.sweep.setting, values, step.run, step.sweep_windows(), progress
+    )
+
+
 # --- the headless check -----------------------------------------------------------------------
 @dataclass
 class NegativeReport:
@@ -558,6 +724,7 @@ class NegativeReport:
     removed: str
     status: str  # "finished" or "diverged"
     results: list[CheckpointResult]
+    sweep: list[tuple[float, float]] | None = None  # its sweep's table (value, metric)
 
     @property
     def failed(self) -> bool:
@@ -573,6 +740,7 @@ class StepReport:
     wall_time: float
     negative: NegativeReport | None = None
     detail: str = ""  # the student's controller failed: its traceback
+    sweep: list[tuple[float, float]] | None = None  # the sweep's table (value, metric)
 
 
 @dataclass
@@ -598,6 +766,14 @@ class LessonReport:
 
     def table(self) -> str:
         rows = [("step", "checkpoint", "value", "threshold", "pass")]
+        steps = {st.id: st for st in self.lesson.steps}
+
+        def sweep_row(step_id: str, table: list[tuple[float, float]] | None, indent: str) -> None:
+            sweep = steps[step_id].sweep
+            if table is not None and sweep is not None:
+                cells = ", ".join(f"{v:g}: {x:.3g}" for v, x in table)
+                rows.append(("", f"{indent}sweep {sweep.setting} -> {sweep.metric}", cells, "", ""))
+
         for s in self.steps:
             if not s.results:
                 rows.append((s.step, f"({s.status}, {s.ran:g} s)", "", "", ""))
@@ -606,10 +782,12 @@ class LessonReport:
                     (s.step, r.checkpoint.label, f"{r.value:.4g}", r.checkpoint.threshold_text(),
                      "PASS" if r.passed else "FAIL")
                 )  # fmt: skip
+            sweep_row(s.step, s.sweep, "")
             if s.negative is not None:
                 verdict = "fails, as it must" if s.negative.failed else "PASSES: BROKEN"
                 rows.append((s.step, f"negative control, without {s.negative.removed}",
                              f"({s.negative.status})", "must fail", verdict))  # fmt: skip
+                sweep_row(s.step, s.negative.sweep, "  ")
                 for r in s.negative.results:
                     rows.append(
                         ("", f"  {r.checkpoint.label}", f"{r.value:.4g}",
@@ -692,29 +870,50 @@ def check_lesson(
             )
             continue
         mine = student.name if student is not None and step.setup.student else ""
-        apply_setup(worker, inbox, step.setup, mine)
-        status = run_step(worker.live, step.run)
-        detail = worker.live.failure_detail
-        measured = measure(worker.live, windows, status != "finished")
-        results[step.id] = measured
-        evaluated = evaluate(step, measured, results)
-        done = [r for r in evaluated if r is not None]
-        if len(done) != len(evaluated):  # cannot happen for a loaded lesson: say so loudly
-            raise LessonError(
-                f"{lesson.path.name}, step {step.id!r}: a checkpoint was not measured"
-            )
-        ran = worker.live.t
+        # a step whose checkpoints all read its sweep does not play the live run
+        live_run = bool(step.live_checkpoints) or step.sweep is None
+        status, detail, done, ran, table = "finished", "", [], 0.0, None
+        if live_run:
+            apply_setup(worker, inbox, step.setup, mine)
+            status = run_step(worker.live, step.run)
+            detail = worker.live.failure_detail
+            measured = measure(worker.live, windows, status != "finished")
+            results[step.id] = measured
+            evaluated = evaluate(step, measured, results)
+            done = [r for r in evaluated if r is not None]
+            if len(done) != len(evaluated):  # cannot happen for a loaded lesson: say so loudly
+                raise LessonError(
+                    f"{lesson.path.name}, step {step.id!r}: a checkpoint was not measured"
+                )
+            ran = worker.live.t
+        if step.sweep is not None:
+            if progress is not None:
+                progress(f"{step.id} (sweep of {step.sweep.setting})")
+            points = run_sweep(step)
+            table = sweep_rows(step, points)
+            done += evaluate_sweep(step, points)
+            ran = step.run
+            status = "swept" if not live_run else status
         negative = None
         if step.negative is not None:  # the same step without its cause: it must fail
             if progress is not None:
                 progress(f"{step.id} (negative control)")
-            apply_setup(worker, inbox, step.negative.setup, mine)
-            neg_status = run_step(worker.live, step.run)
-            neg_measured = measure(worker.live, windows, neg_status != "finished")
-            neg_done = [r for r in evaluate(step, neg_measured, results) if r is not None]
-            negative = NegativeReport(step.negative.removed, neg_status, neg_done)
+            neg_status, neg_done, neg_table = "finished", [], None
+            if live_run:
+                apply_setup(worker, inbox, step.negative.setup, mine)
+                neg_status = run_step(worker.live, step.run)
+                neg_measured = measure(worker.live, windows, neg_status != "finished")
+                neg_done = [r for r in evaluate(step, neg_measured, results) if r is not None]
+            if step.sweep is not None:
+                neg_points = run_sweep(step, negative=True)
+                neg_table = sweep_rows(step, neg_points)
+                neg_done += evaluate_sweep(step, neg_points)
+                neg_status = "swept" if not live_run else neg_status
+            negative = NegativeReport(step.negative.removed, neg_status, neg_done, neg_table)
         reports.append(
-            StepReport(step.id, ran, status, done, time.perf_counter() - t0, negative, detail)
+            StepReport(
+                step.id, ran, status, done, time.perf_counter() - t0, negative, detail, table
+            )
         )
     return LessonReport(lesson, reports, time.perf_counter() - start)
 
@@ -729,9 +928,13 @@ __all__ = [
     "NegativeReport",
     "Setup",
     "Step",
+    "Sweep",
     "check_lesson",
     "evaluate",
+    "evaluate_sweep",
     "find_lesson",
     "load_lesson",
     "load_lessons",
+    "run_sweep",
+    "sweep_rows",
 ]

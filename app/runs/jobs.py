@@ -4,13 +4,20 @@ A run is the same closed loop as the live lab's without a publisher (sim.engine.
 trace,
 events and metrics go to the RunStore. When the limit is reached, `submit` refuses at once
 (Busy) instead of queueing without bound: the API answers 429 and the client tries again later.
+
+A lesson's sweep (`submit_sweep`: one setting at a few values, sim.study.sweep.setting_sweep)
+takes one of the same slots while it runs, its runs one after the other, at most
+MAX_SWEEP_RUNS values and MAX_SWEEP_SECONDS of simulated time, within the same wall-clock
+budget; its table is kept in the SweepJob (not in the run store), for the lesson panel to read.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 from app.runs.store import RunStore, events_json
@@ -18,6 +25,7 @@ from sim.engine.runner import Trace, run
 from sim.experiments import Preset
 from sim.spec import Timeline
 from sim.study.metrics import run_metrics
+from sim.study.sweep import SweepPoint, setting_sweep
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +36,12 @@ PROGRESS_INTERVAL = 0.5
 #: Wall-clock budget of one API run [s]: a run still computing after it is stopped (failed,
 #: saying so), so that two long runs cannot hold both slots for hours.
 RUN_BUDGET_S = 900.0
+#: A sweep's bounds: values (runs) and simulated seconds in all (values x the run's length).
+MAX_SWEEP_RUNS = 12
+MAX_SWEEP_SECONDS = 30.0
+
+
+_SWEEPS = itertools.count(1)
 
 
 class Stopped(RuntimeError):
@@ -43,6 +57,26 @@ class Busy(RuntimeError):
             "wait for one to finish (GET /api/runs/{id}) and try again"
         )
         self.limit = limit
+
+
+@dataclass
+class SweepJob:
+    """A sweep running in the executor: `fraction` done (0..1), then `status` "done" with its
+    `points`, or "failed" with `error` (a cancel, the budget, a value sim refused)."""
+
+    id: str
+    setting: str
+    values: tuple[float, ...]
+    owner: str = ""
+    status: str = "running"
+    fraction: float = 0.0
+    points: list[SweepPoint] = field(default_factory=list)
+    error: str = ""
+    cancelled: threading.Event = field(default_factory=threading.Event)
+    finished: threading.Event = field(default_factory=threading.Event)
+
+    def cancel(self) -> None:
+        self.cancelled.set()
 
 
 class RunExecutor:
@@ -95,6 +129,63 @@ class RunExecutor:
             target=self._run, args=(run_id, preset, controller), name=f"run-{run_id}", daemon=True
         ).start()
         return run_id
+
+    def submit_sweep(
+        self,
+        settings: Preset,
+        setting: str,
+        values: tuple[float, ...],
+        seconds: float,
+        windows: tuple[tuple[float, float], ...],
+        owner: str = "",
+    ) -> SweepJob:
+        """Start a sweep (sim.study.sweep.setting_sweep) in a thread, in one of the run slots;
+        its job at once. Raises Busy at the limit, ValueError beyond the sweep's bounds."""
+        if not 1 <= len(values) <= MAX_SWEEP_RUNS:
+            raise ValueError(f"a sweep has 1 to {MAX_SWEEP_RUNS} values, not {len(values)}")
+        if not 0.0 < seconds or len(values) * seconds > MAX_SWEEP_SECONDS + 1e-9:
+            raise ValueError(
+                f"{len(values)} runs of {seconds:g} s: a sweep takes at most "
+                f"{MAX_SWEEP_SECONDS:g} s of simulated time"
+            )
+        with self._lock:
+            if len(self._active) >= self.max_concurrent:
+                raise Busy(self.max_concurrent)
+            job = SweepJob(f"sweep-{next(_SWEEPS)}", setting, tuple(values), owner)
+            self._active.add(job.id)
+        threading.Thread(
+            target=self._sweep, args=(job, settings, seconds, windows), name=job.id, daemon=True
+        ).start()
+        return job
+
+    def _sweep(
+        self,
+        job: SweepJob,
+        settings: Preset,
+        seconds: float,
+        windows: tuple[tuple[float, float], ...],
+    ) -> None:
+        deadline = time.monotonic() + self.budget_s
+
+        def progress(fraction: float) -> None:
+            if job.cancelled.is_set():
+                raise Stopped(f"cancelled at {100 * fraction:.0f} %")
+            if time.monotonic() > deadline:
+                raise Stopped(f"over this server's budget of {self.budget_s:g} s")
+            job.fraction = fraction
+
+        try:
+            job.points = setting_sweep(
+                settings, job.setting, job.values, seconds, windows, progress
+            )
+            job.fraction, job.status = 1.0, "done"
+        except Exception as exc:  # a failed sweep is a result: say why
+            log.info("sweep %s failed: %s", job.id, exc)
+            job.status, job.error = "failed", str(exc)
+        finally:
+            with self._lock:
+                self._active.discard(job.id)
+            job.finished.set()
 
     def _run(self, run_id: str, preset: Preset, controller: str) -> None:
         store = self.store

@@ -36,6 +36,12 @@ Every run is sim.engine.runner.run("sec5", T=..., gains by name, ...), the one e
 (sim.engine.loop): a run that diverges is a result, an exception is a bug and stops the sweep.
 A full sweep takes a few minutes on two cores.
 
+A lesson's sweep (`setting_sweep`): one setting of a run (mu, sag, position_error0, a gain,
+...) at each of a few values, every other setting the same, each run `seconds` long through
+the same runner, and the metrics of sim.study.metrics over given windows per value: the table
+value -> metric a student reads (app.lessons.lesson's sweep steps, run in the lab by
+app.runs.jobs.RunExecutor.submit_sweep, bounded there in count and length).
+
 Parallel: a concurrent.futures.ProcessPoolExecutor (2 workers by default), or any Executor given
 (a dask cluster: app.cluster, `forcelab sweep --scheduler`), runs the candidates of a stage for
 every T at once; progress(done, total, label) after each run.
@@ -61,8 +67,9 @@ import numpy as np
 from sim.control.controller import Gains
 from sim.engine.plant import AB2_MAX_STEP
 from sim.engine.runner import run
-from sim.experiments import get_preset
+from sim.experiments import get_preset, with_overrides
 from sim.study.measure import amax, divergence_time, force_error, healthy, p90, position_error
+from sim.study.metrics import window_metrics
 
 Progress = Callable[[int, int, str], None]
 
@@ -461,13 +468,60 @@ def _f(v: float) -> str:
     return f"{v:.3g}"
 
 
+@dataclass(frozen=True)
+class SweepPoint:
+    """One value of a setting sweep: how its run ended ("finished" or "diverged", with the
+    reason) and its metrics per window (sim.study.metrics.window_metrics, diverged included)."""
+
+    value: float
+    status: str
+    reason: str
+    metrics: dict[tuple[float, float], dict[str, float]]
+
+
+def setting_sweep(
+    settings: Any,
+    setting: str,
+    values: tuple[float, ...],
+    seconds: float,
+    windows: tuple[tuple[float, float], ...],
+    progress: Callable[[float], None] | None = None,
+) -> list[SweepPoint]:
+    """Run `settings` (a RunSettings) with `setting` at each of `values` for `seconds` of
+    simulated time, one after the other, and measure each over `windows`.
+
+    progress(fraction done, 0..1) after each chunk of samples; an exception it raises stops the
+    sweep (app.runs.jobs: a cancel or the wall-clock budget). A value sim refuses raises."""
+    out: list[SweepPoint] = []
+    n = len(values)
+    for i, value in enumerate(values):
+        s = with_overrides(settings, {setting: value, "duration": seconds})
+
+        def step(done: int, total: int, i: int = i) -> None:
+            if progress is not None:
+                progress((i + done / max(total, 1)) / n)
+
+        trace = run(s, controller=s.controller, progress=step)
+        diverged = trace.status != "finished"
+        reason = next(
+            (str(e.detail.get("reason", "")) for e in trace.events if e.kind == trace.status), ""
+        )
+        metrics = {w: window_metrics(trace.data, w[0], w[1], diverged) for w in windows}
+        out.append(SweepPoint(float(value), trace.status, reason, metrics))
+        if progress is not None:
+            progress((i + 1) / n)
+    return out
+
+
 __all__ = [
     "PERIODS",
     "STAGES",
+    "SweepPoint",
     "SweepResult",
     "evaluate",
     "gain_overrides",
     "rule_gains",
     "run_sweep",
+    "setting_sweep",
     "sweep_markdown",
 ]
