@@ -454,6 +454,10 @@ def _checkpoint(
             raise where.err(f"{key}.relative_to", "not with a sweep's at or first_above")
         if at is not None and not any(math.isclose(at, v) for v in sweep.values):
             raise where.err(f"{key}.at", f"{at:g} is not a value of the sweep {sweep.values}")
+        negative = sweep.negative_values or sweep.values
+        if at is not None and not any(math.isclose(at, v) for v in negative):
+            # else the negative control would fail for want of a run, not for want of a cause
+            raise where.err(f"{key}.at", f"{at:g} is not a value of the negative's sweep")
     return Checkpoint(label, metric, t_from, t_to, below, above, ref, ref_from, ref_to, at, first)
 
 

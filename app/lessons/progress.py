@@ -9,12 +9,15 @@ an identity (anyone can type any name), and read only: it is saved under the new
 
 One table of its own (the run store's tables are app/runs/store.py's):
 
-    lesson_progress(student, lesson, step, met, updated, label, predicted, answers, runs)
+    lesson_progress(student, lesson, step, met, updated, label, predicted, answers, runs,
+                    sweeps)
 
 `met` is a JSON object {step id: [labels of the checkpoints met]}; `predicted` {step id: the
 choice of the step's prediction}, `answers` {step id: the short written answer, at most
 MAX_ANSWER characters}, `runs` {step id: the id of the run saved when the step was measured
-(app.runs.store)}: what the student predicted and wrote is kept with the step's run, under the
+(app.runs.store)}, `sweeps` {step id: the table of the sweep the student ran (Sweep: the setting,
+the metric, (value, metric value) rows)}: what the student predicted and wrote is kept with the
+step's run, under the
 student's identity, for the teacher's class view (app.web.classview), which lists from it the
 students of today whose tab has closed (identities_since). A table of an older
 ForceLab gets the missing columns when the store opens it.
@@ -23,6 +26,7 @@ ForceLab gets the missing columns when the store opens it.
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import threading
 import time
@@ -48,6 +52,7 @@ CREATE TABLE IF NOT EXISTS lesson_progress (
     predicted TEXT NOT NULL DEFAULT '{}',
     answers TEXT NOT NULL DEFAULT '{}',
     runs    TEXT NOT NULL DEFAULT '{}',
+    sweeps  TEXT NOT NULL DEFAULT '{}',
     PRIMARY KEY (student, lesson)
 )
 """
@@ -57,8 +62,11 @@ _ADDED = (
     ("predicted", "TEXT NOT NULL DEFAULT '{}'"),
     ("answers", "TEXT NOT NULL DEFAULT '{}'"),
     ("runs", "TEXT NOT NULL DEFAULT '{}'"),
+    ("sweeps", "TEXT NOT NULL DEFAULT '{}'"),
 )
-_COLUMNS = "step, met, updated, predicted, answers, runs"
+_COLUMNS = "step, met, updated, predicted, answers, runs, sweeps"
+#: A sweep table kept, at most this many rows (the lessons' bound: app.runs.jobs.MAX_SWEEP_RUNS).
+MAX_SWEEP_ROWS = 12
 
 
 def clean_name(name: str) -> str:
@@ -86,6 +94,43 @@ def _strings(raw: object) -> dict[str, str]:
     return {str(k): str(v) for k, v in _object(raw).items()}
 
 
+@dataclass(frozen=True)
+class SweepTable:
+    """The table of a sweep a student ran: the setting swept, the metric, and per value the
+    metric's value (NaN kept as None in the JSON)."""
+
+    setting: str
+    metric: str
+    rows: tuple[tuple[float, float], ...]
+
+    def to_json(self) -> dict[str, Any]:
+        rows = [[v, x if math.isfinite(x) else None] for v, x in self.rows[:MAX_SWEEP_ROWS]]
+        return {"setting": self.setting, "metric": self.metric, "rows": rows}
+
+    @classmethod
+    def from_json(cls, raw: object) -> SweepTable | None:
+        """A table of the column (None for a damaged or hand-edited entry)."""
+        if not isinstance(raw, dict) or not isinstance(raw.get("rows"), list):
+            return None
+        try:
+            rows = tuple(
+                (float(v), math.nan if x is None else float(x))
+                for v, x in raw["rows"][:MAX_SWEEP_ROWS]
+            )
+        except (TypeError, ValueError):
+            return None
+        return cls(str(raw.get("setting", ""))[:40], str(raw.get("metric", ""))[:40], rows)
+
+
+def _sweeps(raw: object) -> dict[str, SweepTable]:
+    out = {}
+    for k, v in _object(raw).items():
+        table = SweepTable.from_json(v)
+        if table is not None:
+            out[str(k)] = table
+    return out
+
+
 @dataclass
 class Progress:
     lesson: str
@@ -95,16 +140,17 @@ class Progress:
     predicted: dict[str, str] = field(default_factory=dict)  # step id -> the choice predicted
     answers: dict[str, str] = field(default_factory=dict)  # step id -> the written answer
     runs: dict[str, str] = field(default_factory=dict)  # step id -> the step's saved run
+    sweeps: dict[str, SweepTable] = field(default_factory=dict)  # step id -> its sweep's table
 
 
 def _progress(lesson: str, row: Any) -> Progress:
     """A Progress of a row of _COLUMNS (a fresh one for None)."""
     if row is None:
         return Progress(lesson)
-    step, met, updated, predicted, answers, runs = row
+    step, met, updated, predicted, answers, runs, sweeps = row
     return Progress(
         lesson, int(step), json.loads(str(met)), float(updated),
-        _strings(predicted), _strings(answers), _strings(runs),
+        _strings(predicted), _strings(answers), _strings(runs), _sweeps(sweeps),
     )  # fmt: skip
 
 
@@ -150,11 +196,12 @@ class ProgressStore:
         with self._lock, self._connect() as db:
             db.execute(
                 "INSERT INTO lesson_progress (student, lesson, step, met, updated, label, "
-                "predicted, answers, runs) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) "
+                "predicted, answers, runs, sweeps) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
                 "ON CONFLICT (student, lesson) DO UPDATE SET "
                 "step = excluded.step, met = excluded.met, updated = excluded.updated, "
                 "label = CASE WHEN excluded.label = '' THEN label ELSE excluded.label END, "
-                "predicted = excluded.predicted, answers = excluded.answers, runs = excluded.runs",
+                "predicted = excluded.predicted, answers = excluded.answers, runs = excluded.runs, "
+                "sweeps = excluded.sweeps",
                 (
                     name,
                     progress.lesson,
@@ -165,6 +212,7 @@ class ProgressStore:
                     json.dumps(progress.predicted),
                     json.dumps({k: clean_answer(v) for k, v in progress.answers.items()}),
                     json.dumps(progress.runs),
+                    json.dumps({k: v.to_json() for k, v in progress.sweeps.items()}),
                 ),
             )
 
@@ -206,4 +254,11 @@ class ProgressStore:
         return {r[0]: _progress(r[0], r[1:]) for r in rows}
 
 
-__all__ = ["MAX_ANSWER", "Progress", "ProgressStore", "clean_answer", "clean_name"]
+__all__ = [
+    "MAX_ANSWER",
+    "Progress",
+    "ProgressStore",
+    "SweepTable",
+    "clean_answer",
+    "clean_name",
+]

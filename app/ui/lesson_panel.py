@@ -10,9 +10,15 @@ the run an experiment of the student's own, and the panel says so. A checkpoint 
 once the run has reached the end of its window (or failed, or finished); its value and verdict
 are those the headless `forcelab lesson check` computes for the same run.
 
+A step with a sweep ([steps.sweep]) has a **Run the sweep** button: the step's set-up at each
+of the sweep's values, headless, in the session's run executor (app.runs.jobs.submit_sweep, one
+of its bounded slots); the panel shows its progress, then the table value -> metric and the
+sweep's checkpoints (app.lessons.lesson.evaluate_sweep, as `forcelab lesson check` does).
+
 Progress (current step, checkpoints met, the prediction chosen and the short written answer
-of each step, the run saved for it) is saved under the client's identity in the SQLite store
-(app.lessons.progress), which the teacher's class view reads (app.web.classview).
+of each step, the run saved for it, the table of the sweep run for it) is saved under the
+client's identity in the SQLite store (app.lessons.progress), which the teacher's class view
+reads (app.web.classview).
 """
 
 from __future__ import annotations
@@ -28,9 +34,17 @@ import viser
 from app.lab import messages as m
 from app.lab.snapshot import Snapshot, SnapshotSlot
 from app.lab.worker import Worker
-from app.lessons.lesson import CheckpointResult, Lesson, Step, evaluate
+from app.lessons.lesson import CheckpointResult, Lesson, Step, evaluate, evaluate_sweep
 from app.lessons.library import Catalogue, LessonLibrary, default_library
-from app.lessons.progress import MAX_ANSWER, Progress, ProgressStore, clean_answer, clean_name
+from app.lessons.progress import (
+    MAX_ANSWER,
+    Progress,
+    ProgressStore,
+    SweepTable,
+    clean_answer,
+    clean_name,
+)
+from app.runs.jobs import Busy, SweepJob
 from app.ui.formulas import lesson_markdown
 from app.ui.panel import bind, set_value
 from app.ui.text import md_body, md_text
@@ -79,8 +93,11 @@ class LessonPanel:
         may_control: Callable[[], bool] | None = None,
         identity: str = "",
         library: LessonLibrary | None = None,
+        executor: Any = None,
     ) -> None:
         self.client = client
+        #: The run executor (app.runs.jobs.RunExecutor) that runs a step's sweep (None: none).
+        self.executor = executor
         #: The client's identity (app.web.guard's cookie): progress is kept under it, so a
         #: reload brings it back without a typed name (the name is kept with it, as a label).
         self.identity = identity
@@ -116,6 +133,9 @@ class LessonPanel:
         self.written: dict[str, str] = {}  # step id -> the short written answer
         self._dirty = False  # an answer typed and not yet saved (the watcher saves it)
         self.shown: list[CheckpointResult | None] = []
+        self.sweeps: dict[str, SweepTable] = {}  # step id -> the table of its sweep
+        self.sweep_results: dict[str, list[CheckpointResult]] = {}  # step id -> its verdicts
+        self._job: tuple[str, str, SweepJob] | None = None  # (lesson, step id, the sweep running)
         self.student = ""
         self._labels = {lesson_label(x): x.id for x in self.lessons.values()}
         folder = f"the {self.library.directory.name}/ folder" if self.library else "the lessons"
@@ -153,6 +173,13 @@ class LessonPanel:
                 hint="load the step's preset, gains, controller, surface and friction",
                 visible=False,
             )
+            self.sweep_button = gui.add_button(
+                "Run the sweep",
+                icon=viser.Icon.PLAYER_PLAY,
+                hint="run this step headless at each value of its sweep, then show the table",
+                visible=False,
+            )
+            self.sweep_md = gui.add_markdown("")
             self.back = gui.add_button("Back", icon=viser.Icon.ARROW_LEFT, visible=False)
             self.next = gui.add_button("Next", icon=viser.Icon.ARROW_RIGHT, visible=False)
             self.state_md = gui.add_markdown("")
@@ -183,6 +210,7 @@ class LessonPanel:
             may_control=session.panel.may_control,
             identity=getattr(session, "identity", ""),
             library=getattr(session, "lesson_library", None),
+            executor=executor,
         )
 
     # --- the list of lessons: the folder's, as it is now ----------------------------------------
@@ -243,6 +271,7 @@ class LessonPanel:
         self._on(self.back, lambda: self.go(self.index - 1))
         self._on(self.next, lambda: self.go(self.index + 1))
         self._on(self.setup_button, self.set_up)
+        self._on(self.sweep_button, self.run_sweep)
         self._on(self.predict, self._predicted)
         self._on(self.answer, self._wrote)
 
@@ -292,6 +321,7 @@ class LessonPanel:
             self.lesson = None if lesson_id is None else self.lessons[lesson_id]
             self.index = 0
             self.results, self.met, self.answers, self.written = {}, {}, {}, {}
+            self.sweeps, self.sweep_results = {}, {}
             self._dirty = False
             self.shown = []
             self._compared.clear()
@@ -339,6 +369,83 @@ class LessonPanel:
             if self.camera is not None:
                 self.camera()
 
+    def run_sweep(self) -> None:
+        """Start the step's sweep in the run executor (its progress and table: poll_sweep)."""
+        with self._lock:
+            step, lesson = self.step, self.lesson
+            if lesson is None or step is None or step.sweep is None or step.setup is None:
+                return
+            if self._job is not None and self._job[2].status == "running":
+                self._set(self.sweep_md, "A sweep is running: wait for its table.")
+                return
+            if self.executor is None:
+                self._set(self.sweep_md, "This lab has no run executor: sweeps cannot run here.")
+                return
+            try:
+                job = self.executor.submit_sweep(
+                    step.setup.settings(), step.sweep.setting, step.sweep.values, step.run,
+                    step.sweep_windows(), owner=self.progress_key,
+                )  # fmt: skip
+            except (Busy, ValueError) as exc:
+                self._set(self.sweep_md, f"The sweep did not start: {md_text(exc, 300)}")
+                return
+            self._job = (lesson.id, step.id, job)
+            self.poll_sweep()
+
+    def poll_sweep(self) -> None:
+        """Show the running sweep's progress; once done, its table and checkpoints (watcher)."""
+        with self._lock:
+            if self._job is None:
+                return
+            lesson_id, step_id, job = self._job
+            lesson = self.lessons.get(lesson_id)
+            step = None
+            if lesson is not None and step_id in [x.id for x in lesson.steps]:
+                step = lesson.steps[lesson.step_index(step_id)]
+            now, open_lesson = self.step, self.lesson
+            here = (
+                open_lesson is not None
+                and now is not None
+                and (open_lesson.id, now.id) == (lesson_id, step_id)
+            )
+            if job.status == "running":
+                if here:
+                    self._set(
+                        self.sweep_md,
+                        f"Sweeping {md_text(job.setting, 40)}: {100 * job.fraction:.0f} % of "
+                        f"{len(job.values)} runs.",
+                    )
+                return
+            self._job = None
+            if job.status != "done" or step is None or step.sweep is None:
+                if here:
+                    self._set(self.sweep_md, f"The sweep failed: {md_text(job.error, 300)}")
+                return
+            rows = tuple(
+                (p.value, p.metrics[(0.0, step.run)][step.sweep.metric]) for p in job.points
+            )
+            self.sweeps[step.id] = SweepTable(step.sweep.setting, step.sweep.metric, rows)
+            results = evaluate_sweep(step, job.points)
+            self.sweep_results[step.id] = results
+            newly = {r.checkpoint.label for r in results if r.passed}
+            self.met[step.id] = sorted(set(self.met.get(step.id, [])) | newly)
+            if self.lesson is not None and self.lesson.id == lesson_id:
+                self._save()
+            if here:
+                self._render_sweep()
+                self._render_checks(None)
+
+    def _render_sweep(self) -> None:
+        step = self.step
+        table = None if step is None else self.sweeps.get(step.id)
+        if step is None or step.sweep is None or table is None:
+            self._set(self.sweep_md, "")
+            return
+        unit = METRICS[table.metric][0] if table.metric in METRICS else ""
+        head = f"| {md_text(table.setting, 40)} | {md_text(table.metric, 40)} |\n|---|---|\n"
+        lines = [f"| {v:g} | {md_text(_fmt(x, unit), 40)} |" for v, x in table.rows]
+        self._set(self.sweep_md, "**The sweep**\n\n" + head + "\n".join(lines))
+
     # --- progress --------------------------------------------------------------------------------
     @property
     def progress_key(self) -> str:
@@ -359,6 +466,7 @@ class LessonPanel:
         self.answers = {**saved.predicted, **self.answers}
         self.written = {**saved.answers, **self.written}
         self.runs = {**saved.runs, **self.runs}
+        self.sweeps = {**saved.sweeps, **self.sweeps}
 
     def _save(self) -> None:
         if self.store is None or self.lesson is None or not self.progress_key:
@@ -373,6 +481,7 @@ class LessonPanel:
                     predicted=dict(self.answers),
                     answers=dict(self.written),
                     runs=dict(self.runs),
+                    sweeps=dict(self.sweeps),
                 ),  # fmt: skip
                 label=self.student,
             )
@@ -398,6 +507,8 @@ class LessonPanel:
             self.predict.visible = False
             self.answer.visible = False
             self.setup_button.visible = False
+            self.sweep_button.visible = False
+            self.sweep_md.content = ""
             return
         figures = f"; {', '.join(lesson.figures)}" if lesson.figures else ""
         objectives = "\n".join(f"- {o}" for o in lesson.objectives)
@@ -417,6 +528,8 @@ class LessonPanel:
         self.back.disabled = self.index == 0
         self.next.disabled = self.index == n - 1
         self.setup_button.visible = step.setup is not None
+        self.sweep_button.visible = step.sweep is not None
+        self._render_sweep()
         self.state_md.content = ""
         self.theory_md.content = lesson_markdown(lesson.body)
         self._render_predict()
@@ -462,14 +575,24 @@ class LessonPanel:
             self._set(self.state_md, note)
         lines = []
         met = set(self.met.get(step.id, []))
-        for i, cp in enumerate(step.checkpoints):
-            result = self.shown[i] if i < len(self.shown) else None
-            unit = "" if cp.relative_to else METRICS[cp.metric][0]
+        swept = self.sweep_results.get(step.id, [])
+        for i, cp in enumerate(step.live_checkpoints + step.sweep_checkpoints):
+            live = i < len(step.live_checkpoints)
+            j = i - len(step.live_checkpoints)
+            result = (
+                (self.shown[i] if i < len(self.shown) else None)
+                if live
+                else (swept[j] if j < len(swept) else None)
+            )
+            unit = "" if cp.relative_to or cp.first_above is not None else METRICS[cp.metric][0]
             if result is not None:
                 mark = MET if result.passed else NOT_MET
                 detail = f"{_fmt(result.value, unit)} (needs {cp.threshold_text()})"
             elif cp.label in met:
                 mark, detail = MET, "met in an earlier run"
+            elif cp.on_sweep:
+                mark = WAITING
+                detail = f"needs {cp.threshold_text()}: press Run the sweep"
             else:
                 mark = WAITING
                 detail = f"needs {cp.threshold_text()}, measured {cp.t_from:g}-{cp.t_to:g} s"
@@ -566,6 +689,7 @@ class LessonPanel:
             try:
                 self.refresh_lessons()
                 self.flush()
+                self.poll_sweep()
             except Exception:  # a closing client may refuse messages
                 log.exception("lesson list")
             slot = self.slot  # the session may show another loop (a lecture's branch)

@@ -85,9 +85,11 @@ def _where(
     predicted: dict[str, str],
     written: dict[str, str],
     runs: dict[str, str],
+    sweeps: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Where a student is in a lesson (app.lessons.lesson.Lesson, or None): the row's lesson,
-    step, checkpoints met, predictions and answers."""
+    step, checkpoints met, predictions and answers, and the table of the sweep the student ran
+    for the step (app.lessons.progress.SweepTable), as one line of text."""
     out: dict[str, Any] = {"name": _cut(name, MAX_NAME), "lesson": None, "step": None}
     if lesson is None:
         return out
@@ -108,6 +110,7 @@ def _where(
         "prediction": _cut(predicted.get(step.id, ""), MAX_LABEL),
         "answer": _cut(written.get(step.id, ""), MAX_ANSWER),
         "run": _cut(runs.get(step.id, ""), 64),
+        "sweep": _cut(sweep_line(sweeps.get(step.id)) if sweeps else "", MAX_ANSWER),
     }
     out["met_in_lesson"] = sum(
         len(v) for k, v in met.items() if any(s.id == k for s in lesson.steps)
@@ -126,10 +129,20 @@ def _where(
     return out
 
 
+def sweep_line(table: Any) -> str:
+    """A sweep's table as one line: "mu -> diverged: 0.3: 0, 1: 0, 1.1: 1" ("" for None)."""
+    if table is None:
+        return ""
+    cells = ", ".join(f"{v:g}: {x:.3g}" for v, x in table.rows)
+    return f"{table.setting} -> {table.metric}: {cells}"
+
+
 def _lesson_row(lp: Any) -> dict[str, Any]:
     """Where the session's Lesson folder is (app.ui.lesson_panel.LessonPanel), under its lock."""
     with lp._lock:
-        return _where(lp.student, lp.lesson, lp.index, lp.met, lp.answers, lp.written, lp.runs)
+        return _where(
+            lp.student, lp.lesson, lp.index, lp.met, lp.answers, lp.written, lp.runs, lp.sweeps
+        )
 
 
 def _saved_row(label: str, saved: Progress | None, lessons: dict[str, Any]) -> dict[str, Any]:
@@ -138,7 +151,10 @@ def _saved_row(label: str, saved: Progress | None, lessons: dict[str, Any]) -> d
     if saved is None:
         return _where(label, None, 0, {}, {}, {}, {})
     lesson = lessons.get(saved.lesson)
-    out = _where(label, lesson, saved.step, saved.met, saved.predicted, saved.answers, saved.runs)
+    out = _where(
+        label, lesson, saved.step, saved.met, saved.predicted, saved.answers, saved.runs,
+        saved.sweeps,
+    )  # fmt: skip
     if lesson is None:
         out["lesson"] = {"id": _cut(saved.lesson, 64), "number": None, "title": "(not loaded)"}
     return out
@@ -413,6 +429,7 @@ function row(s) {
     ans.append(el("div", s.step.prediction ? "predicted: " + s.step.prediction
       : "no prediction", s.step.prediction ? "" : "muted"));
     if (s.step.answer) ans.append(el("div", s.step.answer, "answer"));
+    if (s.step.sweep) ans.append(el("div", "sweep " + s.step.sweep, "muted"));
     const others = (s.answers || []).filter(a => a.step !== s.step.index + 1).length;
     if (others) ans.append(el("div", "+ " + others + " other step(s) answered", "muted"));
   }
