@@ -248,9 +248,10 @@ def test_the_lesson_folder_runs_the_sweep_and_keeps_its_table(tmp_path: Path) ->
                 seen.add(panel.sweep_md.content)
                 time.sleep(0.05)
             assert any(c.startswith("Sweeping mu:") for c in seen), seen
-            assert "| 1.1 | 1 |" in panel.sweep_md.content
-            assert "| 1 | 0 |" in panel.sweep_md.content
-            assert panel.checks_md.content.count("✓") == 3, panel.checks_md.content
+            with panel._lock:  # the watcher shows the table under the lock it set it under
+                table, checks = panel.sweep_md.content, panel.checks_md.content
+            assert "| 1.1 | 1 |" in table and "| 1 | 0 |" in table, table
+            assert checks.count("✓") == 3, checks
             saved = ProgressStore(tmp_path).load("id:student-1", "tuning")
             assert saved.sweeps["mu_cliff"].rows[3] == (1.1, 1.0)
             assert len(saved.met["mu_cliff"]) == 3
