@@ -232,3 +232,33 @@ def test_the_table_covers_every_parameter_a_student_may_set() -> None:
                         "encoder_resolution": 1e-4, "joint_viscous": 0.5, "sag": 0.002,
                         "perturbation_frequency": 2.0, "sensor_seed": 7}.items():  # fmt: skip
         assert SETTINGS[name].get(with_overrides(base, {name: value})) == value, name
+
+
+def test_the_initial_position_error_round_trips_restarts_and_reaches_the_run(
+    tmp_path: Path,
+) -> None:
+    """position_error0 [m] (Remark 3.1's initial condition off the path) is a plant setting:
+    read back through JSON and a run's timeline, refused beyond +-0.1 m, a restart when
+    changed, and `forcelab run --set position_error0=0.01` starts the run 10 mm off its path."""
+    import numpy as np
+
+    from app.cli import main, parse_setting
+
+    exp2 = get_preset("exp2")
+    assert exp2.position_error0 == 0.0 and SETTINGS["position_error0"].group == "plant"
+    changed = with_overrides(exp2, {"position_error0": 0.01})
+    assert diff(exp2, changed) == {"position_error0": (0.0, 0.01)}
+    assert spec.restarts(exp2, changed) == ["position_error0"]
+    assert from_json(json.loads(json.dumps(to_json(changed)))) == changed
+    assert Timeline.from_json(json.loads(json.dumps(Timeline(changed).to_json()))).initial == (
+        changed
+    )
+    with pytest.raises(SettingError, match="position_error0"):
+        with_overrides(exp2, {"position_error0": 0.5})
+    assert parse_setting("position_error0=0.01") == ("position_error0", 0.01)
+    out = tmp_path / "run"
+    args = ["run", "exp2", "--set", "position_error0=0.01", "--set", "duration=0.05"]
+    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    rows = np.genfromtxt(out / "trace.csv", delimiter=",", names=True)
+    first = np.array([rows["dx1"][0], rows["dx2"][0], rows["dx3"][0]])
+    assert np.linalg.norm(first) == pytest.approx(0.01, rel=1e-3)
