@@ -257,5 +257,19 @@ def test_the_lesson_folder_runs_the_sweep_and_keeps_its_table(tmp_path: Path) ->
             assert len(saved.met["mu_cliff"]) == 3
             row = _saved_row("Ada", saved, lessons)
             assert row["step"]["sweep"].startswith("mu -> diverged: 0.3: 0, 0.6: 0, 1: 0, 1.1: 1")
+            # the dish's sweep, and the student opens lesson 13 before it ends: its table goes
+            # to lesson 10's record, not into the open lesson's
+            panel.go(lessons["tuning"].step_index("dish"))
+            panel.run_sweep()
+            assert panel._job is not None
+            job = panel._job[2]
+            panel.select("locality")
+            assert job.finished.wait(180) and job.status == "done", job.error
+            deadline = time.monotonic() + 10.0
+            while panel._job is not None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert panel.sweeps == {}
+            saved = ProgressStore(tmp_path).load("id:student-1", "tuning")
+            assert saved.sweeps["dish"].rows[4] == (0.02, 1.0) and "mu_cliff" in saved.sweeps
     finally:
         lab.stop()

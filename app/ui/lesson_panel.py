@@ -424,16 +424,34 @@ class LessonPanel:
             rows = tuple(
                 (p.value, p.metrics[(0.0, step.run)][step.sweep.metric]) for p in job.points
             )
-            self.sweeps[step.id] = SweepTable(step.sweep.setting, step.sweep.metric, rows)
+            table = SweepTable(step.sweep.setting, step.sweep.metric, rows)
             results = evaluate_sweep(step, job.points)
-            self.sweep_results[step.id] = results
             newly = {r.checkpoint.label for r in results if r.passed}
+            if open_lesson is None or open_lesson.id != lesson_id:
+                # the student has opened another lesson meanwhile: into that lesson's record
+                self._save_elsewhere(lesson_id, step.id, table, newly)
+                return
+            self.sweeps[step.id] = table
+            self.sweep_results[step.id] = results
             self.met[step.id] = sorted(set(self.met.get(step.id, [])) | newly)
-            if self.lesson is not None and self.lesson.id == lesson_id:
-                self._save()
+            self._save()
             if here:
                 self._render_sweep()
                 self._render_checks(None)
+
+    def _save_elsewhere(
+        self, lesson_id: str, step_id: str, table: SweepTable, met: set[str]
+    ) -> None:
+        """A sweep's table and checkpoints met, into the saved progress of a lesson not open."""
+        if self.store is None or not self.progress_key:
+            return
+        try:
+            saved = self.store.load(self.progress_key, lesson_id)
+            saved.sweeps[step_id] = table
+            saved.met[step_id] = sorted(set(saved.met.get(step_id, [])) | met)
+            self.store.save(self.progress_key, saved, label=self.student)
+        except Exception:  # the lesson goes on without saving; the log says why
+            log.exception("saving a sweep's table")
 
     def _render_sweep(self) -> None:
         step = self.step
