@@ -679,11 +679,12 @@ def _settings() -> dict[str, Setting]:
           restart=True),
         S("orientation_error0", "number", "rad", "the tool turned about the surface normal at "
           "t = 0 (an initial orientation error)", "plant", *_field("orientation_error0"),
-          "eq. (45)", lo=-math.pi, hi=math.pi, restart=True, label="initial orientation error"),
+          "eq. (45)", lo=-math.pi, hi=math.pi, restart=True, step=0.01,
+          label="initial orientation error"),
         S("position_error0", "number", "m", "the tool tip displaced at t = 0 from the desired "
           "start point along the surface's tangent (R_d(0)'s x axis in the tangent plane), still "
           "on the surface, orientation R_d(0) kept (an initial position error)", "plant",
-          *_field("position_error0"), "Remark 3.1", lo=-0.1, hi=0.1, restart=True,
+          *_field("position_error0"), "Remark 3.1", lo=-0.1, hi=0.1, restart=True, step=1e-4,
           label="initial position error"),
         S("velocity", "choice", "", "where the controller's velocity comes from: observer (the "
           "paper's x_hat dot, no velocity measured) or difference (no observer: the backward "

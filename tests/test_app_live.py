@@ -226,6 +226,45 @@ def test_the_plant_folders_observer_choices_restart_the_run(
     assert (np.abs(z).max() == 0.0) == (value == "difference")
 
 
+def test_the_plant_folders_start_form_starts_the_run_off_its_path(tmp_path: Path) -> None:
+    """The Plant folder's Start off the path form (app.ui.panel's START_SETTINGS): 0.02 m and
+    Apply restart the live run with the tool 20 mm off its desired start point (lesson 13); a
+    value beyond the table's bound is refused, and the start in force is kept and shown."""
+    from app.ui.panel import START_SETTINGS
+    from tests.browser.raw_client import RawClient
+    from tests.waiting import wait_for
+
+    assert START_SETTINGS == ("position_error0", "orientation_error0")
+    lab = Lab(RunExecutor(RunStore(tmp_path)))
+    client = None
+    try:
+        client = RawClient(f"ws://127.0.0.1:{lab.port}")
+        wait_for(lambda: lab.session_count == 1)
+        session = next(iter(lab.sessions.values()))
+        panel = session.panel
+        wait_for(lambda: panel.snap is not None)
+        box = panel.start_box["position_error0"]
+        assert box.label.startswith("initial position error") and "Remark 3.1" in box.hint
+        client.update(box, value=0.02)
+        wait_for(lambda: panel.start_box["position_error0"].value == 0.02)
+        client.click(panel.start_apply)
+        wait_for(lambda: session.live.timeline.initial.position_error0 == 0.02)
+        session.live.advance(1)
+        dx = session.live.recorder.trimmed()["dx"][0, :3]
+        assert np.linalg.norm(dx) == pytest.approx(0.02, rel=1e-3)
+        # the panel has shown the restarted run's settings (it sets snap after showing them)
+        wait_for(lambda: panel.snap is not None and panel.snap.preset.position_error0 == 0.02)
+        client.update(box, value=0.5)
+        wait_for(lambda: panel.start_box["position_error0"].value == 0.5)
+        client.click(panel.start_apply)  # refused: the box shows the start in force again
+        wait_for(lambda: panel.start_box["position_error0"].value == 0.02)
+        assert session.live.timeline.initial.position_error0 == 0.02
+    finally:
+        if client is not None:
+            client.close()
+        lab.stop()
+
+
 def test_the_run_stops_at_its_end_and_the_recorder_keeps_every_sample() -> None:
     live = LiveRun("exp2")
     live.preset = replace(live.preset, duration_override=0.05)

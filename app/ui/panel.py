@@ -110,6 +110,9 @@ BASELINE_SETTINGS = tuple(name for name, s in SETTINGS.items() if s.group == "ba
 PLANT_CHOICES = tuple(
     name for name, s in SETTINGS.items() if s.group in ("plant", "observer") and s.kind == "choice"
 )
+#: The Plant folder's "Start off the path" form: the initial errors a run starts with (Remark
+#: 3.1's y(0) != 0, eq. (45)'s initial orientation error); each restarts the run at t = 0.
+START_SETTINGS = ("position_error0", "orientation_error0")
 
 
 def set_value(handle: Any, value: object) -> None:
@@ -475,6 +478,12 @@ class LabPanel:
             self.plant_choice = {
                 name: setting_choice(gui, name, SETTINGS[name].get(start)) for name in PLANT_CHOICES
             }
+            with gui.add_form("Start off the path") as self.start_form:
+                self.start_box = {name: setting_number(gui, name, 0.0) for name in START_SETTINGS}
+                self.start_apply = gui.add_button(
+                    "Apply", hint="start the run again at t = 0 with these initial errors"
+                )
+                self.start_msg = gui.add_markdown("")
 
         self.gain_slider: dict[str, viser.GuiSliderHandle[float]] = {}
         self.gain_text: dict[str, viser.GuiTextHandle] = {}
@@ -570,6 +579,7 @@ class LabPanel:
             self.f_mu, self.f_b, self.f_cb, self.j_visc, self.j_coul, self.p_amp, self.p_freq,
             self.f_apply, *self.gain_slider.values(), *self.gain_text.values(),
             *self.sensor_box.values(), self.sensor_apply, *self.plant_choice.values(),
+            *self.start_box.values(), self.start_apply,
             *self.baseline_box.values(), self.baseline_apply,
         ]  # fmt: skip
         self._connect()
@@ -631,6 +641,8 @@ class LabPanel:
         for name, box in self.plant_choice.items():
             self._on(box, lambda n=name, b=box: self._change({n: b.value}))  # type: ignore[misc]
         self._on_submit(self.sensor_form, self._sensors_submitted)
+        self._on(self.start_apply, self._start_submitted)
+        self._on_submit(self.start_form, self._start_submitted)
         self._on(self.baseline_apply, self._baseline_submitted)
         self._on_submit(self.baseline_form, self._baseline_submitted)
         for name in self.gain_slider:
@@ -841,6 +853,20 @@ class LabPanel:
         self.sensor_msg.content = ""
         self._post_settings(asked)
 
+    def _start_submitted(self) -> None:
+        """Apply (or Enter) in the Start off the path form: the initial errors, one change (a
+        restart at t = 0)."""
+        asked = {name: box.value for name, box in self.start_box.items()}
+        try:
+            with_overrides(self._preset(), asked)
+        except (PresetError, ValueError) as exc:
+            self.start_msg.content = f"⚠ {md_text(exc)}; the start in force is kept"
+            for name, box in self.start_box.items():
+                set_value(box, SETTINGS[name].get(self._preset()))
+            return
+        self.start_msg.content = ""
+        self._post_settings(asked)
+
     def _baseline_submitted(self) -> None:
         """Apply (or Enter) in the Baseline form: what changed of the baseline, one change."""
         asked = {name: box.value for name, box in self.baseline_box.items()}
@@ -942,8 +968,10 @@ class LabPanel:
         self._show_baseline(p)
         for name, box in self.plant_choice.items():
             set_value(box, SETTINGS[name].get(p))
+        for name, box in self.start_box.items():
+            set_value(box, SETTINGS[name].get(p))
         # notes about an earlier refusal speak of settings no longer in force: not kept
-        for md in (self.friction_msg, self.surface_msg, self.sensor_msg):
+        for md in (self.friction_msg, self.surface_msg, self.sensor_msg, self.start_msg):
             if md.content.startswith("⚠"):
                 md.content = ""
         for name in self.gain_slider:
