@@ -2,7 +2,9 @@
 contact (one-sided or two-sided), the gain set, the controller and the values of the gains, T
 and μ is read from its text and compared with the settings its set-up gives (sim's own
 settings, not the loader's change). A text that says "printed gains" runs gain_set = paper; a
-text that speaks of lift-off runs a unilateral contact; "k_d = 100" in a step runs k_d = 100.
+text that speaks of lift-off runs a unilateral contact; "k_d = 100" in a step runs k_d = 100;
+a setting written as code, "`position_error0 = 0.01`", is a value of one of the step's runs (a
+sweep's runs are the step's too: each of its values).
 
 No simulation runs here: the settings are the run model's, so this is fast.
 """
@@ -19,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from app.lessons.lesson import Lesson, Setup, Step, load_lesson, load_lessons
-from sim.experiments import get_preset
+from sim.experiments import get_preset, with_overrides
 from sim.spec import SETTINGS, RunSettings
 from tests.lesson_files import one_step_lesson, write_lesson
 
@@ -54,6 +56,8 @@ PERIOD = re.compile(r"\bT\s*=\s*" + NUMBER + r"\s*(ms|s)\b")
 #: A value the text gives for something else than this step's run: "k_d T = 50" (a product),
 #: "(the paper's ...)". Stated values inside these are not read.
 ELSEWHERE = re.compile(r"k_d T = [\d.]+|k T [^.]*")
+#: A setting of sim.spec.SETTINGS written as code with a number: "`position_error0 = 0.01`".
+CODE_SETTING = re.compile(r"`([a-z_0-9]+) = " + NUMBER + "`")
 
 
 #: TeX (lessons/README.md: formulas between dollars) read as the Unicode the rules look for.
@@ -86,6 +90,9 @@ def stated_values(text: str) -> list[Claim]:
     for m in PERIOD.finditer(text):
         scale = 1e-3 if m.group(2) == "ms" else 1.0
         out.append(Claim("T", float(m.group(1)) * scale, m.group(0)))
+    for m in CODE_SETTING.finditer(text):
+        if m.group(1) in SETTINGS:
+            out.append(Claim(m.group(1), float(m.group(2)), m.group(0)))
     return out
 
 
@@ -106,13 +113,17 @@ def _values(s: RunSettings, name: str) -> list[float]:
 
 def runs_of(step: Step) -> list[RunSettings]:
     """The settings a step's run has in force at some time: its set-up's, each of its
-    schedule's events, and its negative control's (whose text is the step's too)."""
+    schedule's events, its negative control's (whose text is the step's too), and each run of
+    its sweep (and of the negative control's sweep)."""
     out = []
     for setup in (step.setup, step.negative.setup if step.negative else None):
         if isinstance(setup, Setup):
             s = setup.settings()
             out.append(s)
             out += [setup.settings_at(e.t) for e in s.schedule]
+            if step.sweep is not None:
+                values = {*step.sweep.values, *(step.sweep.negative_values or ())}
+                out += [with_overrides(s, {step.sweep.setting: v}) for v in sorted(values)]
     return out
 
 
@@ -188,6 +199,12 @@ GOOD = one_step_lesson("TEXT", "SETUP")  # TEXT and SETUP: replaced by each test
          "says 'k_d = 500', runs kd = [100.0]"),
         ("at T = 1 ms", 'preset = "exp2"', 'preset = "exp2"\nT = 0.001',
          "says 'T = 1 ms', runs T = [0.01]"),
+        ("`position_error0 = 0.02` off", 'preset = "exp2"\nposition_error0 = 0.01',
+         'preset = "exp2"\nposition_error0 = 0.02', "runs position_error0 = [0.01]"),
+        ("μ = 1.1 stops", 'preset = "exp2"\nfriction = "coulomb"\nmu = 1.2\n[steps.sweep]\n'
+         'setting = "mu"\nvalues = [0.3, 1.2]\nmetric = "diverged"',
+         'preset = "exp2"\nfriction = "coulomb"\nmu = 1.2\n[steps.sweep]\nsetting = "mu"\n'
+         'values = [0.3, 1.1]\nmetric = "diverged"', "says 'μ = 1.1', runs mu = [0.3, 1.2]"),
     ],
 )  # fmt: skip
 def test_a_text_that_contradicts_its_run_is_found(
