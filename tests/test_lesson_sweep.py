@@ -238,6 +238,7 @@ def test_the_lesson_folder_runs_the_sweep_and_keeps_its_table(tmp_path: Path) ->
             panel.select("tuning")
             panel.go(lessons["tuning"].step_index("mu_cliff"))
             assert panel.sweep_button.visible and "press Run the sweep" in panel.checks_md.content
+            assert "Press Run the sweep (6 runs of 1 s)" in panel.step_md.content
             panel.go(0)
             assert not panel.sweep_button.visible
             panel.go(lessons["tuning"].step_index("mu_cliff"))
@@ -268,7 +269,8 @@ def test_the_lesson_folder_runs_the_sweep_and_keeps_its_table(tmp_path: Path) ->
             deadline = time.monotonic() + 10.0
             while panel._job is not None and time.monotonic() < deadline:
                 time.sleep(0.05)
-            assert panel.sweeps == {}
+            with panel._lock:  # poll_sweep saves the table under the lock it cleared _job under
+                assert panel.sweeps == {}
             saved = ProgressStore(tmp_path).load("id:student-1", "tuning")
             assert saved.sweeps["dish"].rows[4] == (0.02, 1.0) and "mu_cliff" in saved.sweeps
     finally:

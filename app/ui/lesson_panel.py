@@ -540,6 +540,11 @@ class LessonPanel:
             if step.run
             else ""
         )
+        if step.sweep is not None and not step.live_checkpoints:
+            run = (
+                f"\n\n*Press Run the sweep ({len(step.sweep.values)} runs of {step.run:g} s), "
+                "then read the checkpoints; Play shows one value live.*"
+            )
         self.step_md.content = lesson_markdown(
             f"#### Step {self.index + 1} of {n}: {step.title}\n\n{step.text.strip()}{run}"
         )
