@@ -273,6 +273,14 @@ def _lessons_dir(text: str) -> Path:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
+    if args.schedule is not None:  # read before anything starts: a broken file is refused
+        from app.lab.teacher_schedule import ScheduleFileError, read_schedule
+
+        try:
+            read_schedule(args.schedule)
+        except ScheduleFileError as exc:
+            print(f"forcelab serve: --schedule {exc}", file=sys.stderr)
+            return 2
     from app.web.server import serve
 
     serve(
@@ -288,6 +296,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         lessons_dir=args.lessons,
         controllers_dir=args.controllers,
         look=PageLook(projector=args.projector, graphics=args.graphics),
+        schedule_file=args.schedule,
     )
     return 0
 
@@ -578,6 +587,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="a folder of your own lessons, shown in place of the built-in lessons/ (copy one "
         "in to keep it); read again when a file changes; a broken file is an error line of the "
         "lesson list (check them with `forcelab lesson check --dir DIR`)",
+    )
+    p_serve.add_argument(
+        "--schedule",
+        metavar="FILE",
+        type=Path,
+        default=None,
+        help="the teacher's schedule: changes at set times that every student's run meets, one "
+        "event a line, e.g. '3: mu=0.5' (examples/schedule.txt); shown in every panel, "
+        "recorded in every run; read again when the file changes (a broken edit keeps the "
+        "previous schedule); a lesson step's set-up runs its own schedule instead",
     )
     p_serve.set_defaults(func=_cmd_serve)
     p_export = sub.add_parser(

@@ -38,11 +38,15 @@ from sim.spec import (
 )
 
 Vector = NDArray[np.float64]
+#: The teacher's schedule as a run's start takes it (app.lab.teacher_schedule: its events)
+LabSchedule = Callable[[], tuple[Scheduled, ...]]
 
 GAIN_FIELDS = tuple(f.name for f in fields(Gains))
 #: A controller of one's own by its run name (user:<file>:<Class>@<hash>): its sandbox, or
 #: PresetError if the lab does not offer it (app.controllers.library.ControllerLibrary.get).
 ControllerResolver = Callable[[str], SampledController]
+#: Where a run's schedule comes from when it set its own, not the teacher's (the panel says).
+OWN_SCHEDULE = "its own (a lesson step's set-up); the teacher's is back when a preset is loaded"
 #: Longest live run [samples]: its recording is about 0.7 kB per sample, so at most ~70 MB a
 #: session. sec5 as printed (8 s at T = 0.1 ms) is 80 000; longer runs stop here as finished.
 MAX_LIVE_SAMPLES = 100_000
@@ -150,8 +154,16 @@ class LiveRun:
         controller: str = "paper",
         robot: A465 | None = None,
         controllers: ControllerResolver | None = None,
+        lab_schedule: LabSchedule | None = None,
     ):
         self.robot = robot if robot is not None else A465()
+        #: the teacher's schedule (app.lab.teacher_schedule), taken by every run this run's
+        #: lab starts unless a change set the schedule itself (a lesson step's set-up)
+        self.lab_schedule = lab_schedule
+        self._follow_lab = True
+        #: where this run's schedule comes from: '' (no teacher's schedule), "teacher", or
+        #: why the teacher's is not in this run (the panel says it)
+        self.schedule_origin = ""
         #: controllers of one's own by name (app.controllers.library), None: none offered
         self.controllers = controllers
         #: the last controller of one's own this run used: a lesson step's "student"
@@ -173,6 +185,7 @@ class LiveRun:
     # --- the run ---------------------------------------------------------------------------
     def _start(self, first: Event) -> None:
         """A new run at t = 0 with the current settings."""
+        self._take_lab_schedule(first)
         self.engine = Engine(self.preset, self._controller_of(self.controller), robot=self.robot)
         self.recorder = GrowingRecorder(min(self.preset.n_samples + 1, 200_000))
         self._events: list[Event] = [first]
@@ -185,6 +198,28 @@ class LiveRun:
         self.world_version += 1
         self.settings_version += 1
         self.world = self._make_world()
+
+    def _take_lab_schedule(self, first: Event) -> None:
+        """A run that follows the teacher's schedule takes the events in force now into its
+        settings at t = 0 (logged with the run's first event), as a --set schedule run."""
+        if self.lab_schedule is None:
+            return
+        if not self._follow_lab:
+            self.schedule_origin = OWN_SCHEDULE
+            return
+        events = self.lab_schedule()
+        if not events:
+            self.schedule_origin = "teacher"
+            self.preset = replace(self.preset, schedule=())
+            return
+        try:
+            self.preset = with_overrides(self.preset, {"schedule": events})
+        except PresetError as exc:  # it cannot apply to this preset (sec5 has no mu, ...)
+            self.preset = replace(self.preset, schedule=())
+            self.schedule_origin = f"none, the teacher's does not apply to {self.base.name}: {exc}"
+            return
+        self.schedule_origin = "teacher"
+        first.detail["schedule"] = _schedule_detail(events)
 
     def _make_world(self) -> World:
         p = self.preset
@@ -307,9 +342,14 @@ class LiveRun:
         index = self._next_event
         e = self.schedule[index]
         self._next_event = index + 1
-        new = with_overrides(self.preset, dict(e.change))
         k, t = self.k, self.t
-        restarted = self.apply(new)
+        try:
+            restarted = self.apply(with_overrides(self.preset, dict(e.change)))
+        except (PresetError, ValueError) as exc:  # a change since made it not apply (mu on a
+            # contact whose friction the student switched off): skipped, and the run says so
+            why = f"skipped: {exc}"
+            self._events.append(Event(t, "schedule", {"at": e.t, "skipped": why[:DETAIL_TEXT]}))
+            return False
         if restarted:  # at t = 0: the event is part of the new run's settings at t = 0
             self._next_event = index + 1
         self._events += schedule_events(t, k, (e,), self.T)
@@ -351,6 +391,9 @@ class LiveRun:
             raise PresetError("a run of a controller of one's own cannot be branched")
         live = cls.__new__(cls)
         live.controllers = None
+        live.lab_schedule = None  # the shared run's schedule, as it stands: not taken again
+        live._follow_lab = False
+        live.schedule_origin = "the lecture's run's, as it stood at the branch"
         live.student_controller = ""
         live.failure_detail = ""
         live.robot = state.robot
@@ -383,18 +426,25 @@ class LiveRun:
         return base
 
     def load(self, preset: str) -> None:
+        self._follow_lab = True  # a preset loaded: the teacher's schedule (if any) again
         self.base = self._base(preset)
         self.preset = self.base
         self._start(Event(0.0, "load", {"preset": preset, "controller": self.controller}))
 
     # --- the one entry of the run model (sim.spec): a whole new settings object -------------
-    def apply(self, new: RunSettings) -> bool:
+    def apply(self, new: RunSettings, own_schedule: bool = False) -> bool:
         """Put `new` in force: at the next sample when only the engine's LIVE_FIELDS changed
         (each logged at this sample), else, or before the first sample, as a new run at t = 0;
         True if the run restarted.
 
+        own_schedule: the change sets the schedule itself (a lesson step's set-up): the run
+        keeps it rather than the teacher's, until a preset is loaded.
+
         Raises PresetError / GainError / ValueError (nothing changes) for settings the engine
         refuses."""
+        if own_schedule and self.lab_schedule is not None:
+            self._follow_lab = False
+            self.schedule_origin = OWN_SCHEDULE
         changed = field_diff(self.preset, new)
         if not changed:
             return False
@@ -428,7 +478,7 @@ class LiveRun:
         """A flat change (sim.spec.SETTINGS names) applied as `apply` does; True if restarted.
 
         Raises PresetError / GainError (nothing changes) for a value its rule refuses."""
-        return self.apply(with_overrides(self.preset, settings))
+        return self.apply(with_overrides(self.preset, settings), "schedule" in settings)
 
     def _controller_source(self) -> dict[str, object]:
         return controller_source(self.engine.external)

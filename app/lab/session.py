@@ -36,6 +36,7 @@ from app.lab.live import LiveRun, LiveState
 from app.lab.messages import Inbox
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
 from app.lab.snapshot import Snapshot, SnapshotSlot
+from app.lab.teacher_schedule import TeacherSchedule
 from app.lab.worker import Worker
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
@@ -175,7 +176,14 @@ class Publisher(threading.Thread):
         while not self._stop_event.is_set():
             period = 1.0 / self.hz  # may change (lecture mode shares a budget among viewers)
             snap = self.slot.wait_newer(seq, timeout=0.25)
-            if snap is None:
+            if snap is None:  # a paused run: only what changes without it (the teacher's file)
+                try:
+                    with self.lock:
+                        self.panel.refresh_schedule()
+                except Exception:
+                    if self._stop_event.is_set():
+                        return
+                    log.exception("publisher")
                 continue
             start = time.perf_counter()
             try:
@@ -202,6 +210,7 @@ class Loop:
         owner: str = "",
         live: LiveRun | None = None,
         controllers: ControllerLibrary | None = None,
+        schedule: TeacherSchedule | None = None,
     ) -> None:
         self.inbox = Inbox()
         self.slot = SnapshotSlot()
@@ -209,7 +218,9 @@ class Loop:
             live
             if live is not None
             else LiveRun(
-                preset, controllers=controllers.resolver() if controllers is not None else None
+                preset,
+                controllers=controllers.resolver() if controllers is not None else None,
+                lab_schedule=schedule.events if schedule is not None else None,
             )
         )
 
@@ -318,6 +329,7 @@ class Session:
         lesson_library: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
         look: PageLook = DEFAULT_LOOK,
+        schedule: TeacherSchedule | None = None,
     ) -> None:
         self.client = client
         self.executor = executor
@@ -338,6 +350,7 @@ class Session:
                 f"forcelab-worker-{cid}",
                 owner=identity,
                 controllers=controllers,
+                schedule=schedule,
             )  # fmt: skip
             if lecture is None
             else (lecture.loop)
@@ -361,6 +374,7 @@ class Session:
             check_token=self.check_token if lecture is not None else None,
             on_teacher=self._became_teacher if lecture is not None else None,
             controllers=controllers if lecture is None else None,
+            schedule=schedule,
         )
         if look != DEFAULT_LOOK:
             self.panel.set_look(look)

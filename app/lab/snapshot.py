@@ -103,6 +103,9 @@ class Snapshot:
     failure_detail: str = ""  # a controller of one's own that failed: its traceback
     sliding: SlidingWindow | None = None  # every sample of the last ones: the sliding views
     eta_used: float | None = None  # the controller's eta at the last sample (None: none yet)
+    #: where the run's schedule comes from: '' (the lab has no teacher's schedule), "teacher",
+    #: or why the teacher's is not in this run (app.lab.live.LiveRun.schedule_origin)
+    schedule_origin: str = ""
 
 
 def _ro(a: object) -> Vector:
@@ -211,6 +214,7 @@ def make_snapshot(
         metrics=metrics,
         saved_serial=saved_serial,
         failure_detail=failure_detail,
+        schedule_origin=live.schedule_origin,
         # the eta the controller took at the last sample: its sign is the hemisphere in use
         eta_used=recorded_value(live.recorder.data, "eta", live.recorder.k - 1),
         sliding=sliding_window(

@@ -33,6 +33,7 @@ from app.lab.session import (
     shared_display_hz,
 )
 from app.lab.snapshot import Snapshot
+from app.lab.teacher_schedule import TeacherSchedule
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
 from app.ui.look import DEFAULT_LOOK, PageLook
@@ -98,8 +99,11 @@ class Lab:
         lessons: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
         look: PageLook = DEFAULT_LOOK,
+        schedule: TeacherSchedule | None = None,
     ) -> None:
         self.executor = executor
+        #: The teacher's schedule every run of every session takes (`serve --schedule FILE`).
+        self.schedule = schedule
         #: How every page opens (`forcelab serve --projector --graphics fast`).
         self.look = look
         #: The lessons every session shows (None: the built-in lessons/).
@@ -122,7 +126,7 @@ class Lab:
         if lecture:
             if not teacher_token:
                 raise ValueError("lecture mode needs a teacher token")
-            shared = Loop(executor, name="forcelab-worker-lecture")
+            shared = Loop(executor, name="forcelab-worker-lecture", schedule=schedule)
             self.lecture = Lecture(shared, teacher_token)
             shared.start()
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
@@ -211,6 +215,7 @@ class Lab:
                 lesson_library=self.lessons,
                 controllers=self.controllers,
                 look=self.look,
+                schedule=self.schedule,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)

@@ -220,7 +220,7 @@ class Worker(threading.Thread):
             describe(k, v) for k, (_, v) in diff(before, new).items() if k in SETTINGS
         )
         started = live.k > 0
-        if live.apply(new):
+        if live.apply(new, own_schedule="schedule" in change):
             when = "the run restarts at t = 0" if started else "in force from t = 0"
             self._after_restart(f"{shown or 'settings'}: {when}")
         else:

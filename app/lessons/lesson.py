@@ -77,6 +77,9 @@ class Setup:
 
     def _change(self, student: str = "") -> dict[str, Any]:
         change = dict(self.change)
+        # a step's run is its own: its [[steps.schedule]], or none (not the teacher's schedule
+        # of `serve --schedule`, which its checkpoints were not written for)
+        change.setdefault("schedule", ())
         if self.student:  # validated with the paper's controller until the student's is known
             change["controller"] = student or "paper"
         return change

@@ -26,6 +26,7 @@ from app.lab import messages as m
 from app.lab.live import World
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
 from app.lab.snapshot import Snapshot
+from app.lab.teacher_schedule import ScheduleState, TeacherSchedule
 from app.runs.replay import (
     REPLAY_SPEEDS,
     Comparison,
@@ -56,7 +57,7 @@ from app.ui.text import md_body, md_lines, md_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
-from sim.spec import SETTINGS, diff, friction_value, surface_choice
+from sim.spec import SETTINGS, Scheduled, diff, friction_value, schedule_text, surface_choice
 from sim.study.style import GAIN_SYMBOLS, PROJECTOR_FONT, PROJECTOR_WIDTH
 
 log = logging.getLogger(__name__)
@@ -325,9 +326,13 @@ class LabPanel:
         check_token: Callable[[str], bool] | None = None,
         on_teacher: Callable[[], None] | None = None,
         controllers: ControllerLibrary | None = None,
+        schedule: TeacherSchedule | None = None,
     ) -> None:
         self.client = client
         self.inbox = inbox
+        #: the teacher's schedule (serve --schedule FILE), shown under Run; None: none
+        self.schedule = schedule
+        self._schedule_shown: tuple[int, int, str] | None = None
         #: controllers of one's own offered in the Controller list (serve --controllers DIR)
         self.controllers = controllers
         self.scene = scene
@@ -363,6 +368,7 @@ class LabPanel:
         with gui.add_folder("Run"):
             self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value="exp1")
             self.title = gui.add_markdown("")
+            self.schedule_md = gui.add_markdown("")  # the teacher's schedule, if there is one
             self.gain_set = gui.add_dropdown(
                 "Gain set",
                 ("lab", "paper"),
@@ -960,6 +966,8 @@ class LabPanel:
         if snap.settings_version != self._settings_version:
             self._settings_version = snap.settings_version
             self._show_settings(snap)
+        if self.schedule is not None:
+            self._show_schedule(snap)
         # set once its settings are shown: who waits on `snap` finds the boxes as it says
         self.snap = snap
         speed = "as fast as possible" if snap.speed is None else f"{snap.speed:g}x"
@@ -1000,6 +1008,23 @@ class LabPanel:
             for e in snap.recent_events
         )
         self._set(self.events_md, f"**Events of this run**  \n{events}" if events else "")
+
+    def refresh_schedule(self) -> None:
+        """The schedule's lines again if the teacher's file changed (a paused run publishes
+        no snapshot: the publisher calls this while it waits)."""
+        if self.schedule is not None and self.snap is not None:
+            self._show_schedule(self.snap)
+
+    def _show_schedule(self, snap: Snapshot) -> None:
+        """The teacher's schedule: its events, whether this run has them, a broken edit."""
+        assert self.schedule is not None
+        state = self.schedule.current()
+        key = (snap.settings_version, state.version, snap.schedule_origin)
+        if key == self._schedule_shown:
+            return
+        self._schedule_shown = key
+        self._set(self.schedule_md, schedule_markdown(state, snap.preset.schedule,
+                                                      snap.schedule_origin))  # fmt: skip
 
     def show_orientation(self, err: OrientationError | None) -> None:
         """Sign in use, angle and norm drift of the orientation quaternion (overlay on)."""
@@ -1047,6 +1072,27 @@ class LabPanel:
     def _set(handle: viser.GuiMarkdownHandle, content: str) -> None:
         if handle.content != content:  # send only what changed
             handle.content = content
+
+
+def schedule_markdown(state: ScheduleState, in_run: tuple[Scheduled, ...], origin: str) -> str:
+    """The panel's lines on the teacher's schedule (every text from the file escaped)."""
+    events = " · ".join(
+        f"t = {e.t:g} s: " + ", ".join(f"{md_text(k, 40)} = {md_text(_short(v), 40)}"
+                                        for k, v in e.change)
+        for e in state.schedule
+    ) or "no events"  # fmt: skip
+    out = f"**The teacher's schedule** ({md_text(state.file, 80)}), for every student: {events}"
+    if origin != "teacher":
+        out += f"  \n*This run's schedule: {md_text(origin, 300)}*"
+        if in_run:
+            out += ": " + md_text(schedule_text(in_run), 300)
+    elif in_run != state.schedule:
+        out += "  \n*The file has changed: this run keeps the events it started with; Reset "
+        out += "takes the new ones*"
+    if state.problem:
+        out += f"  \n⚠ the file's last edit is not used: {md_text(state.problem, 400)}; the "
+        out += "events above stay in force"
+    return out
 
 
 def _short(v: object) -> str:

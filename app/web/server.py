@@ -24,6 +24,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 
 from app.controllers.library import ControllerLibrary
+from app.lab.teacher_schedule import TeacherSchedule
 from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import MAX_ARCHIVE_BYTES
 from app.runs.jobs import MAX_CONCURRENT_RUNS, RUN_BUDGET_S, RunExecutor
@@ -66,6 +67,7 @@ def create_app(
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
     look: PageLook = DEFAULT_LOOK,
+    schedule_file: Path | str | None = None,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -87,7 +89,12 @@ def create_app(
     only ever taken from that folder, never from a browser.
 
     look: how every page of the lab opens (projector mode, fast graphics: app.ui.panel.PageLook).
+
+    schedule_file: the teacher's schedule (app.lab.teacher_schedule): every run of the lab
+    meets its events; read again when the file changes. A broken file raises
+    ScheduleFileError (naming the line) here, before anything starts.
     """
+    schedule = TeacherSchedule(Path(schedule_file)) if schedule_file is not None else None
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
@@ -107,6 +114,7 @@ def create_app(
                 ControllerLibrary(Path(controllers_dir)) if controllers_dir is not None else None
             ),
             look=look,
+            schedule=schedule,
         )
 
     @asynccontextmanager
@@ -141,6 +149,7 @@ def create_app(
     app.state.lab = the_lab
     app.state.teacher_token = teacher_token if lecture else None  # for serve() to print, once
     app.state.lessons = library
+    app.state.schedule = schedule
     app.include_router(api.make_router(store, executor, the_lab, lessons=library))
     if the_lab is not None:
         app.include_router(relay.make_router(the_lab.port, doorman=the_lab))
@@ -167,6 +176,7 @@ def serve(
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
     look: PageLook = DEFAULT_LOOK,
+    schedule_file: Path | str | None = None,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
 
@@ -205,6 +215,7 @@ def serve(
         lessons_dir=lessons_dir,
         controllers_dir=controllers_dir,
         look=look,
+        schedule_file=schedule_file,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store
@@ -221,6 +232,16 @@ def serve(
         + (f"; {len(catalogue.problems)} could not be loaded" if catalogue.problems else ""),
         flush=True,
     )
+    schedule: TeacherSchedule | None = app.state.schedule
+    if schedule is not None:
+        state = schedule.current()
+        print(
+            f"  the teacher's schedule from {schedule.path}: {len(state.schedule)} events, in "
+            "every run (read again when the file changes)",
+            flush=True,
+        )
+        for event in state.schedule:
+            print(f"    t = {event.text()}", flush=True)
     if lecture:
         print("  lecture mode: one shared run; the teacher types this token in the lab", flush=True)
         print(f"  teacher token: {app.state.teacher_token}", flush=True)
