@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from app.lab.presence import Presence
 from app.lab.viser_lab import Lab
 from app.lessons.progress import MAX_ANSWER, Progress, ProgressStore
 from app.runs.jobs import RunExecutor
@@ -414,3 +415,102 @@ def test_a_viewer_branches_from_the_lecture_and_goes_back(tmp_path: Path) -> Non
         for c in clients:
             c.close()
         lab.stop()
+
+
+# --- presence: who opened the lab, saved or not -------------------------------------------------
+def test_a_student_who_saved_nothing_is_listed_as_left_and_yesterdays_is_not(
+    classroom: tuple[TestClient, Lab, Path],
+) -> None:
+    """A raw client connects, types nothing, saves nothing and closes: the presence table
+    (app.lab.presence, written by the lab at connect and at disconnect) lists it as left at
+    HH:MM; a presence of yesterday is not listed; a student typing a name and closing is listed
+    under it."""
+    client, lab, data = classroom
+    quiet, named, old = (f"{i:016x}" for i in (0x51, 0x52, 0x53))
+    since = classview.midnight()
+    presence = Presence(data)
+    presence.connected(old, now=since - 7200)  # yesterday's student, who left before midnight
+    presence.left(old, "Yesterday", now=since - 3600)
+    raws = []
+    try:
+        for n, identity in enumerate((quiet, named)):
+            lab.expect(f"p{n}", identity, "127.0.0.1", False)
+            raws.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=p{n}"))
+        wait_for(lambda: lab.session_count == 2)
+        opened = {s.identity: s for s in lab.session_list()}
+        row = {r.identity: r for r in presence.since(since, 10)}
+        assert row[quiet].left is None and row[quiet].last_seen >= since  # written at connect
+        lp = opened[named].lesson_panel
+        raws[1].update(lp.name, value="Noor <i>N</i>")
+        wait_for(lambda: lp.student == "Noor <i>N</i>")
+        for raw in raws:
+            raw.close()
+        wait_for(lambda: lab.session_count == 0)
+        closed = time.time()
+        assert ProgressStore(data).identities_since(since, 10) == []  # nothing was saved
+        assert RunStore(data).owners_since(since, 10) == {}
+        got = client.get("/api/class", headers=TEACHER).json()["sessions"]
+        by_id = {r["identity"]: r for r in got}
+        assert set(by_id) == {quiet, named}, got  # yesterday's is not today's
+        for identity in (quiet, named):
+            r = by_id[identity]
+            assert r["mode"] == "left" and r["client"] is None and r["left"]["exact"]
+            assert abs(r["left"]["at"] - closed) < 5.0
+            assert r["left"]["time"] == time.strftime("%H:%M", time.localtime(r["left"]["at"]))
+            assert r["run"] is None and r["lesson"] is None
+        assert by_id[named]["name"] == "Noor <i>N</i>" and by_id[quiet]["name"] == ""
+        # another process of the lab (one without these departures in memory) lists them too
+        other = classview.class_state(_NoPages(), RunStore(data))
+        assert {r["identity"] for r in other["sessions"]} == {quiet, named}
+        assert all(r["left"]["exact"] for r in other["sessions"])
+    finally:
+        for raw in raws:
+            raw.close()
+
+
+class _NoPages:
+    """A lab process with no page open (what the class view asks of a Lab)."""
+
+    lecture = None
+    lessons = None
+
+    def session_list(self) -> list[Any]:
+        return []
+
+
+def test_the_class_views_queries_use_the_time_indexes(tmp_path: Path) -> None:
+    """EXPLAIN QUERY PLAN of the three queries each poll of /api/class makes: each searches
+    its table's index on the time column, none scans a table."""
+    from app.lab import presence as presence_module
+    from app.lessons import progress as progress_module
+    from app.runs import store as store_module
+
+    for make in (RunStore, ProgressStore, Presence):  # each makes its tables and indexes
+        make(tmp_path)
+    plans = {}
+    with sqlite3.connect(tmp_path / "forcelab.sqlite") as db:
+        for name, sql in (
+            ("runs", store_module.OWNERS_SINCE),
+            ("lesson_progress", progress_module.IDENTITIES_SINCE),
+            ("presence", presence_module.SINCE),
+        ):
+            plans[name] = [row[3] for row in db.execute(f"EXPLAIN QUERY PLAN {sql}", (0.0, 10))]
+    assert any("USING COVERING INDEX runs_created (created>?)" in p for p in plans["runs"])
+    assert any("USING INDEX lesson_progress_updated (updated>?)" in p
+               for p in plans["lesson_progress"])  # fmt: skip
+    assert any("USING INDEX presence_last_seen (last_seen>?)" in p for p in plans["presence"])
+    for name, plan in plans.items():
+        assert not any(p.startswith("SCAN") for p in plan), (name, plan)
+
+
+def test_presence_is_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from app.lab import presence as presence_module
+
+    monkeypatch.setattr(presence_module, "MAX_ROWS", 5)
+    presence = Presence(tmp_path)
+    now = time.time()
+    presence.connected("ancient", now=now - presence_module.KEEP_S - 10)
+    for i in range(8):
+        presence.connected(f"{i:016x}", now=now + i)
+    kept = [s.identity for s in presence.since(0.0, 100)]
+    assert kept == [f"{i:016x}" for i in range(7, 2, -1)]  # the newest five; the old gone

@@ -22,6 +22,7 @@ from urllib.parse import parse_qs, urlsplit
 import viser
 
 from app.controllers.library import ControllerLibrary
+from app.lab.presence import Presence
 from app.lab.session import (
     DISPLAY_HZ,
     LECTURE_MIN_HZ,
@@ -140,6 +141,9 @@ class Lab:
         #: identity -> (time.time() its tab closed, it was the teacher's): since this server
         #: started, at most MAX_DEPARTURES (the class view's "left at", app.web.classview).
         self._departures: dict[str, tuple[float, bool]] = {}
+        #: Who opened the lab and when their last page closed, in the store's SQLite (every
+        #: process of the lab writes its own pages; app.web.classview reads them all).
+        self.presence = Presence(executor.store.data_dir) if executor is not None else None
         self._lock = threading.Lock()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -239,6 +243,7 @@ class Lab:
         if gone:
             session.close()
             return
+        self._note_presence(session, closed=False)
         self._share_display()
         session.start()
 
@@ -279,8 +284,22 @@ class Lab:
                 while len(self._departures) > MAX_DEPARTURES:
                     del self._departures[next(iter(self._departures))]
         if session is not None:
+            self._note_presence(session, closed=True)
             session.close()
             self._share_display()
+
+    def _note_presence(self, session: Session, closed: bool) -> None:
+        """Write the page's opening or closing to the presence table (app.lab.presence)."""
+        if self.presence is None or not session.identity:
+            return
+        try:
+            if closed:
+                name = getattr(session.lesson_panel, "student", "") or ""
+                self.presence.left(session.identity, name, bool(session.teacher))
+            else:
+                self.presence.connected(session.identity, bool(session.teacher))
+        except Exception:  # the lab goes on without it (a full disk, a locked file)
+            log.exception("presence of %s", session.identity)
 
     def snapshots(self) -> dict[int, Snapshot | None]:
         """The latest snapshot of each live loop (a lecture's shared loop once)."""

@@ -59,6 +59,13 @@ _ADDED = (
     ("runs", "TEXT NOT NULL DEFAULT '{}'"),
 )
 _COLUMNS = "step, met, updated, predicted, answers, runs"
+#: The class view's identities of today (identities_since), by the index on `updated`.
+IDENTITIES_SINCE = (
+    f"SELECT student, label, lesson, {_COLUMNS} FROM lesson_progress AS p "
+    "WHERE updated >= ? AND substr(student, 1, 3) = 'id:' AND updated = "
+    "(SELECT MAX(updated) FROM lesson_progress AS q WHERE q.student = p.student) "
+    "ORDER BY updated DESC LIMIT ?"
+)
 
 
 def clean_name(name: str) -> str:
@@ -121,6 +128,10 @@ class ProgressStore:
             for name, definition in _ADDED:  # a table of an older ForceLab
                 if name not in have:
                     db.execute(f"ALTER TABLE lesson_progress ADD COLUMN {name} {definition}")
+            # the class view's identities_since asks for the rows saved since midnight
+            db.execute(
+                "CREATE INDEX IF NOT EXISTS lesson_progress_updated ON lesson_progress (updated)"
+            )
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -184,10 +195,7 @@ class ProgressStore:
         class view's students of today, app.web.classview; a name-keyed row has no identity)."""
         with self._lock, self._connect() as db:
             rows = db.execute(
-                f"SELECT student, label, lesson, {_COLUMNS} FROM lesson_progress AS p "
-                "WHERE updated >= ? AND substr(student, 1, 3) = 'id:' AND updated = "
-                "(SELECT MAX(updated) FROM lesson_progress AS q WHERE q.student = p.student) "
-                "ORDER BY updated DESC LIMIT ?",
+                IDENTITIES_SINCE,
                 (since, max(0, int(limit))),
             ).fetchall()
         out: dict[str, tuple[str, str, Progress]] = {}

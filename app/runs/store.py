@@ -96,6 +96,12 @@ CREATE TABLE IF NOT EXISTS runs (
 );
 """
 
+#: The class view's owners of today (RunStore.owners_since; EXPLAIN QUERY PLAN in the tests).
+OWNERS_SINCE = (
+    "SELECT owner, MAX(created) FROM runs WHERE owner != '' AND created >= ? "
+    "GROUP BY +owner ORDER BY MAX(created) DESC LIMIT ?"
+)
+
 #: Columns added after the first schema: (name, SQL type and default), for ALTER TABLE.
 _ADDED_COLUMNS = (
     ("name", "TEXT NOT NULL DEFAULT ''"),
@@ -528,6 +534,10 @@ class RunStore:
             for column, decl in _ADDED_COLUMNS:  # a database of an older ForceLab
                 if column not in have:
                     db.execute(f"ALTER TABLE runs ADD COLUMN {column} {decl}")
+            # the class view's owners_since (runs created since midnight) and newest_of (each
+            # owner's newest run) ask on every poll of its page
+            db.execute("CREATE INDEX IF NOT EXISTS runs_created ON runs (created, owner)")
+            db.execute("CREATE INDEX IF NOT EXISTS runs_owner_created ON runs (owner, created)")
             # Runs whose process ended will never finish. Another process sharing this store
             # (several `forcelab serve` on one data dir: docs/deployment.md) computes its own.
             going = db.execute(
@@ -694,8 +704,9 @@ class RunStore:
         of today, app.web.classview)."""
         with self._connect() as db:
             rows = db.execute(
-                "SELECT owner, MAX(created) FROM runs WHERE owner != '' AND created >= ? "
-                "GROUP BY owner ORDER BY MAX(created) DESC LIMIT ?",
+                # `+owner`: the rows of today by the index on created, not every run's owner
+                # by the owner's index (what the planner picks for a plain GROUP BY owner)
+                OWNERS_SINCE,
                 (since, max(0, int(limit))),
             ).fetchall()
         return {str(owner): float(created) for owner, created in rows}

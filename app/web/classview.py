@@ -16,13 +16,16 @@ typed in the Lesson folder, the lesson and step it is at, the checkpoints met, t
 chosen and the short answer written for the step (app.lessons.progress keeps them with the
 step's run), the live run's time and state, and the newest run stored under that identity.
 
-A student whose tab has closed does not vanish: every identity with lesson progress saved or a
-run stored since the server's local midnight (app.lessons.progress.ProgressStore.
-identities_since, app.runs.store.RunStore.owners_since) and no page connected now has a row
-built from that record: the name saved with it, the lesson last saved and its step, the
+A student whose tab has closed does not vanish: every identity with a lab page opened, lesson
+progress saved or a run stored since the server's local midnight (app.lab.presence.Presence.
+since, app.lessons.progress.ProgressStore.identities_since, app.runs.store.RunStore.
+owners_since) and no page connected now has a row built from that record: the name saved with
+it (or typed in its Lesson folder when the page closed), the lesson last saved and its step, the
 checkpoints met, the prediction and answer, the newest run, and `left` = when its last tab
-closed (the lab remembers that since it started: "left at HH:MM", server time), else when its
-record was last saved ("last saved HH:MM", after a restart). An identity connected now appears
+closed (the presence table has it, written by every process of the lab, and the lab remembers
+it since it started: "left at HH:MM", server time), else when it was last seen or its record
+last saved ("last saved HH:MM", after a crash). A student who connected, saved nothing and
+closed the tab is listed too, from the presence table alone. An identity connected now appears
 once, as connected. Connected rows come first, then those who left, newest first.
 
 The page builds its rows with textContent only: a name or an answer is shown as text, never as
@@ -42,6 +45,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.lab.presence import Presence
 from app.lessons.library import default_library
 from app.lessons.progress import MAX_ANSWER, MAX_NAME, Progress, ProgressStore
 from app.runs.store import RunStore, run_label
@@ -183,10 +187,17 @@ def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
         ):
             saved[identity] = (label, progress)
         owners = store.owners_since(since, wanted)
-    departed = lab.departures() if hasattr(lab, "departures") else {}
+        seen = {s.identity: s for s in Presence(store.data_dir).since(since, wanted)}
+    else:
+        seen = {}
+    departed = dict(lab.departures()) if hasattr(lab, "departures") else {}
     last = {i: p.updated for i, (_, p) in saved.items() if p is not None}
     for owner, created in owners.items():
         last[owner] = max(last.get(owner, 0.0), created)
+    for identity, s in seen.items():  # a page opened today, saved or not (any process's)
+        last[identity] = max(last.get(identity, 0.0), s.last_seen)
+        if s.left is not None and identity not in departed:
+            departed[identity] = (s.left, s.teacher)
     for identity, (gone, _) in departed.items():  # the lab saw its tab close today
         if identity in last and gone >= since:
             last[identity] = gone
@@ -213,6 +224,8 @@ def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
     lessons = _lessons(lab) if left else {}
     for identity in left:
         label, record = saved.get(identity, ("", None))
+        if not label and identity in seen:  # the name its Lesson folder had when it closed
+            label = seen[identity].name
         gone, teacher = departed.get(identity, (0.0, False))
         exact = gone >= since  # the lab saw the tab close (since it started), else: last saved
         at = last[identity]  # that time, or the record's
