@@ -163,7 +163,8 @@ def test_a_viewer_branches_tries_a_gain_and_goes_back_in_one_click(lecture: str)
             assert live(api)["gains"]["xi2"] == xi2
             press_until(page, "Play", lambda: sim_time_shown(page) > t0 + 0.05)
             assert live(api)["gains"]["xi2"] == xi2 and xi2 != pytest.approx(10**-2.5, rel=1e-3)
-            press_until(page, "Pause", lambda: "paused" in status_line(page))
+            # (at 1x a page's actions may take the branch's run to its end at 10 s meanwhile)
+            press_until(page, "Pause", lambda: re.search(r"paused|finished", status_line(page)))
             settled_shot(page, "lecture-branch-gain.png", scene=False)
 
             # one click: back on the shared run, its time and its gain
