@@ -22,6 +22,7 @@ from urllib.parse import parse_qs, urlsplit
 import viser
 
 from app.controllers.library import ControllerLibrary
+from app.lab.presence import Presence
 from app.lab.session import (
     DISPLAY_HZ,
     LECTURE_MIN_HZ,
@@ -33,6 +34,7 @@ from app.lab.session import (
     shared_display_hz,
 )
 from app.lab.snapshot import Snapshot
+from app.lab.teacher_schedule import TeacherSchedule
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
 from app.ui.look import DEFAULT_LOOK, PageLook
@@ -98,8 +100,11 @@ class Lab:
         lessons: LessonLibrary | None = None,
         controllers: ControllerLibrary | None = None,
         look: PageLook = DEFAULT_LOOK,
+        schedule: TeacherSchedule | None = None,
     ) -> None:
         self.executor = executor
+        #: The teacher's schedule every run of every session takes (`serve --schedule FILE`).
+        self.schedule = schedule
         #: How every page opens (`forcelab serve --projector --graphics fast`).
         self.look = look
         #: The lessons every session shows (None: the built-in lessons/).
@@ -122,7 +127,7 @@ class Lab:
         if lecture:
             if not teacher_token:
                 raise ValueError("lecture mode needs a teacher token")
-            shared = Loop(executor, name="forcelab-worker-lecture")
+            shared = Loop(executor, name="forcelab-worker-lecture", schedule=schedule)
             self.lecture = Lecture(shared, teacher_token)
             shared.start()
         with contextlib.redirect_stdout(io.StringIO()):  # viser prints its internal URL: hide it
@@ -136,6 +141,9 @@ class Lab:
         #: identity -> (time.time() its tab closed, it was the teacher's): since this server
         #: started, at most MAX_DEPARTURES (the class view's "left at", app.web.classview).
         self._departures: dict[str, tuple[float, bool]] = {}
+        #: Who opened the lab and when their last page closed, in the store's SQLite (every
+        #: process of the lab writes its own pages; app.web.classview reads them all).
+        self.presence = Presence(executor.store.data_dir) if executor is not None else None
         self._lock = threading.Lock()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -211,6 +219,7 @@ class Lab:
                 lesson_library=self.lessons,
                 controllers=self.controllers,
                 look=self.look,
+                schedule=self.schedule,
             )
         except Exception:
             log.exception("could not start a session for client %s", client.client_id)
@@ -234,6 +243,7 @@ class Lab:
         if gone:
             session.close()
             return
+        self._note_presence(session, closed=False)
         self._share_display()
         session.start()
 
@@ -274,8 +284,22 @@ class Lab:
                 while len(self._departures) > MAX_DEPARTURES:
                     del self._departures[next(iter(self._departures))]
         if session is not None:
+            self._note_presence(session, closed=True)
             session.close()
             self._share_display()
+
+    def _note_presence(self, session: Session, closed: bool) -> None:
+        """Write the page's opening or closing to the presence table (app.lab.presence)."""
+        if self.presence is None or not session.identity:
+            return
+        try:
+            if closed:
+                name = getattr(session.lesson_panel, "student", "") or ""
+                self.presence.left(session.identity, name, bool(session.teacher))
+            else:
+                self.presence.connected(session.identity, bool(session.teacher))
+        except Exception:  # the lab goes on without it (a full disk, a locked file)
+            log.exception("presence of %s", session.identity)
 
     def snapshots(self) -> dict[int, Snapshot | None]:
         """The latest snapshot of each live loop (a lecture's shared loop once)."""
