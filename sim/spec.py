@@ -246,9 +246,9 @@ class Setting:
 
     @property
     def form_label(self) -> str:
-        """'B_v [N s/m]': the label of its box in a form, with the unit."""
-        text = self.label or self.name
-        return f"{text} [{self.unit}]" if self.unit else text
+        """'B_v [N s/m]', 'μ': the label of its box in a form, in the paper's notation where it
+        has one (symbol), with the unit."""
+        return f"{self.symbol} [{self.unit}]" if self.unit else self.symbol
 
     @property
     def hint(self) -> str:

@@ -141,7 +141,7 @@ def test_a_student_session_in_chromium(server: str) -> None:
             page.get_by_role("option", name="coulomb", exact=True).click()
             wait_until("coulomb friction", lambda: live(api)["friction"] == "coulomb")
             mu = page.locator(
-                ".mantine-Flex-root", has=page.get_by_text("mu", exact=True)
+                ".mantine-Flex-root", has=page.get_by_text("μ", exact=True)
             ).last.locator("input")
             enter(mu, "0.2")
             wait_until(
