@@ -12,6 +12,7 @@ forcelab csv BUNDLE --out F    the trace of a bundle.zip as CSV (made from its t
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
@@ -272,6 +273,20 @@ def _lessons_dir(text: str) -> Path:
     return path.resolve()
 
 
+def _lab_processes(args: argparse.Namespace) -> int:
+    """--lab-processes, or its default: one per CPU core in sandbox mode, one for a lecture."""
+    if args.lab_processes is None:
+        return 1 if args.lecture else max(1, os.cpu_count() or 1)
+    if args.lecture and args.lab_processes > 1:
+        raise SystemExit(
+            "forcelab serve: a --lecture runs in one process (its one shared loop lives "
+            "there): leave out --lab-processes or give 1"
+        )
+    if args.lab_processes < 0:
+        raise SystemExit("forcelab serve: --lab-processes is 0 or more")
+    return int(args.lab_processes)
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     from app.web.server import serve
 
@@ -288,6 +303,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         lessons_dir=args.lessons,
         controllers_dir=args.controllers,
         look=PageLook(projector=args.projector, graphics=args.graphics),
+        lab_processes=_lab_processes(args),
     )
     return 0
 
@@ -578,6 +594,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="a folder of your own lessons, shown in place of the built-in lessons/ (copy one "
         "in to keep it); read again when a file changes; a broken file is an error line of the "
         "lesson list (check them with `forcelab lesson check --dir DIR`)",
+    )
+    p_serve.add_argument(
+        "--lab-processes",
+        metavar="N",
+        type=int,
+        default=None,
+        help="sandbox mode: run the live sessions in N lab processes behind the one port, each "
+        "session pinned to one, a crashed one restarted (default: one per CPU core; 0 or 1: "
+        "the sessions in the server's own process). A --lecture is always one process: its "
+        "one shared loop lives there. docs/deployment.md, 'Lab processes'",
     )
     p_serve.set_defaults(func=_cmd_serve)
     p_export = sub.add_parser(

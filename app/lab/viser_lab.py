@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 import viser
@@ -62,6 +63,49 @@ class Visitor:
     identity: str = ""
     address: str = "unknown"
     teacher: bool = False
+    #: Markdown shown at the top of the new session's panel (app.lab.pool: "the lab's process
+    #: for your session stopped at HH:MM"); '' for none.
+    notice: str = ""
+    #: Markdown shown instead of a session ('' admits): the limits a pool of lab processes
+    #: checks for all of them at once (app.lab.pool.LabPool.admit), not one process alone.
+    refusal: str = ""
+
+
+@dataclass(frozen=True)
+class SessionSummary:
+    """What the class view reads of one live session (app.web.classview), picklable: a lab
+    process sends these to the server's process (app.lab.pool)."""
+
+    client: int  # the session's number (as snapshots() numbers it)
+    identity: str
+    teacher: bool
+    mode: str  # "sandbox", "lecture" or "branch"
+    #: The Lesson folder's state: (student, lesson or None, step index, met, predicted,
+    #: written, runs), as app.web.classview._where takes them.
+    lesson: tuple[Any, ...]
+    t: float | None  # [s] of the latest snapshot (None: none yet)
+    status: str
+    preset: str
+
+
+def summarize(session: Session, number: int) -> SessionSummary:
+    """The SessionSummary of `session`, numbered `number` (read under its lesson panel's lock)."""
+    lp = session.lesson_panel
+    with lp._lock:
+        lesson = (lp.student, lp.lesson, lp.index, dict(lp.met), dict(lp.answers),
+                  dict(lp.written), dict(lp.runs))  # fmt: skip
+    snap = session.latest()
+    mode = "sandbox" if session.lecture is None else ("branch" if session.branched else "lecture")
+    return SessionSummary(
+        client=number,
+        identity=session.identity,
+        teacher=bool(session.teacher),
+        mode=mode,
+        lesson=lesson,
+        t=None if snap is None else round(snap.t, 3),
+        status="" if snap is None else snap.status,
+        preset="" if snap is None else snap.base_preset,
+    )
 
 
 def per_address_message(limit: int) -> str:
@@ -76,6 +120,15 @@ def full_message(limit: int) -> str:
         f"**The lab is full ({limit} sessions): try again later.** "
         "Closing this tab and reopening it in a few minutes is enough."
     )
+
+
+def _notify(session: Session, text: str) -> Callable[[], None]:
+    """Tell a teacher's lab page that the comparison is open (ids only: no user text)."""
+
+    def done() -> None:
+        session.client.add_notification("Class view", text, auto_close_seconds=8.0)
+
+    return done
 
 
 #: The session number /api/live shows for the shared loop of a lecture.
@@ -150,15 +203,29 @@ class Lab:
             return len(self.sessions)
 
     # --- who is behind a connection (the relay tells, app.web.relay.Doorman) -------------------
-    def expect(self, ticket: str, identity: str, address: str, teacher: bool) -> None:
+    def expect(
+        self,
+        ticket: str,
+        identity: str,
+        address: str,
+        teacher: bool,
+        *,
+        notice: str = "",
+        refusal: str = "",
+    ) -> None:
         with self._lock:
-            self._tickets[ticket] = Visitor(identity, address, teacher)
+            self._tickets[ticket] = Visitor(identity, address, teacher, notice, refusal)
             while len(self._tickets) > MAX_TICKETS:
                 del self._tickets[next(iter(self._tickets))]
 
     def forget_ticket(self, ticket: str) -> None:
         with self._lock:
             self._tickets.pop(ticket, None)
+
+    def admit(self, ticket: str, identity: str, address: str, teacher: bool) -> int:
+        """The relay's doorman (app.web.relay.Doorman): expect the visitor; the viser port."""
+        self.expect(ticket, identity, address, teacher)
+        return self.port
 
     def visitor(self, client: viser.ClientHandle) -> Visitor:
         """The relay's word on this client (its upstream path holds the ticket); a client that
@@ -182,7 +249,7 @@ class Lab:
                 and visitor.address != "unknown"
                 and same >= self.max_per_address
             )
-            if full or crowded:
+            if full or crowded or visitor.refusal:
                 self.refused += 1
             else:
                 self._starting += 1
@@ -198,6 +265,12 @@ class Lab:
                         same, client.client_id)  # fmt: skip
             client.gui.add_markdown(per_address_message(self.max_per_address))
             return
+        if visitor.refusal:  # the pool's limits, over all its processes (app.lab.pool)
+            log.warning("client %s refused by the pool", client.client_id)
+            client.gui.add_markdown(visitor.refusal)
+            return
+        if visitor.notice:  # above the session's folders: built first
+            client.gui.add_markdown(visitor.notice, order=-10.0)
         try:
             session = Session(
                 client,
@@ -290,9 +363,22 @@ class Lab:
         with self._lock:
             return [self.sessions[cid] for cid in sorted(self.sessions)]
 
+    def session_summaries(self) -> list[SessionSummary]:
+        """What the class view shows of each session now, in the order they connected."""
+        return [summarize(s, s.client.client_id) for s in self.session_list()]
+
     def teacher_identities(self) -> set[str]:
         """The identities of the pages open now that gave the teacher token."""
         return {s.identity for s in self.session_list() if s.identity and s.teacher}
+
+    def compare_for(self, identity: str, run: str, against: str | None, text: str) -> int:
+        """Open stored `run` (`against` overlaid) in Replay & compare of every page of
+        `identity` open as the teacher, each told `text` once it shows (the class view's
+        compare); how many pages."""
+        mine = [s for s in self.session_list() if identity and s.identity == identity and s.teacher]
+        for s in mine:
+            s.compare(run, against, then=_notify(s, text))
+        return len(mine)
 
     def departures(self) -> dict[str, tuple[float, bool]]:
         """identity -> (when its last lab page closed, it was the teacher's), since this server

@@ -34,7 +34,6 @@ from __future__ import annotations
 import html
 import logging
 import time
-from collections.abc import Callable
 from datetime import datetime
 from typing import Any
 
@@ -126,12 +125,6 @@ def _where(
     return out
 
 
-def _lesson_row(lp: Any) -> dict[str, Any]:
-    """Where the session's Lesson folder is (app.ui.lesson_panel.LessonPanel), under its lock."""
-    with lp._lock:
-        return _where(lp.student, lp.lesson, lp.index, lp.met, lp.answers, lp.written, lp.runs)
-
-
 def _saved_row(label: str, saved: Progress | None, lessons: dict[str, Any]) -> dict[str, Any]:
     """Where a student's saved progress (app.lessons.progress) left them, as _where says it; a
     lesson whose file is gone is named by its id, without a step."""
@@ -169,7 +162,7 @@ def _lessons(lab: Any) -> dict[str, Any]:
 def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
     """The class today (the JSON of GET /api/class): one row per connected lab session, then
     one per identity seen since midnight whose pages have all closed, newest first."""
-    sessions = lab.session_list()[:MAX_ROWS]
+    sessions = lab.session_summaries()[:MAX_ROWS]  # app.lab.viser_lab.SessionSummary
     connected = {s.identity for s in sessions if s.identity}
     since = midnight()
     room = MAX_ROWS - len(sessions)
@@ -194,19 +187,17 @@ def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
     newest = store.newest_of(connected | set(left)) if store else {}
     rows = []
     for s in sessions:
-        snap = s.latest()
-        mode = "sandbox" if s.lecture is None else ("branch" if s.branched else "lecture")
         rows.append(
             {
-                "client": s.client.client_id,
+                "client": s.client,
                 "identity": s.identity,
                 "teacher": s.teacher,
-                "mode": mode,
+                "mode": s.mode,
                 "left": None,
-                **_lesson_row(s.lesson_panel),
-                "t": None if snap is None else round(snap.t, 3),
-                "status": "" if snap is None else snap.status,
-                "preset": "" if snap is None else snap.base_preset,
+                **_where(*s.lesson),
+                "t": s.t,
+                "status": s.status,
+                "preset": s.preset,
                 "run": _run(newest.get(s.identity)),
             }
         )
@@ -240,15 +231,6 @@ def class_state(lab: Any, store: RunStore | None) -> dict[str, Any]:
 class CompareBody(BaseModel):
     model_config = ConfigDict(extra="forbid")
     run: str = Field(min_length=1, max_length=64)
-
-
-def _notify(session: Any, text: str) -> Callable[[], None]:
-    """Tell the teacher's lab page that the comparison is open (its ids only: no user text)."""
-
-    def done() -> None:
-        session.client.add_notification("Class view", text, auto_close_seconds=8.0)
-
-    return done
 
 
 def make_router(lab: Any, store: RunStore) -> APIRouter:
@@ -290,8 +272,7 @@ def make_router(lab: Any, store: RunStore) -> APIRouter:
         if rec is None:
             raise HTTPException(status_code=404, detail=f"no run with id {body.run[:64]!r}")
         identity = str((request.scope.get("state") or {}).get("identity", ""))
-        mine = [s for s in lab.session_list() if s.identity == identity and s.teacher]
-        if not identity or not mine:
+        if not identity or identity not in lab.teacher_identities():
             raise HTTPException(
                 status_code=409,
                 detail="no lab page of yours is open as the teacher: open the lab in this "
@@ -302,9 +283,8 @@ def make_router(lab: Any, store: RunStore) -> APIRouter:
         what = f"Run {rec.id} is in Replay & compare" + (
             f", your run {against} overlaid" if against else ""
         )
-        for s in mine:
-            s.compare(body.run, against, then=_notify(s, what))
-        return {"opened": len(mine), "run": body.run, "against": against}
+        opened = lab.compare_for(identity, body.run, against, what)
+        return {"opened": opened, "run": body.run, "against": against}
 
     return router
 

@@ -38,12 +38,18 @@ SUBPROTOCOL_PREFIX = "viser-v"
 UPSTREAM_OPEN_TIMEOUT = 10.0
 
 
-class Doorman(Protocol):
-    """What the relay tells the lab of a connection before viser sees it (app.lab.viser_lab.Lab):
-    under the one-time `ticket` (the path of the upstream websocket) the client's identity
-    (app.web.guard's signed cookie), its address, and whether it sent the teacher token."""
+#: How long the relay waits for the lab to take a visitor (a lab process answering its pipe) [s].
+ADMIT_TIMEOUT = 15.0
 
-    def expect(self, ticket: str, identity: str, address: str, teacher: bool) -> None: ...
+
+class Doorman(Protocol):
+    """What the relay tells the lab of a connection before viser sees it (app.lab.viser_lab.Lab,
+    or app.lab.pool.LabPool for lab processes): under the one-time `ticket` (the path of the
+    upstream websocket) the client's identity (app.web.guard's signed cookie), its address, and
+    whether it sent the teacher token. `admit` answers the port of the viser server that takes
+    the connection. Both may block (a pool asks a process): the relay calls them in a thread."""
+
+    def admit(self, ticket: str, identity: str, address: str, teacher: bool) -> int: ...
 
     def forget_ticket(self, ticket: str) -> None: ...
 
@@ -64,15 +70,15 @@ def _client_file(relpath: str) -> Path:
     return path
 
 
-def make_router(viser_port: int, prefix: str = "/lab", doorman: Doorman | None = None) -> APIRouter:
+def make_router(doorman: Doorman, prefix: str = "/lab") -> APIRouter:
     """Routes for the lab: GET {prefix}/..., websocket {prefix}.
 
     Viser learns nothing of the HTTP upgrade (no cookie, no address), so the relay opens the
     upstream socket at a one-time path `/?ticket=<random>` and tells `doorman` first who is
-    behind that ticket; the lab reads the path of the connection viser accepted.
+    behind that ticket (which also says which viser port takes it); the lab reads the path of
+    the connection viser accepted.
     """
     router = APIRouter()
-    upstream = f"ws://127.0.0.1:{viser_port}"
 
     @router.get(prefix, include_in_schema=False)
     def lab_redirect() -> RedirectResponse:
@@ -97,16 +103,25 @@ def make_router(viser_port: int, prefix: str = "/lab", doorman: Doorman | None =
         state = ws.scope.get("state") or {}
         ticket = secrets.token_urlsafe(16)
         client = ws.scope.get("client")
-        if doorman is not None:
-            doorman.expect(
-                ticket,
-                str(state.get("identity", "")),
-                str(client[0]) if client else "unknown",
-                bool(state.get("teacher", False)),
+        try:
+            port = await asyncio.wait_for(
+                asyncio.to_thread(
+                    doorman.admit,
+                    ticket,
+                    str(state.get("identity", "")),
+                    str(client[0]) if client else "unknown",
+                    bool(state.get("teacher", False)),
+                ),
+                ADMIT_TIMEOUT,
             )
+        except Exception as exc:  # no lab process took it (starting again after a crash)
+            log.warning("lab relay: the lab did not take the connection: %r", exc)
+            await asyncio.to_thread(doorman.forget_ticket, ticket)
+            await ws.close(code=1011, reason="the lab is not running")
+            return
         try:
             up = await connect(
-                f"{upstream}/?ticket={ticket}",
+                f"ws://127.0.0.1:{port}/?ticket={ticket}",
                 subprotocols=[Subprotocol(p) for p in wanted] or None,
                 max_size=None,
                 compression=None,
@@ -115,8 +130,7 @@ def make_router(viser_port: int, prefix: str = "/lab", doorman: Doorman | None =
             )
         except (OSError, TimeoutError, websockets.exceptions.WebSocketException) as exc:
             log.warning("lab relay: viser is not reachable: %s", exc)
-            if doorman is not None:
-                doorman.forget_ticket(ticket)
+            await asyncio.to_thread(doorman.forget_ticket, ticket)
             await ws.close(code=1011, reason="the lab is not running")
             return
         await ws.accept(subprotocol=up.subprotocol)
@@ -157,8 +171,7 @@ def make_router(viser_port: int, prefix: str = "/lab", doorman: Doorman | None =
                     log.debug("lab relay ended: %r", error)
         finally:
             log.debug("lab relay closed: largest message from the browser %d bytes", largest)
-            if doorman is not None:
-                doorman.forget_ticket(ticket)
+            await asyncio.to_thread(doorman.forget_ticket, ticket)
             await up.close()
             if ws.client_state == WebSocketState.CONNECTED:
                 try:

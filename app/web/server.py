@@ -13,6 +13,7 @@ it binds 127.0.0.1 unless told otherwise.
 from __future__ import annotations
 
 import html
+import logging
 import os
 import secrets
 from collections.abc import AsyncIterator
@@ -66,6 +67,7 @@ def create_app(
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
     look: PageLook = DEFAULT_LOOK,
+    lab_processes: int = 0,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -87,14 +89,41 @@ def create_app(
     only ever taken from that folder, never from a browser.
 
     look: how every page of the lab opens (projector mode, fast graphics: app.ui.panel.PageLook).
+
+    lab_processes: 2 or more runs the sandbox's sessions in that many lab processes behind the
+    one port (app.lab.pool.LabPool; it returns once they are ready); 0 or 1, the lab in this
+    process. A lecture is always in this process (its one shared loop is one process's).
     """
+    if lecture and lab_processes > 1:
+        raise ValueError("a lecture runs in one process: lab_processes must be 0 or 1")
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     executor = RunExecutor(store, max_concurrent=max_concurrent_runs, budget_s=run_budget_s)
     library = LessonLibrary(Path(lessons_dir)) if lessons_dir is not None else default_library()
-    the_lab = None
-    if lab:
+    the_lab: Any = None
+    if lab and lab_processes > 1:
+        from app.lab.pool import LabPool, LabSettings
+        from app.lab.viser_lab import MAX_SESSIONS_PER_ADDRESS
+
+        the_lab = LabPool(
+            LabSettings(
+                data_dir=str(store.data_dir),
+                max_concurrent_runs=max_concurrent_runs,
+                run_budget_s=run_budget_s,
+                teacher_token=teacher_token,
+                max_per_address=max_sessions_per_address or MAX_SESSIONS_PER_ADDRESS,
+                lessons_dir=str(Path(lessons_dir).resolve()) if lessons_dir is not None else None,
+                controllers_dir=(
+                    str(Path(controllers_dir).resolve()) if controllers_dir is not None else None
+                ),
+                look=look,
+                log_level=logging.getLevelName(logging.getLogger().getEffectiveLevel()),
+            ),
+            lab_processes,
+            lessons=library,
+        )
+    elif lab:
         from app.lab.viser_lab import MAX_SESSIONS_PER_ADDRESS, Lab  # viser starts a thread
 
         the_lab = Lab(
@@ -143,7 +172,7 @@ def create_app(
     app.state.lessons = library
     app.include_router(api.make_router(store, executor, the_lab, lessons=library))
     if the_lab is not None:
-        app.include_router(relay.make_router(the_lab.port, doorman=the_lab))
+        app.include_router(relay.make_router(the_lab))
         app.include_router(classview.make_router(the_lab, store))  # /class, for the teacher
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
@@ -167,14 +196,16 @@ def serve(
     lessons_dir: Path | str | None = None,
     controllers_dir: Path | str | None = None,
     look: PageLook = DEFAULT_LOOK,
+    lab_processes: int = 0,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
+
+    lab_processes: see create_app (2 or more: that many lab processes, sandbox mode only).
 
     lecture=True: one shared run; the teacher token (given, or made here) is printed once.
 
     $FORCELAB_LOG sets the log level (e.g. DEBUG: every GUI message and every event applied).
     """
-    import logging
     import socket
 
     import uvicorn
@@ -205,6 +236,7 @@ def serve(
         lessons_dir=lessons_dir,
         controllers_dir=controllers_dir,
         look=look,
+        lab_processes=lab_processes,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store
@@ -221,6 +253,14 @@ def serve(
         + (f"; {len(catalogue.problems)} could not be loaded" if catalogue.problems else ""),
         flush=True,
     )
+    pool = app.state.lab
+    if getattr(pool, "pids", None):
+        times = ", ".join(f"{t:.1f}" for t in pool.start_times)
+        print(
+            f"  {len(pool.pids)} lab processes (pids {', '.join(map(str, pool.pids))}; "
+            f"started in {times} s)",
+            flush=True,
+        )
     if lecture:
         print("  lecture mode: one shared run; the teacher types this token in the lab", flush=True)
         print(f"  teacher token: {app.state.teacher_token}", flush=True)

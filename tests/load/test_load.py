@@ -45,19 +45,38 @@ TEACHER_TOKEN = "load-test-teacher-token"
 
 
 # --- the server process, read from /proc ------------------------------------------------------
+def process_tree(pid: int) -> list[int]:
+    """`pid` and its descendants (the server and its lab processes, app.lab.pool)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            continue
+    return out
+
+
 def proc_stats(pid: int) -> dict[str, float]:
-    """CPU seconds (user + system), resident memory [MB] and threads of a process."""
-    with open(f"/proc/{pid}/stat") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
+    """CPU seconds (user + system), resident memory [MB] and threads of a process and its
+    descendants (the lab processes of `serve --lab-processes N`), summed."""
     ticks = os.sysconf("SC_CLK_TCK")
-    cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14, 15)
-    status = Path(f"/proc/{pid}/status").read_text().splitlines()
-    values = {line.split(":")[0]: line.split(":")[1].split() for line in status if ":" in line}
-    return {
-        "cpu_s": cpu,
-        "rss_mb": int(values["VmRSS"][0]) / 1024.0,
-        "threads": float(values["Threads"][0]),
-    }
+    total = {"cpu_s": 0.0, "rss_mb": 0.0, "threads": 0.0, "processes": 0.0}
+    for p in process_tree(pid):
+        try:
+            with open(f"/proc/{p}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            status = Path(f"/proc/{p}/status").read_text().splitlines()
+        except OSError:
+            continue  # ended meanwhile
+        values = {line.split(":")[0]: line.split(":")[1].split() for line in status if ":" in line}
+        total["cpu_s"] += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (14, 15)
+        total["rss_mb"] += int(values["VmRSS"][0]) / 1024.0
+        total["threads"] += float(values["Threads"][0])
+        total["processes"] += 1
+    return total
 
 
 def get_json(url: str) -> Any:
@@ -228,7 +247,9 @@ async def _wait_playing(clients: list[LabClient]) -> None:
 def _check_freed(out: dict[str, Any]) -> None:
     base, after = out["baseline"], out["after_close"]
     # every session's worker and publisher thread has ended; viser's pool may stay (bounded)
-    assert after["threads"] <= base["threads"] + VISER_POOL_THREADS + 2, (base, after)
+    # (one such pool per process: the server's and each lab process's)
+    pools = VISER_POOL_THREADS * max(1, int(base.get("processes", 1)))
+    assert after["threads"] <= base["threads"] + pools + 2, (base, after)
     assert after["threads"] <= out["threads_running"] - min(out["clients"], 16), out
 
 

@@ -68,6 +68,8 @@ class LabClient:
     status: str = ""  # the panel's latest status line (markdown)
     restarts: int = 0
     first_frame_at: float | None = None
+    #: Sent with the handshake, as a browser's (e.g. the identity cookie: {"Cookie": ...}).
+    headers: dict[str, str] = field(default_factory=dict)
     _ws: Any = None
     _reader: asyncio.Task[None] | None = None
 
@@ -79,6 +81,7 @@ class LabClient:
             open_timeout=timeout,
             ping_interval=None,
             compression=None,
+            additional_headers=self.headers or None,
         )
         await self.send(CAMERA)
         self._reader = asyncio.create_task(self._read())
