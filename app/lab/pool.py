@@ -385,6 +385,7 @@ class LabPool:
                     self._departures[key] = (when, False)
             while len(self._lost) > MAX_LOST:
                 self._lost.popitem(last=False)
+        child.process.join(1)  # reap it: its exit code
         log.error("lab process %d stopped (exit code %s): %d identities lost their session",
                   child.pid, child.process.exitcode, len(lost))  # fmt: skip
         child.conn.close()
