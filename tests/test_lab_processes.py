@@ -100,10 +100,14 @@ def session_of(url: str, cookie: str) -> set[int]:
     return {s["session"] for s in get_json(f"{url}/api/live", {"Cookie": cookie})}
 
 
+DATA: dict[str, Path] = {}  # the module's server's data directory
+
+
 @pytest.fixture(scope="module")
 def two_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]]:
     """One server with two lab processes and at most 3 sessions in all."""
     data = tmp_path_factory.mktemp("procs")
+    DATA["dir"] = data
     with server_process(data, TWO, env={"FORCELAB_MAX_SESSIONS": "3"}) as (url, proc):
         assert len(lab_children(proc.pid)) == 2
         yield url, proc.pid
@@ -144,6 +148,59 @@ def test_two_identities_on_two_processes_play_and_the_views_see_both(
         finally:
             await asyncio.gather(a.close(), b.close())
         await until(lambda: get_json(f"{url}/api/health")["live_sessions"] == 0, what="0 left")
+
+    asyncio.run(main())
+
+
+def test_the_class_view_opens_a_comparison_in_the_teachers_tab_on_its_process(
+    two_processes: tuple[str, int],
+) -> None:
+    """The teacher's tab (the token on its upgrade) is on one lab process and a student on the
+    other: /class answers the teacher's cookie, and Compare opens the run in that tab."""
+    url, _ = two_processes
+    ws = url.replace("http://", "ws://") + "/lab"
+    from app.lab.live import LiveRun
+    from app.runs.jobs import RunExecutor
+    from app.runs.store import RunStore
+
+    store = RunStore(DATA["dir"])  # the server's run store, from this process too
+    live_run = LiveRun("exp1")
+    live_run.advance(5)
+    run = RunExecutor(store).save_live(live_run.trace(), owner="00000000000000a1")
+    teacher_cookie, student_cookie = new_cookie(url), new_cookie(url)
+
+    def post_compare() -> Any:
+        request = urllib.request.Request(
+            f"{url}/api/class/compare",
+            data=json.dumps({"run": run}).encode(),
+            headers={"Cookie": teacher_cookie, "Content-Type": "application/json"},
+            method="POST",
+        )
+        with urllib.request.urlopen(request, timeout=30) as response:
+            return json.loads(response.read())
+
+    async def main() -> None:
+        student = await open_client(ws, student_cookie, "student")
+        teacher = LabClient(
+            ws, name="teacher", headers={"Cookie": teacher_cookie, **TEACHER_HEADERS}
+        )
+        await teacher.connect()
+        await teacher.wait_for(lambda c: "Inject" in c.buttons)
+        try:
+            rows = await until(lambda: len(connected(url)) == 2 and connected(url), what="2")
+            assert len({n // SESSION_STRIDE for n in rows}) == 2
+            await until(lambda: store.get(run) and store.get(run).status == "done", what="run")
+            page = await asyncio.to_thread(get_json, f"{url}/api/class", {"Cookie": teacher_cookie})
+            assert any(r["teacher"] for r in page["sessions"])  # its tab made it the teacher
+            answer = await asyncio.to_thread(post_compare)
+            assert answer["opened"] == 1
+            await teacher.wait_for(
+                lambda c: any(f"Run {run} is in Replay & compare" in n for n in c.notifications),
+                timeout=30,
+            )
+            assert not student.notifications
+        finally:
+            await asyncio.gather(student.close(), teacher.close())
 
     asyncio.run(main())
 

@@ -37,6 +37,9 @@ ARTIFACTS = Path(os.environ.get("FORCELAB_ARTIFACTS", ROOT / "tmp" / "artifacts"
 SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
 LOAD_CLIENTS, LECTURE_VIEWERS = 30, 100
 LOAD_SECONDS = float(os.environ.get("FORCELAB_LOAD_SECONDS", "600"))
+#: `serve --lab-processes` of the sandbox runs ($FORCELAB_LOAD_LAB_PROCESSES; default: the
+#: server's own default, one per core). The figures count the server and its lab processes.
+LAB_PROCESSES = os.environ.get("FORCELAB_LOAD_LAB_PROCESSES", str(os.cpu_count() or 1))
 SAMPLE_EVERY = 5.0  # [s]
 #: viser runs sync callbacks on a ThreadPoolExecutor(max_workers=32): idle pool threads stay.
 VISER_POOL_THREADS = 32
@@ -106,6 +109,8 @@ class Figures:
     refused: int = 0
     restarts: int = 0  # Play pressed again after a run finished
     frames_during: list[int] = field(default_factory=list)  # per client, while measured
+    lab_processes: int = 0  # serve --lab-processes (0: the lab in the server's process)
+    client_cpu_percent: float | None = None  # the load clients' process while measured
 
     def summary(self) -> dict[str, Any]:
         s = self.samples
@@ -114,6 +119,7 @@ class Figures:
         fps = [f for x in steady for f in x["fps"]]
         return {
             "mode": self.mode,
+            "lab_processes": self.lab_processes,
             "clients": self.clients,
             "seconds": self.seconds,
             "load_average_before": self.load_before,
@@ -135,6 +141,7 @@ class Figures:
             "baseline": self.baseline,
             "after_close": self.after_close,
             "refused": self.refused,
+            "client_cpu_percent": self.client_cpu_percent,
             "restarts": self.restarts,
             "frames_per_client_min": min(self.frames_during, default=0),
             "fps_per_client_mean": statistics.mean(self.frames_during) / self.seconds
@@ -209,8 +216,8 @@ async def _wait_sessions(url: str, n: int, timeout: float = 60.0) -> int:
 
 def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str, Any]:
     """n_clients students playing exp1 for `seconds`; then all close. The figures."""
-    fig = Figures("sandbox", n_clients, seconds)
-    with server_process(tmp) as (url, proc):
+    fig = Figures("sandbox", n_clients, seconds, lab_processes=int(LAB_PROCESSES))
+    with server_process(tmp, ("--lab-processes", LAB_PROCESSES)) as (url, proc):
         fig.load_before = load_average()
         fig.baseline = proc_stats(proc.pid)
 
@@ -219,7 +226,9 @@ def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str
             stop = asyncio.Event()
             students = [asyncio.create_task(_student(c, stop)) for c in clients]
             await asyncio.wait_for(_wait_playing(clients), timeout=120.0 + 10.0 * n_clients)
+            used = time.process_time()  # the load clients' own CPU (this process)
             await _measure(url, proc.pid, clients, seconds, fig)
+            fig.client_cpu_percent = 100.0 * (time.process_time() - used) / seconds
             stop.set()
             await asyncio.gather(*students, return_exceptions=True)
             assert all(c.frames > 0 for c in clients)

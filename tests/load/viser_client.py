@@ -62,6 +62,7 @@ class LabClient:
     buttons: dict[str, str] = field(default_factory=dict)  # label -> uuid
     texts: dict[str, str] = field(default_factory=dict)  # text boxes: label -> uuid
     markdown: list[str] = field(default_factory=list)
+    notifications: list[str] = field(default_factory=list)  # "title: body" of each shown
     decode: bool = True
     decode_every: int = 1  # once playing, decode one frame in this many (the rest: counted)
     closed_reason: str = ""
@@ -127,6 +128,9 @@ class LabClient:
                 self.texts[str(props.get("label"))] = str(msg["uuid"])
             elif kind == "GuiMarkdownMessage":
                 self._markdown(str(props.get("_markdown", "")))
+            elif kind == "NotificationShowMessage":
+                self.notifications.append(f"{props.get('title', '')}: {props.get('body', '')}")
+                del self.notifications[:-20]
             elif kind == "GuiUpdateMessage" and "_markdown" in (msg.get("updates") or {}):
                 self._markdown(str(msg["updates"]["_markdown"]))
 
