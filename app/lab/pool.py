@@ -407,6 +407,9 @@ class LabPool:
     def admit(self, ticket: str, identity: str, address: str, teacher: bool) -> int:
         """Pick the process for this visitor, tell it who comes under `ticket`; its viser port."""
         key = identity or f"address:{address}"
+        for c in self._live():  # a death the watcher has not seen yet (it may be starting one)
+            if not c.process.is_alive():
+                self._died(c)
         with self._lock:
             live = [c for c in self._children if c is not None and not c.dead]
             if not live:
