@@ -2,7 +2,8 @@
 one port. Real servers, real processes, real websockets (tests/load/viser_client.py speaks
 viser's protocol through the relay, as a browser's tab does).
 
-Every test here starts a server with two lab processes (20 to 60 s on a busy machine): slow.
+Every test here but the first starts a server with two lab processes (20 to 60 s on a busy
+machine): slow.
 """
 
 from __future__ import annotations
@@ -25,9 +26,22 @@ from tests.load.test_load import process_tree
 from tests.load.viser_client import LabClient
 from tests.serving import TEACHER_HEADERS, server_process
 
-pytestmark = pytest.mark.slow
-
 TWO = ("--lab-processes", "2")
+
+
+def test_lab_processes_default_to_the_cores_in_sandbox_mode_and_one_in_a_lecture() -> None:
+    from app.cli import _lab_processes, build_parser
+
+    def parse(*args: str) -> int:
+        return _lab_processes(build_parser().parse_args(["serve", *args]))
+
+    assert parse() == max(1, os.cpu_count() or 1)
+    assert parse("--lab-processes", "3") == 3
+    assert parse("--lab-processes", "0") == 0
+    assert parse("--lecture") == 1
+    assert parse("--lecture", "--lab-processes", "1") == 1
+    with pytest.raises(SystemExit, match="a --lecture runs in one process"):
+        parse("--lecture", "--lab-processes", "2")
 
 
 def get_json(url: str, headers: dict[str, str] | None = None) -> Any:
@@ -113,6 +127,7 @@ def two_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[st
         yield url, proc.pid
 
 
+@pytest.mark.slow
 def test_two_identities_on_two_processes_play_and_the_views_see_both(
     two_processes: tuple[str, int],
 ) -> None:
@@ -152,6 +167,7 @@ def test_two_identities_on_two_processes_play_and_the_views_see_both(
     asyncio.run(main())
 
 
+@pytest.mark.slow
 def test_the_class_view_opens_a_comparison_in_the_teachers_tab_on_its_process(
     two_processes: tuple[str, int],
 ) -> None:
@@ -205,6 +221,7 @@ def test_the_class_view_opens_a_comparison_in_the_teachers_tab_on_its_process(
     asyncio.run(main())
 
 
+@pytest.mark.slow
 def test_the_session_limit_holds_across_processes(two_processes: tuple[str, int]) -> None:
     url, _ = two_processes
     ws = url.replace("http://", "ws://") + "/lab"
@@ -230,6 +247,7 @@ def test_the_session_limit_holds_across_processes(two_processes: tuple[str, int]
     asyncio.run(main())
 
 
+@pytest.mark.slow
 def test_a_killed_process_loses_only_its_sessions_and_says_so(
     two_processes: tuple[str, int],
 ) -> None:
@@ -289,6 +307,7 @@ def test_a_killed_process_loses_only_its_sessions_and_says_so(
     asyncio.run(main())
 
 
+@pytest.mark.slow
 def test_no_lab_process_outlives_its_server(tmp_path: Path) -> None:
     """Ctrl-C (SIGINT) stops the children with the server; so does a killed server (SIGKILL):
     each child ends when its pipe to the server closes. The per-address limit is global."""
