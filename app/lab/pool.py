@@ -54,6 +54,7 @@ import numpy as np
 
 from app.lab.snapshot import PlotWindow, Snapshot
 from app.lab.viser_lab import (
+    MAX_DEPARTURES,
     MAX_SESSIONS,
     MAX_SESSIONS_PER_ADDRESS,
     Lab,
@@ -382,7 +383,9 @@ class LabPool:
                 self._lost.pop(key, None)
                 self._lost[key] = when
                 if not key.startswith("address:"):
+                    self._departures.pop(key, None)  # the newest last
                     self._departures[key] = (when, False)
+            self._trim_departures()
             while len(self._lost) > MAX_LOST:
                 self._lost.popitem(last=False)
         child.process.join(1)  # reap it: its exit code
@@ -513,8 +516,15 @@ class LabPool:
             for _, deps in gathered:
                 for identity, (at, teacher) in deps.items():
                     if at >= self._departures.get(identity, (0.0, False))[0]:
+                        self._departures.pop(identity, None)
                         self._departures[identity] = (at, teacher)
+            self._trim_departures()
             return dict(self._departures)
+
+    def _trim_departures(self) -> None:
+        """At most MAX_DEPARTURES, the oldest told first (under the pool's lock)."""
+        while len(self._departures) > MAX_DEPARTURES:
+            del self._departures[next(iter(self._departures))]
 
     def compare_for(self, identity: str, run: str, against: str | None, text: str) -> int:
         return sum(n for _, n in self._gather("compare", identity, run, against, text))
