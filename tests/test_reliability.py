@@ -290,23 +290,27 @@ def test_token_bucket_refills_at_its_rate() -> None:
 
 
 def test_the_server_listens_on_loopback_only(server: tuple[str, int]) -> None:
-    """Every listening socket of the server process (uvicorn's and viser's internal one)."""
+    """Every listening socket of the server process and its lab processes (uvicorn's and each
+    lab's internal viser server, app.lab.pool)."""
+    from tests.load.test_load import process_tree
+
     _, pid = server
     inodes = set()
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
+    for p in process_tree(pid):
+        for fd in Path(f"/proc/{p}/fd").iterdir():
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
     listening = []
     for table in ("tcp", "tcp6"):
         for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
             cols = line.split()
             if cols[3] == "0A" and cols[9] in inodes:  # LISTEN
                 listening.append(cols[1].split(":")[0])
-    assert len(listening) >= 2, listening  # uvicorn and viser
+    assert len(listening) >= 2, listening  # uvicorn and viser (one per lab process)
     assert set(listening) == {"0100007F"}, listening  # 127.0.0.1 (little-endian hex)
 
 
