@@ -359,7 +359,7 @@ class LabPool:
             sentinels = {c.process.sentinel: c for c in live}
             ready = wait(list(sentinels), timeout=0.5) if sentinels else []
             for s in ready:
-                dead = sentinels[s]  # type: ignore[index]
+                dead = sentinels[s]
                 if self._stopping.is_set():
                     return
                 self._died(dead)
