@@ -474,7 +474,7 @@ class _NoPages:
     lecture = None
     lessons = None
 
-    def session_list(self) -> list[Any]:
+    def session_summaries(self) -> list[Any]:
         return []
 
 

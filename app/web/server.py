@@ -13,6 +13,7 @@ it binds 127.0.0.1 unless told otherwise.
 from __future__ import annotations
 
 import html
+import logging
 import os
 import secrets
 from collections.abc import AsyncIterator
@@ -23,7 +24,6 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 
-from app.controllers.library import ControllerLibrary
 from app.lab.teacher_schedule import TeacherSchedule
 from app.lessons.library import LessonLibrary, default_library
 from app.runs.bundle import MAX_ARCHIVE_BYTES
@@ -68,6 +68,7 @@ def create_app(
     controllers_dir: Path | str | None = None,
     look: PageLook = DEFAULT_LOOK,
     schedule_file: Path | str | None = None,
+    lab_processes: int = 0,
 ) -> FastAPI:
     """The whole server as an ASGI app. lab=False leaves out the live lab (API only).
 
@@ -93,29 +94,42 @@ def create_app(
     schedule_file: the teacher's schedule (app.lab.teacher_schedule): every run of the lab
     meets its events; read again when the file changes. A broken file raises
     ScheduleFileError (naming the line) here, before anything starts.
+
+    lab_processes: 2 or more runs the sandbox's sessions in that many lab processes behind the
+    one port (app.lab.pool.LabPool; it returns once they are ready); 0 or 1, the lab in this
+    process. A lecture is always in this process (its one shared loop is one process's).
     """
+    if lecture and lab_processes > 1:
+        raise ValueError("a lecture runs in one process: lab_processes must be 0 or 1")
     schedule = TeacherSchedule(Path(schedule_file)) if schedule_file is not None else None
     if lecture and not teacher_token:
         teacher_token = secrets.token_urlsafe(12)
     store = RunStore(default_data_dir() if data_dir is None else data_dir)
     executor = RunExecutor(store, max_concurrent=max_concurrent_runs, budget_s=run_budget_s)
     library = LessonLibrary(Path(lessons_dir)) if lessons_dir is not None else default_library()
-    the_lab = None
+    the_lab: Any = None
     if lab:
-        from app.lab.viser_lab import MAX_SESSIONS_PER_ADDRESS, Lab  # viser starts a thread
+        from app.lab.pool import LabPool, LabSettings  # viser starts a thread
+        from app.lab.viser_lab import MAX_SESSIONS_PER_ADDRESS
 
-        the_lab = Lab(
-            executor,
-            lecture=lecture,
+        settings = LabSettings(
+            data_dir=str(store.data_dir),
+            max_concurrent_runs=max_concurrent_runs,
+            run_budget_s=run_budget_s,
             teacher_token=teacher_token,
             max_per_address=max_sessions_per_address or MAX_SESSIONS_PER_ADDRESS,
-            lessons=library,
-            controllers=(
-                ControllerLibrary(Path(controllers_dir)) if controllers_dir is not None else None
+            lessons_dir=str(Path(lessons_dir).resolve()) if lessons_dir is not None else None,
+            controllers_dir=(
+                str(Path(controllers_dir).resolve()) if controllers_dir is not None else None
             ),
             look=look,
-            schedule=schedule,
+            log_level=logging.getLevelName(logging.getLogger().getEffectiveLevel()),
+            schedule_file=str(schedule.path) if schedule is not None else None,
         )
+        if lab_processes > 1:
+            the_lab = LabPool(settings, lab_processes, lessons=library)
+        else:
+            the_lab = settings.build(executor, lecture=lecture, lessons=library, schedule=schedule)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -152,7 +166,7 @@ def create_app(
     app.state.schedule = schedule
     app.include_router(api.make_router(store, executor, the_lab, lessons=library))
     if the_lab is not None:
-        app.include_router(relay.make_router(the_lab.port, doorman=the_lab))
+        app.include_router(relay.make_router(the_lab))
         app.include_router(classview.make_router(the_lab, store))  # /class, for the teacher
 
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
@@ -177,14 +191,16 @@ def serve(
     controllers_dir: Path | str | None = None,
     look: PageLook = DEFAULT_LOOK,
     schedule_file: Path | str | None = None,
+    lab_processes: int = 0,
 ) -> None:
     """Run the server until interrupted (Ctrl-C). port 0 picks a free port (printed).
+
+    lab_processes: see create_app (2 or more: that many lab processes, sandbox mode only).
 
     lecture=True: one shared run; the teacher token (given, or made here) is printed once.
 
     $FORCELAB_LOG sets the log level (e.g. DEBUG: every GUI message and every event applied).
     """
-    import logging
     import socket
 
     import uvicorn
@@ -216,6 +232,7 @@ def serve(
         controllers_dir=controllers_dir,
         look=look,
         schedule_file=schedule_file,
+        lab_processes=lab_processes,
     )
     shown = f"[{host}]" if ":" in host else host
     store: RunStore = app.state.store
@@ -242,6 +259,14 @@ def serve(
         )
         for event in state.schedule:
             print(f"    t = {event.text()}", flush=True)
+    pool = app.state.lab
+    if getattr(pool, "pids", None):
+        times = ", ".join(f"{t:.1f}" for t in pool.start_times)
+        print(
+            f"  {len(pool.pids)} lab processes (pids {', '.join(map(str, pool.pids))}; "
+            f"started in {times} s)",
+            flush=True,
+        )
     if lecture:
         print("  lecture mode: one shared run; the teacher types this token in the lab", flush=True)
         print(f"  teacher token: {app.state.teacher_token}", flush=True)

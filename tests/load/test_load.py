@@ -37,6 +37,9 @@ ARTIFACTS = Path(os.environ.get("FORCELAB_ARTIFACTS", ROOT / "tmp" / "artifacts"
 SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
 LOAD_CLIENTS, LECTURE_VIEWERS = 30, 100
 LOAD_SECONDS = float(os.environ.get("FORCELAB_LOAD_SECONDS", "600"))
+#: `serve --lab-processes` of the sandbox runs ($FORCELAB_LOAD_LAB_PROCESSES; default: the
+#: server's own default, one per core). The figures count the server and its lab processes.
+LAB_PROCESSES = os.environ.get("FORCELAB_LOAD_LAB_PROCESSES", str(os.cpu_count() or 1))
 SAMPLE_EVERY = 5.0  # [s]
 #: viser runs sync callbacks on a ThreadPoolExecutor(max_workers=32): idle pool threads stay.
 VISER_POOL_THREADS = 32
@@ -45,19 +48,38 @@ TEACHER_TOKEN = "load-test-teacher-token"
 
 
 # --- the server process, read from /proc ------------------------------------------------------
+def process_tree(pid: int) -> list[int]:
+    """`pid` and its descendants (the server and its lab processes, app.lab.pool)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        try:
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            continue
+    return out
+
+
 def proc_stats(pid: int) -> dict[str, float]:
-    """CPU seconds (user + system), resident memory [MB] and threads of a process."""
-    with open(f"/proc/{pid}/stat") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
+    """CPU seconds (user + system), resident memory [MB] and threads of a process and its
+    descendants (the lab processes of `serve --lab-processes N`), summed."""
     ticks = os.sysconf("SC_CLK_TCK")
-    cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14, 15)
-    status = Path(f"/proc/{pid}/status").read_text().splitlines()
-    values = {line.split(":")[0]: line.split(":")[1].split() for line in status if ":" in line}
-    return {
-        "cpu_s": cpu,
-        "rss_mb": int(values["VmRSS"][0]) / 1024.0,
-        "threads": float(values["Threads"][0]),
-    }
+    total = {"cpu_s": 0.0, "rss_mb": 0.0, "threads": 0.0, "processes": 0.0}
+    for p in process_tree(pid):
+        try:
+            with open(f"/proc/{p}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            status = Path(f"/proc/{p}/status").read_text().splitlines()
+        except OSError:
+            continue  # ended meanwhile
+        values = {line.split(":")[0]: line.split(":")[1].split() for line in status if ":" in line}
+        total["cpu_s"] += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (14, 15)
+        total["rss_mb"] += int(values["VmRSS"][0]) / 1024.0
+        total["threads"] += float(values["Threads"][0])
+        total["processes"] += 1
+    return total
 
 
 def get_json(url: str) -> Any:
@@ -87,6 +109,8 @@ class Figures:
     refused: int = 0
     restarts: int = 0  # Play pressed again after a run finished
     frames_during: list[int] = field(default_factory=list)  # per client, while measured
+    lab_processes: int = 0  # serve --lab-processes (0: the lab in the server's process)
+    client_cpu_percent: float | None = None  # the load clients' process while measured
 
     def summary(self) -> dict[str, Any]:
         s = self.samples
@@ -95,6 +119,7 @@ class Figures:
         fps = [f for x in steady for f in x["fps"]]
         return {
             "mode": self.mode,
+            "lab_processes": self.lab_processes,
             "clients": self.clients,
             "seconds": self.seconds,
             "load_average_before": self.load_before,
@@ -116,6 +141,7 @@ class Figures:
             "baseline": self.baseline,
             "after_close": self.after_close,
             "refused": self.refused,
+            "client_cpu_percent": self.client_cpu_percent,
             "restarts": self.restarts,
             "frames_per_client_min": min(self.frames_during, default=0),
             "fps_per_client_mean": statistics.mean(self.frames_during) / self.seconds
@@ -190,8 +216,8 @@ async def _wait_sessions(url: str, n: int, timeout: float = 60.0) -> int:
 
 def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str, Any]:
     """n_clients students playing exp1 for `seconds`; then all close. The figures."""
-    fig = Figures("sandbox", n_clients, seconds)
-    with server_process(tmp) as (url, proc):
+    fig = Figures("sandbox", n_clients, seconds, lab_processes=int(LAB_PROCESSES))
+    with server_process(tmp, ("--lab-processes", LAB_PROCESSES)) as (url, proc):
         fig.load_before = load_average()
         fig.baseline = proc_stats(proc.pid)
 
@@ -200,7 +226,9 @@ def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str
             stop = asyncio.Event()
             students = [asyncio.create_task(_student(c, stop)) for c in clients]
             await asyncio.wait_for(_wait_playing(clients), timeout=120.0 + 10.0 * n_clients)
+            used = time.process_time()  # the load clients' own CPU (this process)
             await _measure(url, proc.pid, clients, seconds, fig)
+            fig.client_cpu_percent = 100.0 * (time.process_time() - used) / seconds
             stop.set()
             await asyncio.gather(*students, return_exceptions=True)
             assert all(c.frames > 0 for c in clients)
@@ -228,7 +256,9 @@ async def _wait_playing(clients: list[LabClient]) -> None:
 def _check_freed(out: dict[str, Any]) -> None:
     base, after = out["baseline"], out["after_close"]
     # every session's worker and publisher thread has ended; viser's pool may stay (bounded)
-    assert after["threads"] <= base["threads"] + VISER_POOL_THREADS + 2, (base, after)
+    # (one such pool per process: the server's and each lab process's)
+    pools = VISER_POOL_THREADS * max(1, int(base.get("processes", 1)))
+    assert after["threads"] <= base["threads"] + pools + 2, (base, after)
     assert after["threads"] <= out["threads_running"] - min(out["clients"], 16), out
 
 

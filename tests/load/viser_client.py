@@ -62,12 +62,15 @@ class LabClient:
     buttons: dict[str, str] = field(default_factory=dict)  # label -> uuid
     texts: dict[str, str] = field(default_factory=dict)  # text boxes: label -> uuid
     markdown: list[str] = field(default_factory=list)
+    notifications: list[str] = field(default_factory=list)  # "title: body" of each shown
     decode: bool = True
     decode_every: int = 1  # once playing, decode one frame in this many (the rest: counted)
     closed_reason: str = ""
     status: str = ""  # the panel's latest status line (markdown)
     restarts: int = 0
     first_frame_at: float | None = None
+    #: Sent with the handshake, as a browser's (e.g. the identity cookie: {"Cookie": ...}).
+    headers: dict[str, str] = field(default_factory=dict)
     _ws: Any = None
     _reader: asyncio.Task[None] | None = None
 
@@ -79,6 +82,7 @@ class LabClient:
             open_timeout=timeout,
             ping_interval=None,
             compression=None,
+            additional_headers=self.headers or None,
         )
         await self.send(CAMERA)
         self._reader = asyncio.create_task(self._read())
@@ -124,6 +128,9 @@ class LabClient:
                 self.texts[str(props.get("label"))] = str(msg["uuid"])
             elif kind == "GuiMarkdownMessage":
                 self._markdown(str(props.get("_markdown", "")))
+            elif kind == "NotificationShowMessage":
+                self.notifications.append(f"{props.get('title', '')}: {props.get('body', '')}")
+                del self.notifications[:-20]
             elif kind == "GuiUpdateMessage" and "_markdown" in (msg.get("updates") or {}):
                 self._markdown(str(msg["updates"]["_markdown"]))
 
