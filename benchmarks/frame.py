@@ -10,9 +10,10 @@ the run plays at 1x while the snapshots its worker publishes are collected (the 
 publisher is stopped); then the run is paused and the collected snapshots are shown one per
 1/30 s through the session's own Publisher.show (scene and panel), as the publisher does.
 
-Two figures per frame: the publisher's thread (time.thread_time: building viser's messages)
-and the whole server process (time.process_time: that plus viser's thread that encodes,
-compresses and sends them; the paused worker costs nothing). Issue 19 asks for at most 1 ms.
+Three figures per frame: the publisher's thread (time.thread_time: building viser's
+messages), the server's other threads (viser's event loop, which encodes, compresses and sends
+them; the paused worker costs nothing) and the whole server process (time.process_time).
+Issue 19 asks for at most 1 ms.
 
 Not a test: the machine's load moves these numbers; run it when it is quiet.
 """
@@ -29,9 +30,11 @@ sys.path[0] = str(ROOT)
 
 import argparse  # noqa: E402
 import cProfile  # noqa: E402
+import os  # noqa: E402
 import pstats  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 
 from app.lab import messages as m  # noqa: E402
@@ -106,6 +109,9 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
         period = 1.0 / DISPLAY_HZ
         thread_cpu: list[float] = []
         profiler = cProfile.Profile() if profile else None
+        others = [t for t in threading.enumerate() if t is not threading.current_thread()]
+        clocks = [time.pthread_getcpuclockid(t.ident) for t in others if t.ident is not None]
+        others_start = sum(time.clock_gettime(c) for c in clocks)
         process_start = time.process_time()
         for snap in snaps:
             start = time.thread_time()
@@ -118,15 +124,19 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
             time.sleep(period)
         time.sleep(0.2)  # viser's thread sends the last frame
         process_cpu = time.process_time() - process_start
+        others_cpu = sum(time.clock_gettime(c) for c in clocks) - others_start
         result = {
             "frames": float(frames),
             "thread_ms": 1e3 * statistics.fmean(thread_cpu),
             "thread_median_ms": 1e3 * statistics.median(thread_cpu),
             "process_ms": 1e3 * process_cpu / frames,
+            "others_ms": 1e3 * others_cpu / frames,
         }
         if profiler is not None:
             print(f"--- {preset}: where a frame's time goes (by {profile}, top 25)")
             pstats.Stats(profiler).sort_stats(profile).print_stats(25)
+            if os.environ.get("FRAME_STATS"):  # for pstats' callers and callees
+                profiler.dump_stats(os.environ["FRAME_STATS"])
         return result
     finally:
         if client.stdin is not None:
@@ -149,15 +159,19 @@ def main() -> None:
         default="",
         help="print a profile of the frames, sorted by this pstats key (cumulative, tottime)",
     )
+    parser.add_argument("--repeat", type=int, default=1, help="measure each preset this often")
     args = parser.parse_args()
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
     for preset in args.presets.split(","):
-        r = measure(preset, args.frames, args.profile)
-        print(
-            f"{preset}: one frame to one client: {r['process_ms']:.2f} ms of the server "
-            f"process's CPU, of which {r['thread_ms']:.2f} ms in the publisher "
-            f"(median {r['thread_median_ms']:.2f} ms; {int(r['frames'])} frames)",
-            flush=True,
-        )
+        for _ in range(args.repeat):
+            r = measure(preset, args.frames, args.profile)
+            print(
+                f"{preset}: one frame to one client: {r['process_ms']:.2f} ms of the server "
+                f"process's CPU, of which {r['thread_ms']:.2f} ms in the publisher "
+                f"(median {r['thread_median_ms']:.2f} ms) and {r['others_ms']:.2f} ms in "
+                f"viser's thread ({int(r['frames'])} frames)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from app.ui.send import seed_hints, set_uplot_data
 from app.ui.text import md_text, plain_text
 from sim.engine.runner import Event
 from sim.spec import SETTINGS
@@ -143,11 +144,19 @@ class Plot:
         self.gui, self.container, self.suffix = gui, container, suffix
         self.range: tuple[float, float] | None = None
         self.factor = 1.0  # line widths and axis type (projector mode: PROJECTOR_WIDTH)
+        #: The data last sent (None: the placeholder): an unchanged frame sends nothing.
+        self._shown: tuple[np.ndarray, ...] | None = None
         self.handle = self._make(-1.0, 1.0, inside=True)  # made inside its tab's `with`
 
     def _make(
-        self, lo: float, hi: float, order: float | None = None, inside: bool = False
+        self,
+        lo: float,
+        hi: float,
+        order: float | None = None,
+        inside: bool = False,
+        data: tuple[np.ndarray, ...] | None = None,
     ) -> viser.GuiUplotHandle:
+        """A new chart with y range [lo, hi], showing `data` (None: the placeholder)."""
         n = len(self.spec.quantities)
         nan = np.full(2, np.nan)
         args: Any = dict(
@@ -159,7 +168,8 @@ class Plot:
             padding=(10, 20, 0, 0),  # room for the top tick's label
             order=order,
         )
-        data = (np.array([0.0, 1.0]), *((np.zeros(2),) * n), *((nan,) * len(EVENT_KINDS_SHOWN)))
+        if data is None:
+            data = (np.array([0.0, 1.0]), *((np.zeros(2),) * n), *((nan,) * len(EVENT_KINDS_SHOWN)))
         f = self.factor
         series = (
             T_SERIES,
@@ -167,18 +177,20 @@ class Plot:
             *mark_series(f),
         )
         if self.container is None or inside:
-            return self.gui.add_uplot(data, series, **args)
+            return seed_hints(self.gui.add_uplot(data, series, **args))
         with self.container:
-            return self.gui.add_uplot(data, series, **args)
+            return seed_hints(self.gui.add_uplot(data, series, **args))
 
-    def _new_range(self, lo: float, hi: float) -> None:
-        """A new y range: a new chart in the old one's place. (Changing a chart's scales makes
-        the page re-create it, and viser 1.1.1 then carries the old chart's x window over to
-        the new data: the time axis ran to 16 s for 3 s of data. A new chart starts clean.)"""
+    def _new_range(self, lo: float, hi: float, data: tuple[np.ndarray, ...] | None = None) -> None:
+        """A new y range: a new chart in the old one's place, made with its data (one message,
+        not a placeholder and then the data). (Changing a chart's scales makes the page
+        re-create it, and viser 1.1.1 then carries the old chart's x window over to the new
+        data: the time axis ran to 16 s for 3 s of data. A new chart starts clean.)"""
         old = self.handle
-        self.handle = self._make(lo, hi, order=old.order)
+        self.handle = self._make(lo, hi, order=old.order, data=data)
         self.handle.visible = old.visible
         old.remove()
+        self._shown = data
 
     def set_factor(self, factor: float) -> None:
         """Line widths and axis type times `factor` from now on: a new chart (as a new range)."""
@@ -192,18 +204,32 @@ class Plot:
         series: dict[str, np.ndarray],
         marks: list[tuple[float, str]],
         mode: str,
+        memo: dict[Any, Any] | None = None,
     ) -> None:
-        ys = [series[q] for q in self.spec.quantities]
-        lo, hi = axis_range(t, ys, mode)
+        """Draw the series over t with the marks. `memo` (one per frame) shares the work of
+        plots of the same quantities (the force plot is in two tabs)."""
+        memo = {} if memo is None else memo
+        key = self.spec.key
+        if (key, mode) not in memo:
+            ys = [series[q] for q in self.spec.quantities]
+            memo[key, mode] = (ys, axis_range(t, ys, mode))
+        ys, (lo, hi) = memo[key, mode]
         cur = self.range
         # A new range re-creates the chart in the page: kept while the data fit in it and
         # fill at least a third of it.
-        if cur is None or lo < cur[0] or hi > cur[1] or (cur[1] - cur[0]) > 3.0 * (hi - lo):
+        new = cur is None or lo < cur[0] or hi > cur[1] or (cur[1] - cur[0]) > 3.0 * (hi - lo)
+        if new:
             self.range = nice_range(lo, hi)
-            self._new_range(*self.range)
         lo, hi = self.range  # type: ignore[misc]
-        x, ys2, m = with_marks(t, ys, marks, lo, hi)
-        self.handle.data = (x, *ys2, *m.values())
+        if (key, lo, hi) not in memo:
+            x, ys2, m = with_marks(t, ys, marks, lo, hi)
+            memo[key, lo, hi] = (x, *ys2, *m.values())
+        data = memo[key, lo, hi]
+        if new:
+            self._new_range(lo, hi, data)
+        elif not same_data(data, self._shown):
+            set_uplot_data(self.handle, data)
+            self._shown = data
 
     def clear(self) -> None:
         nan = np.full(2, np.nan)
@@ -212,6 +238,15 @@ class Plot:
             *((np.zeros(2),) * len(self.spec.quantities)),
             *((nan,) * len(EVENT_KINDS_SHOWN)),
         )
+        self._shown = None
+
+
+def same_data(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...] | None) -> bool:
+    """The same chart data (each series the same object or equal, NaN equal to NaN)."""
+    if b is None or len(a) != len(b):
+        return False
+    return all(x is y or (x.shape == y.shape and np.array_equal(x, y, equal_nan=True))
+               for x, y in zip(a, b, strict=True))  # fmt: skip
 
 
 class PlotsPanel:
@@ -291,8 +326,9 @@ class PlotsPanel:
 
     def show(self, t: np.ndarray, series: dict[str, np.ndarray], events: Sequence[Event]) -> None:
         marks = marks_of(events)
+        memo: dict[Any, Any] = {}
         for plot in self.live:
-            plot.show(t, series, marks, self.mode)
+            plot.show(t, series, marks, self.mode, memo)
         text = marks_md(events)
         for md in self.events_md:
             if md.content != text:

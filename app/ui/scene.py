@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from app.lab.live import World
 from app.lab.snapshot import MAX_POINTS, Snapshot
 from app.runs.replay import Frame, OrientationError, Pose, orientation_error
+from app.ui.send import set_array, set_position, set_wxyz, translate_camera
 from sim.control.quaternion import quaternion_from_rotation
 from sim.model.robot import LINK_NAMES, URDF_PATH
 from sim.model.surfaces import Surface
@@ -158,6 +159,20 @@ def wxyz(R: Vector) -> NDArray[np.float64]:
     about 20 times cheaper than viser.transforms' per frame and link."""
     eta, eps = quaternion_from_rotation(R)
     return np.array((eta, eps[0], eps[1], eps[2]))
+
+
+def set_pose(handle: viser.SceneNodeHandle, m: Vector) -> None:
+    """A frame at the homogeneous transform m (4x4), sent only where it moved (app.ui.send)."""
+    set_position(handle, m[:3, 3].tolist())
+    eta, eps = quaternion_from_rotation(m[:3, :3])
+    set_wxyz(handle, (eta, *eps.tolist()))
+
+
+def set_frame(handle: viser.SceneNodeHandle, p: Vector, R: Vector) -> None:
+    """A frame at position p with rotation R, sent only where it moved."""
+    set_position(handle, np.asarray(p, dtype=float).tolist())
+    eta, eps = quaternion_from_rotation(R)
+    set_wxyz(handle, (eta, *eps.tolist()))
 
 
 def _segments(points: Vector, count: int) -> NDArray[np.float32]:
@@ -569,23 +584,20 @@ class LabScene:
             for name, m in pose.link_poses.items():
                 frame = self.frames.get(name)
                 if frame is not None:
-                    frame.position = m[:3, 3]
-                    frame.wxyz = wxyz(m[:3, :3])
-            self.R_n.position = pose.p
-            self.R_n.wxyz = wxyz(pose.R_n)
-            self.R_d.position = pose.p
-            self.R_d.wxyz = wxyz(pose.R_d)
+                    set_pose(frame, m)
+            set_frame(self.R_n, pose.p, pose.R_n)
+            set_frame(self.R_d, pose.p, pose.R_d)
             scale = world.force_scale
             arrow = arrow_length(pose.lam, scale)
             measured, desired = force_arrows(pose.p, pose.normal, pose.lam, pose.lam_d, scale)
-            self.force.points = one_arrow(measured)
-            self.force_d.points = one_arrow(desired)
+            set_array(self.force, "points", one_arrow(measured))
+            set_array(self.force_d, "points", one_arrow(desired))
             self.rows["scale"] = f"forces: {per_cm(scale)} N"
             self.rows["force"] = f"λ {pose.lam:.1f} N, λ_d {pose.lam_d:.1f} N"
-            self.trail.points = _segments(pose.trail, TRAIL_SEGMENTS)
+            set_array(self.trail, "points", _segments(pose.trail, TRAIL_SEGMENTS))
             self._show_contact(pose, arrow, scale)
             self._show_orientation(pose)
-            self.label.position = label_anchor(pose.p, pose.normal)
+            set_position(self.label, label_anchor(pose.p, pose.normal).tolist())
             text = label_text(self.rows)
             if self.label.text != text:
                 self.label.text = text
@@ -627,13 +639,16 @@ class LabScene:
         f_t = np.asarray(pose.f_f, dtype=float)
         if not np.all(np.isfinite(f_t)):
             f_t = np.zeros(3)
-        self.tangential.points = one_arrow(friction_arrow(pose.p, f_t, scale))
-        self.tangential.visible = True
+        set_array(self.tangential, "points", one_arrow(friction_arrow(pose.p, f_t, scale)))
+        if not self.tangential.visible:
+            self.tangential.visible = True
         self.rows["friction"] = f"|f_t| {np.linalg.norm(f_t):.2f} N"
         if pose.mu is not None and np.isfinite(pose.lam) and arrow > 0.0:
             # half-angle atan(mu) around the normal, height = |lambda n|
             position, q, size = cone_pose(pose.p, pose.normal, pose.mu, arrow)
-            self.cone.position, self.cone.wxyz, self.cone.scale = position, q, size
+            set_position(self.cone, position.tolist())
+            set_wxyz(self.cone, q.tolist())
+            self.cone.scale = size
             self.cone.visible = True
             self._surface_translucent(True)
         else:
@@ -668,8 +683,8 @@ class LabScene:
                 "/trail_slip", slip_segs, COLOR_SLIP, thickness=TRAIL_THICKNESS * self.factor
             )
         else:
-            self.trail_stick.points = stick_segs
-            self.trail_slip.points = slip_segs
+            set_array(self.trail_stick, "points", stick_segs)
+            set_array(self.trail_slip, "points", slip_segs)
         if not self._trail_coloured:
             self.trail_stick.visible = True
             self.trail_slip.visible = True
@@ -697,10 +712,13 @@ class LabScene:
         self.last_orientation = err
         vec = pose.R_d @ err.axis  # the axis in frame 0
         self.orient_scale = nice_scale(err.angle, self.orient_scale)
-        self.orient_arrow.points = one_arrow(
-            orientation_arrow(pose.p, pose.normal, vec, err.angle, self.orient_scale)
+        set_array(
+            self.orient_arrow,
+            "points",
+            one_arrow(orientation_arrow(pose.p, pose.normal, vec, err.angle, self.orient_scale)),
         )
-        self.orient_arrow.visible = True
+        if not self.orient_arrow.visible:
+            self.orient_arrow.visible = True
         per = per_cm(self.orient_scale * 1e-3)  # per mrad
         self.rows["orientation"] = f"θ {err.angle * 1e3:.2f} mrad"
         self.rows["orientation_scale"] = f"{per} mrad"  # its own line: short lines fit a projector
@@ -732,8 +750,7 @@ class LabScene:
         for name, m in poses.items():
             frame = self.ghost_frames.get(name)
             if frame is not None:
-                frame.position = m[:3, 3]
-                frame.wxyz = wxyz(m[:3, :3])
+                set_pose(frame, m)
         for name, handle in self.ghost_tools.items():
             if handle.visible != (name == tool):
                 handle.visible = name == tool
@@ -791,9 +808,9 @@ class LabScene:
         cam = self.client.camera
         rel = np.asarray(cam.position, dtype=float) - np.asarray(cam.look_at, dtype=float)
         at = p + self._follow_at
-        cam.position = tuple(at + rel)  # viser moves look_at with it: set look_at after
-        cam.look_at = tuple(at)
-        self._followed = p
+        # a translation: the camera's orientation stays (app.ui.send.translate_camera)
+        if translate_camera(cam, at + rel, at):
+            self._followed = p
 
 
 def close_up(
