@@ -109,6 +109,11 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
         period = 1.0 / DISPLAY_HZ
         thread_cpu: list[float] = []
         profiler = cProfile.Profile() if profile else None
+        # viser's event loop (encoding and sending), profiled in its own thread: FRAME_VISER_STATS
+        loop = lab.server._websock_server._background_event_loop
+        viser_profiler = cProfile.Profile() if os.environ.get("FRAME_VISER_STATS") else None
+        if viser_profiler is not None and loop is not None:
+            loop.call_soon_threadsafe(viser_profiler.enable)
         others = [t for t in threading.enumerate() if t is not threading.current_thread()]
         clocks = [time.pthread_getcpuclockid(t.ident) for t in others if t.ident is not None]
         others_start = sum(time.clock_gettime(c) for c in clocks)
@@ -124,6 +129,11 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
             time.sleep(period)
         time.sleep(0.2)  # viser's thread sends the last frame
         process_cpu = time.process_time() - process_start
+        if viser_profiler is not None and loop is not None:
+            done = threading.Event()
+            loop.call_soon_threadsafe(lambda: (viser_profiler.disable(), done.set()))
+            done.wait(5.0)
+            viser_profiler.dump_stats(os.environ["FRAME_VISER_STATS"])
         others_cpu = sum(time.clock_gettime(c) for c in clocks) - others_start
         result = {
             "frames": float(frames),

@@ -21,6 +21,7 @@ from sim.study.style import (
     AXES_STEADY,
     COMPARE_DASH,
     DESIRED_DASH,
+    EVENT_KINDS_SHOWN,
     PLOT_BY_KEY,
     STYLES,
     axis_range,
@@ -102,6 +103,31 @@ def test_every_change_kind_has_its_mark() -> None:
     assert above > 5.0 and below < -1.0 and back == above
     assert y2[line] == pytest.approx([0.7] * 3)
     assert np.isnan(marks["gains"]).all()
+
+
+def test_marks_insert_as_np_insert_does() -> None:
+    """with_marks lays the inserted points out once for every series (issue 19): the same
+    arrays as np.insert with np.interp per series, for marks anywhere (before, inside, on a
+    sample, just past the end), NaN samples and holes."""
+    rng = np.random.default_rng(19)
+    fams = list(EVENT_KINDS_SHOWN)
+    for trial in range(60):
+        n = int(rng.integers(2, 300))
+        x = np.linspace(0.0, 3.0, n) if trial % 2 else np.sort(rng.uniform(0.0, 3.0, n))
+        ys = [rng.normal(size=n) for _ in range(3)]
+        ys[0][rng.integers(0, n)] = np.nan
+        hole = rng.normal(size=n)
+        at = np.r_[x, rng.uniform(-1.0, 4.0, 4), x[-1] + 1e-3]
+        marks = [(float(rng.choice(at)), fams[int(rng.integers(0, len(fams)))])
+                 for _ in range(int(rng.integers(1, 6)))]  # fmt: skip
+        x2, out, _ = with_marks(x, ys, marks, -1.0, 1.0, holes=[hole])
+        step = x[-1] - x[-2]
+        ins = np.repeat(sorted(t for t, _ in marks if x[0] <= t <= x[-1] + 1.5 * step), 3)
+        pos = np.searchsorted(x, ins, side="left")
+        np.testing.assert_array_equal(x2, np.insert(x, pos, ins))
+        for y, y2 in zip(ys, out[:3], strict=True):
+            np.testing.assert_array_equal(y2, np.insert(y, pos, np.interp(ins, x, y)))
+        np.testing.assert_array_equal(out[3], np.insert(hole, pos, np.nan))
 
 
 def test_the_steady_state_axes_leave_the_start_spike_out() -> None:

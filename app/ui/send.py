@@ -19,11 +19,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from functools import cache
-from typing import Any, get_type_hints
+from typing import Any, TypeVar, get_type_hints
 
 import numpy as np
 from viser import _messages
+
+H = TypeVar("H")
 
 #: np.allclose's default tolerances, as viser's pose setters use them.
 RTOL = 1e-5
@@ -98,15 +99,15 @@ def set_uplot_data(handle: Any, data: tuple[np.ndarray, ...]) -> None:
     handle._queue_update("data", data)
 
 
-def translate_camera(camera: Any, position: Sequence[float], look_at: Sequence[float]) -> bool:
+def translate_camera(camera: Any, position: Any, look_at: Any) -> bool:
     """Move a client's camera by a translation (look_at - position unchanged, the up direction
     too: the close-up that follows the tool). The same two messages as viser's setters
     (position, then look_at), without recomputing the camera's orientation, which a
     translation leaves as it is (viser's look_at setter rebuilds it from the three vectors, a
     millisecond a frame). False, and nothing sent, if a value is not finite."""
     state = camera._state
-    p = tuple(float(x) for x in position)
-    at = tuple(float(x) for x in look_at)
+    p = (float(position[0]), float(position[1]), float(position[2]))
+    at = (float(look_at[0]), float(look_at[1]), float(look_at[2]))
     if not all(math.isfinite(x) for x in (*p, *at)):
         return False
     state.position = np.array(p)
@@ -118,14 +119,16 @@ def translate_camera(camera: Any, position: Sequence[float], look_at: Sequence[f
     return True
 
 
-@cache
-def _hints(props: type) -> dict[str, Any]:
-    return get_type_hints(props)
+#: Type hints of viser's props classes, computed once per class (seed_hints).
+_HINTS: dict[type, dict[str, Any]] = {}
 
 
-def seed_hints(handle: Any) -> Any:
+def seed_hints(handle: H) -> H:
     """Give a new handle its props' type hints, computed once per class: viser computes them
     per handle (typing.get_type_hints, which compiles every annotation), 2 ms for each chart
     that a new y range re-creates."""
-    vars(handle)["_prop_hints"] = _hints(type(handle._impl.props))
+    props = type(handle._impl.props)  # type: ignore[attr-defined]
+    if props not in _HINTS:
+        _HINTS[props] = get_type_hints(props)
+    vars(handle)["_prop_hints"] = _HINTS[props]
     return handle

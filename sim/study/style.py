@@ -287,15 +287,25 @@ def with_marks(
     fams = [fams[i] for i in order]
     ins = np.repeat(times, 3)
     pos = np.searchsorted(x, ins, side="left")
-    x2 = np.insert(x, pos, ins)
+    # where the inserted points go in x2 (before x[pos], as np.insert puts them) and where
+    # the old ones go: one layout for every series (np.insert per series cost 4 times more)
+    at = pos + np.arange(len(ins))
+    old = np.ones(len(x) + len(ins), dtype=bool)
+    old[at] = False
+
+    def inserted(y: Any, values: Any) -> Any:
+        y2 = np.empty(len(old))
+        y2[old] = y
+        y2[at] = values
+        return y2
+
+    x2 = inserted(x, ins)
     out = []
     for y in ys:
         y = np.asarray(y, dtype=float)
-        out.append(np.insert(y, pos, np.interp(ins, x, y)))
+        out.append(inserted(y, np.interp(ins, x, y)))
     for y in holes:
-        out.append(np.insert(np.asarray(y, dtype=float), pos, np.nan))
-    # where the inserted points are in x2: insert() puts them before x[pos]
-    at = pos + np.arange(len(ins))
+        out.append(inserted(np.asarray(y, dtype=float), np.nan))
     far = 10.0 * max(hi - lo, 1e-9)
     row = {fam: i for i, fam in enumerate(EVENT_KINDS_SHOWN)}
     rows = np.repeat([row.get(f, -1) for f in fams], 3)
