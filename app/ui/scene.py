@@ -26,6 +26,7 @@ Where everything goes is a pure function of the contact (tests/test_scene.py).
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import cache
@@ -258,24 +259,32 @@ def rotation_z_to(n: Vector) -> NDArray[np.float64]:
 def outward(p: Vector, normal: Vector) -> NDArray[np.float64]:
     """The unit direction in the surface's tangent plane at p away from the arm's base (the
     base stands at the origin, z up): the side of the contact the arm never covers."""
-    n = np.asarray(normal, dtype=float)
-    n = n / max(float(np.linalg.norm(n)), 1e-12)
-    away = np.array([p[0], p[1], 0.0])
-    t = away - (away @ n) * n
-    if np.linalg.norm(t) < 1e-6:  # straight above the base: any tangent direction
-        t = np.cross(n, (0.0, 1.0, 0.0))
-        if np.linalg.norm(t) < 1e-6:
-            t = np.cross(n, (1.0, 0.0, 0.0))
+    # plain floats: three-vectors cost numpy more in calls than in arithmetic (every frame)
+    nx, ny, nz = (float(v) for v in normal)
+    size = max(math.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
+    nx, ny, nz = nx / size, ny / size, nz / size
+    ax, ay = float(p[0]), float(p[1])
+    along = ax * nx + ay * ny
+    tx, ty, tz = ax - along * nx, ay - along * ny, -along * nz
+    size = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if size >= 1e-6:
+        return np.array((tx / size, ty / size, tz / size))
+    n = np.array((nx, ny, nz))  # straight above the base: any tangent direction
+    t = np.cross(n, (0.0, 1.0, 0.0))
+    if np.linalg.norm(t) < 1e-6:
+        t = np.cross(n, (1.0, 0.0, 0.0))
     return t / np.linalg.norm(t)
 
 
-def label_anchor(p: Vector, normal: Vector) -> NDArray[np.float64]:
+def label_anchor(p: Vector, normal: Vector, side: Vector | None = None) -> NDArray[np.float64]:
     """The bottom-left corner of the labels' block: LABEL_SIDE outward of the contact (beyond
     the force arrows), LABEL_BASE off the surface; the block reads rightwards and upwards from
-    it, away from the tool, in the close-up (close_up puts `outward` on the screen's right)."""
+    it, away from the tool, in the close-up (close_up puts `outward` on the screen's right).
+    `side`: outward(p, normal) if the caller has it already."""
     p = np.asarray(p, dtype=float)
     free = -np.asarray(normal, dtype=float) / max(float(np.linalg.norm(normal)), 1e-12)
-    return p + outward(p, normal) * LABEL_SIDE + free * LABEL_BASE
+    side = outward(p, normal) if side is None else side
+    return p + side * LABEL_SIDE + free * LABEL_BASE
 
 
 def label_text(rows: dict[str, str]) -> str:
@@ -291,21 +300,27 @@ def one_arrow(segment: NDArray[np.float64]) -> NDArray[np.float32]:
 
 def arrow_length(lam: float, scale: float) -> float:
     """A force's arrow length [m] at `scale` m/N, at most MAX_ARROW (0 for a NaN)."""
-    if not np.isfinite(lam):
+    lam = float(lam)
+    if not math.isfinite(lam):
         return 0.0
-    return float(np.clip(lam * scale, -MAX_ARROW, MAX_ARROW))
+    return min(max(lam * scale, -MAX_ARROW), MAX_ARROW)
 
 
 def force_arrows(
-    p: Vector, normal: Vector, lam: float, lam_d: float, scale: float
+    p: Vector,
+    normal: Vector,
+    lam: float,
+    lam_d: float,
+    scale: float,
+    side: Vector | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(tail, head) of the measured and the desired force's arrows. The tool presses along +n
     with lambda > 0: each arrow ends on the surface, beside the tool, FORCE_SIDE and
     DESIRED_SIDE outward of the contact (drawn along the tool's axis, it ran inside the tool
-    and the wrist)."""
+    and the wrist). `side`: outward(p, normal) if the caller has it already."""
     p = np.asarray(p, dtype=float)
     n = np.asarray(normal, dtype=float)
-    side = outward(p, n)
+    side = outward(p, n) if side is None else side
     out = []
     for lam_i, offset in ((lam, FORCE_SIDE), (lam_d, DESIRED_SIDE)):
         foot = p + side * offset
@@ -589,7 +604,8 @@ class LabScene:
             set_frame(self.R_d, pose.p, pose.R_d)
             scale = world.force_scale
             arrow = arrow_length(pose.lam, scale)
-            measured, desired = force_arrows(pose.p, pose.normal, pose.lam, pose.lam_d, scale)
+            side = outward(pose.p, pose.normal)  # once a frame: the arrows and the labels
+            measured, desired = force_arrows(pose.p, pose.normal, pose.lam, pose.lam_d, scale, side)
             set_array(self.force, "points", one_arrow(measured))
             set_array(self.force_d, "points", one_arrow(desired))
             self.rows["scale"] = f"forces: {per_cm(scale)} N"
@@ -597,7 +613,7 @@ class LabScene:
             set_array(self.trail, "points", _segments(pose.trail, TRAIL_SEGMENTS))
             self._show_contact(pose, arrow, scale)
             self._show_orientation(pose)
-            set_position(self.label, label_anchor(pose.p, pose.normal).tolist())
+            set_position(self.label, label_anchor(pose.p, pose.normal, side).tolist())
             text = label_text(self.rows)
             if self.label.text != text:
                 self.label.text = text
