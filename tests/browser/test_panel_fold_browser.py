@@ -67,9 +67,9 @@ def test_play_speed_friction_and_inject_are_above_the_fold(server: str) -> None:
         # Inject right under the choice: nothing of the folder between them
         choice, button = boxes["Contact friction"], boxes["Inject"]
         assert 0 <= button["top"] - choice["bottom"] <= 24, boxes
-        mu = page.locator(
-            ".mantine-Flex-root", has=page.get_by_text("μ", exact=True)
-        ).last.locator("input")
+        mu = page.locator(".mantine-Flex-root", has=page.get_by_text("μ", exact=True)).last.locator(
+            "input"
+        )
         assert box_of("μ", mu)["top"] > button["bottom"], boxes  # the numbers follow
         # and it injects from where it is: a model, then mu typed (no Enter) and Inject
         choose(page, "Contact friction", "coulomb")
