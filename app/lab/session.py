@@ -52,9 +52,10 @@ log = logging.getLogger(__name__)
 
 #: Frames per second pushed to the browser at most.
 DISPLAY_HZ = 30.0
-#: Frames per second drawn for all clients together, in both modes (one frame costs about 4-5 ms
-#: of Python on this machine, under the GIL the loops need: measured, a lecture's shared loop fell
-#: to a real-time factor of 0.12 with 30 viewers at full rate), and the least a client gets.
+#: Frames per second drawn for all clients together, in both modes (one frame cost about 4-5 ms
+#: of Python on this machine when this was set, 3-4 ms of the process since the frame cuts of
+#: benchmarks/frame.py, under the GIL the loops need: measured, a lecture's shared loop fell to
+#: a real-time factor of 0.12 with 30 viewers at full rate), and the least a client gets.
 FRAME_BUDGET = 120.0
 LECTURE_MIN_HZ = 1.0
 SANDBOX_MIN_HZ = 2.0
