@@ -275,6 +275,8 @@ def test_a_student_who_closed_the_tab_today_is_still_listed_as_left(
         students[1].click(c.next)
         wait_for(lambda: c.index == 1)
         students[1].update(c.predict, value="It stays near 20 N")
+        # viser runs callbacks in a pool: the prediction is taken before the set-up's run
+        wait_for(lambda: c.answers.get("second") == "It stays near 20 N")
         serial = session[emmy].live.run_serial
         students[1].click(c.setup_button)
         setup = c.step.setup  # type: ignore[union-attr]
@@ -438,6 +440,8 @@ def test_a_student_who_saved_nothing_is_listed_as_left_and_yesterdays_is_not(
             raws.append(RawClient(f"ws://127.0.0.1:{lab.port}/?ticket=p{n}"))
         wait_for(lambda: lab.session_count == 2)
         opened = {s.identity: s for s in lab.session_list()}
+        # the lab writes the presence once the session is registered: wait for the write
+        wait_for(lambda: {quiet, named} <= {r.identity for r in presence.since(since, 10)})
         row = {r.identity: r for r in presence.since(since, 10)}
         assert row[quiet].left is None and row[quiet].last_seen >= since  # written at connect
         lp = opened[named].lesson_panel

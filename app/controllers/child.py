@@ -163,8 +163,8 @@ def main() -> None:
             elif op == "start":
                 assert local is not None
                 setup, q0, V_hold, D0 = args
-                local.prepare(setup.robot)
-                guarded(SETUP_SCALE, local.start, setup, q0, V_hold, D0)
+                first = local.begin(setup, q0, D0)  # the lab's code, outside the budget
+                guarded(SETUP_SCALE, local.reset, setup, first, V_hold)
                 proto_out.write(b"O")
             elif op == "update":
                 assert local is not None

@@ -269,9 +269,17 @@ class LocalController:
             self._kin, self._robot = kin, robot
 
     def start(self, setup: ControllerSetup, q0: Vector, V_hold: Vector | None, D0: Vector) -> None:
+        self.reset(setup, self.begin(setup, q0, D0), V_hold)
+
+    def begin(self, setup: ControllerSetup, q0: Vector, D0: Vector) -> ControllerInputs:
+        """The first sample's inputs: the lab's own code (kinematics, the surface model, whose
+        compiled kernels load on their first call), kept out of the student's time budget."""
         self._setup = setup
         self.prepare(setup.robot)
-        first = self.inputs(0.0, q0, float(np.asarray(D0)[D_LAM]), D0)
+        return self.inputs(0.0, q0, float(np.asarray(D0)[D_LAM]), D0)
+
+    def reset(self, setup: ControllerSetup, first: ControllerInputs, V_hold: Vector | None) -> None:
+        """The student's reset() with the first sample's inputs (begin)."""
         V = None if V_hold is None else _frozen(V_hold)
         self._call(0.0, "reset", lambda: self._reset(setup, first, V))
 
