@@ -248,10 +248,12 @@ def test_the_lesson_folder_runs_the_sweep_and_keeps_its_table(tmp_path: Path) ->
             while "mu_cliff" not in panel.sweeps and time.monotonic() < deadline:
                 seen.add(panel.sweep_md.content)
                 time.sleep(0.05)
-            assert any(c.startswith("Sweeping mu:") for c in seen), seen
+            assert any(c.startswith("Sweeping μ:") for c in seen), seen
             with panel._lock:  # the watcher shows the table under the lock it set it under
                 table, checks = panel.sweep_md.content, panel.checks_md.content
-            assert "| 1.1 | 1 |" in table and "| 1 | 0 |" in table, table
+            assert "| μ | diverged |\n|:--|:--|" in table, table
+            assert r"| 1.1 | 1 \(the run stopped\) |" in table, table
+            assert r"| 1 | 0 \(ran to its end\) |" in table, table
             assert checks.count("✓") == 3, checks
             saved = ProgressStore(tmp_path).load("id:student-1", "tuning")
             assert saved.sweeps["mu_cliff"].rows[3] == (1.1, 1.0)

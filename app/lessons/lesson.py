@@ -129,7 +129,10 @@ class Setup:
             if name == "controller" and self.student:
                 continue  # said above
             if name in SETTINGS:
-                out.append(f"{describe(name, mine)} (the step's: {describe(name, theirs)})")
+                # named as the lab's forms name it too ('initial position error: ...')
+                symbol = SETTINGS[name].symbol
+                named = f"{symbol}: " if symbol != name else ""
+                out.append(f"{named}{describe(name, mine)} (the step's: {describe(name, theirs)})")
             elif name == "task":
                 out.append("the path differs from the step's")
         return out

@@ -48,6 +48,7 @@ from app.runs.jobs import Busy, SweepJob
 from app.ui.formulas import lesson_markdown
 from app.ui.panel import bind, set_value
 from app.ui.text import md_body, md_text
+from sim.spec import SETTINGS
 from sim.study.metrics import METRICS
 
 log = logging.getLogger(__name__)
@@ -76,6 +77,19 @@ def _fmt(value: float, unit: str) -> str:
     if not math.isfinite(value):
         return "no value"
     return f"{value:.3g}{(' ' + unit) if unit else ''}"
+
+
+def _setting_label(name: str) -> str:
+    """A swept setting as its box in the lab's forms names it: 'μ', 'sag [m]', 'k_d' (the
+    paper's notation, sim.spec.Setting.form_label); an unknown name as it is."""
+    return SETTINGS[name].form_label if name in SETTINGS else name
+
+
+def _metric_cell(metric: str, value: float, unit: str) -> str:
+    """One value of a sweep's metric; `diverged` (1 or 0) says, too, what it means."""
+    if metric == "diverged" and value in (0.0, 1.0):
+        return f"{value:g} (the run stopped)" if value else f"{value:g} (ran to its end)"
+    return _fmt(value, unit)
 
 
 class LessonPanel:
@@ -412,7 +426,8 @@ class LessonPanel:
                 if here:
                     self._set(
                         self.sweep_md,
-                        f"Sweeping {md_text(job.setting, 40)}: {100 * job.fraction:.0f} % of "
+                        f"Sweeping {md_text(_setting_label(job.setting), 40)}: "
+                        f"{100 * job.fraction:.0f} % of "
                         f"{len(job.values)} runs.",
                     )
                 return
@@ -460,8 +475,15 @@ class LessonPanel:
             self._set(self.sweep_md, "")
             return
         unit = METRICS[table.metric][0] if table.metric in METRICS else ""
-        head = f"| {md_text(table.setting, 40)} | {md_text(table.metric, 40)} |\n|---|---|\n"
-        lines = [f"| {v:g} | {md_text(_fmt(x, unit), 40)} |" for v, x in table.rows]
+        # both columns left-aligned (a centred head stood apart from its left-aligned cells)
+        head = (
+            f"| {md_text(_setting_label(table.setting), 40)} | {md_text(table.metric, 40)} |\n"
+            "|:--|:--|\n"
+        )
+        lines = [
+            f"| {v:g} | {md_text(_metric_cell(table.metric, x, unit), 40)} |"
+            for v, x in table.rows
+        ]
         self._set(self.sweep_md, "**The sweep**\n\n" + head + "\n".join(lines))
 
     # --- progress --------------------------------------------------------------------------------
@@ -647,7 +669,7 @@ class LessonPanel:
                 self.shown = []
                 self._render_checks(
                     "The lab is not set up for this step ("
-                    + "; ".join(differs)
+                    + "; ".join(md_text(d, 300) for d in differs)  # names and values, as text
                     + "): press **Set up this step**."
                 )
                 return
