@@ -481,8 +481,7 @@ class LessonPanel:
             "|:--|:--|\n"
         )
         lines = [
-            f"| {v:g} | {md_text(_metric_cell(table.metric, x, unit), 40)} |"
-            for v, x in table.rows
+            f"| {v:g} | {md_text(_metric_cell(table.metric, x, unit), 40)} |" for v, x in table.rows
         ]
         self._set(self.sweep_md, "**The sweep**\n\n" + head + "\n".join(lines))
 

@@ -35,8 +35,8 @@ from lab_page import (  # noqa: E402
     ARTIFACTS,
     CLIENT_THROTTLE,
     ROOT,
-    chromium,
     choose,
+    chromium,
     enter,
     live,
     new_page,
@@ -49,6 +49,7 @@ from playwright.sync_api import Page  # noqa: E402
 
 from app.lessons.lesson import LESSONS_DIR, load_lessons  # noqa: E402
 from app.ui.lesson_panel import lesson_label  # noqa: E402
+from app.ui.plots import AXES_CHOICES  # noqa: E402
 from sim.spec import SETTINGS  # noqa: E402
 from tests.serving import TEACHER_HEADERS  # noqa: E402
 
@@ -61,6 +62,8 @@ SMALL = LOCALITY.steps[0]
 STUDENT = "Ada L"
 #: The box of the Start off the path form, labelled as sim/spec.py labels it.
 START_BOX = SETTINGS["position_error0"].form_label
+#: The plots' y axes that show every value (the first 0.2 s too).
+FIT_ALL = next(c for c in AXES_CHOICES if c.startswith("fit"))
 #: The swept setting as the panel names it: the paper's symbol (μ), as the step's text does.
 SWEPT = SETTINGS[CLIFF.sweep.setting].form_label if CLIFF.sweep else ""
 
@@ -87,8 +90,7 @@ def check_report(lesson: str, step: str) -> tuple[list[tuple[float, float]], dic
                 values[cells[1]] = float(cells[2])
         elif mine and cells[0].startswith("sweep "):
             table = [
-                (float(v), float(x))
-                for v, x in (cell.split(":") for cell in cells[1].split(","))
+                (float(v), float(x)) for v, x in (cell.split(":") for cell in cells[1].split(","))
             ]
             mine = False
     assert table and values, out
@@ -153,9 +155,7 @@ def test_lesson_10_runs_the_mu_sweep_and_shows_its_table(server: str) -> None:
                 press_until(
                     page, "Next", lambda i=i: page.get_by_text(f"Step {i} of {n}").count() > 0
                 )
-            page.get_by_text(f"Step {k} of {n}: {CLIFF.title}").wait_for(
-                timeout=ACTION_TIMEOUT_MS
-            )
+            page.get_by_text(f"Step {k} of {n}: {CLIFF.title}").wait_for(timeout=ACTION_TIMEOUT_MS)
             assert checks_text(page).count("press Run the sweep") == len(CLIFF.checkpoints)
 
             # Every text the page shows while the sweep runs, kept by the page itself: the
@@ -289,6 +289,10 @@ def test_lesson_13_starts_off_the_path_from_the_plant_folder(server: str) -> Non
             assert 0.8 * want * 1e3 < initial <= 1.05 * want * 1e3, initial
             # Pause, as a student does to read the plots: then the page stops changing.
             press_until(page, "Pause", lambda: live(api)["status"] != "running", patience=10.0)
+            # The plots' y axes fit every value: the start's error is on the chart (the
+            # default, steady state, leaves out the first 0.2 s).
+            choose(page, "y axes", FIT_ALL)
+            page.locator("p", has_text="Checkpoints").last.scroll_into_view_if_needed()
             settled_shot(page, "lesson-locality-page.png", scene=False)
             panel_shot(page, "lesson-locality-panel.png")
         except BaseException:
