@@ -166,10 +166,15 @@ def _observer_loop(g, crob, smodel, vpt, T, q, lam, D, st, reps, out, W):  # typ
 
 @njit(cache=False)
 def _t_cond(J, reps):  # type: ignore[no-untyped-def]
+    """Warm-started from its own last result, as in the loop. J moves between calls (as
+    _t_lu's right-hand side and the observer's q do): on the same J every call the warm start
+    is already converged and the sweep skips all 15 rotations, half the cost of a sample's,
+    where J changes by about 1e-5 a sample (the rotations' cost does not depend on how much)."""
     Vs, Aw, d2 = np.eye(6), np.empty((6, 6)), np.empty(6)
     acc = 0.0
-    for _ in range(reps):
-        acc += cond(J, Vs, Aw, d2)  # warm-started from its own last result, as in the loop
+    for r in range(reps):
+        J[0, 0] += 1e-12 * (1 - 2 * (r & 1))
+        acc += cond(J, Vs, Aw, d2)
     return acc
 
 
