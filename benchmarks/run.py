@@ -307,10 +307,20 @@ def _mujoco_loop_once(contact: bool, duration: float) -> dict[str, float]:
     for _ in range(reps):
         mujoco.mj_step(m, d2)
     alone = (clock() - c0) / reps
+    # the same with MuJoCo's default, semi-implicit Euler: one evaluation a step, as the
+    # engine's AB2 (is RK4's four a handicap? the loop's ratio with it in RK4's place)
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    d2.qpos[:] = q0
+    d2.qvel[:] = 0.0
+    c0 = clock()
+    for _ in range(reps):
+        mujoco.mj_step(m, d2)
+    euler = (clock() - c0) / reps
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
     return {
         "total": 1e6 * total / n, "cpu": 1e6 * cpu / n, "controller": 1e6 * t_ctrl / n,
         "mj_step": 1e6 * t_step / n,
-        "mj_step_alone": 1e6 * alone, "T": preset.T,
+        "mj_step_alone": 1e6 * alone, "mj_step_euler": 1e6 * euler, "T": preset.T,
     }  # fmt: skip
 
 
@@ -381,6 +391,11 @@ def main() -> None:
             f"  {'ratio MuJoCo+Python / engine (sec5)':36s} "
             f"{r['total'] / s5['total']:10.1f}x   (thread CPU: {r['cpu'] / s5['cpu']:.1f}x; "
             f"mj_step alone / engine: {r['mj_step_alone'] / s5['total']:.2f})"
+        )
+        euler = r["total"] - r["mj_step"] + r["mj_step_euler"]  # RK4's step replaced by Euler's
+        print(
+            f"  {'  the same with MuJoCo Euler (1 eval.)':36s} {euler / s5['total']:10.1f}x"
+            f"   (mj_step alone: Euler {r['mj_step_euler']:.1f}, RK4 {r['mj_step_alone']:.1f})"
         )
     print()
     print("engine, every preset (its own T, the paper's controller), per simulated second:")
