@@ -80,7 +80,7 @@ class ControllerState(NamedTuple):
     int_z: Vector  # (6,) eq. (24)
     sigma: Vector  # (6,) eq. (31)
     s0: Vector  # (6,) s(0), eq. (30)
-    Vs: Vector  # (6, 6) right singular vectors of J (warm start of cond(J))
+    Vs: Vector  # (6, 6) right singular vectors of J as rows (warm start of cond(J))
 
 
 def controller_state(q0: Vector | None = None) -> ControllerState:

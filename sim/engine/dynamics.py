@@ -551,11 +551,14 @@ def lu_solve(A, b, LU, piv, x):
 def cond(J, Vs, Aw, d2):
     """cond(J) = sigma_max / sigma_min by one-sided Jacobi (Hestenes), warm-started.
 
-    Vs: the right singular vectors of the previous sample (re-orthonormalised here), updated in
-    place; Aw: 6x6 scratch, d2: n scratch (squared column norms). High relative accuracy for
-    every singular value, as LAPACK's. The columns of Aw = J Vs are rotated pairwise until they
-    are orthogonal; their norms are then the singular values. Warm-started, the first sweep's
-    rotations are about as large as J's change in one sample (1e-4 at T = 0.1 ms). A sweep
+    Vs: the right singular vectors of the previous sample as its rows, Vs[j] = v_j
+    (re-orthonormalised here), updated in place; Aw: 6x6 scratch, Aw[j] = J v_j; d2: n scratch
+    (squared norms). Vectors as rows, so that a rotation runs along contiguous memory (10 %
+    faster than columns, the same operations in the same order: docs/performance.md). High
+    relative accuracy for every singular value, as LAPACK's. The vectors J v_j are rotated
+    pairwise until they are orthogonal; their norms are then the singular values. Warm-started,
+    the first sweep's rotations are about as large as J's change in one sample (1e-4 at
+    T = 0.1 ms). A sweep
     whose largest cosine was c leaves cosines of about c^2 (each later rotation of the sweep
     changes the zeroed pairs by the product of two such angles), and a column norm is off its
     singular value by the square of the cosines left, relatively (by the cosine itself, 1e-8,
@@ -566,31 +569,31 @@ def cond(J, Vs, Aw, d2):
     start of each sweep and at the end.
     """
     n = J.shape[1]
-    for j in range(n):  # modified Gram-Schmidt on the columns of Vs
+    for j in range(n):  # modified Gram-Schmidt on the rows of Vs
         for i in range(j):
             d = 0.0
             for r in range(n):
-                d += Vs[r, i] * Vs[r, j]
+                d += Vs[i, r] * Vs[j, r]
             for r in range(n):
-                Vs[r, j] -= d * Vs[r, i]
+                Vs[j, r] -= d * Vs[i, r]
         d = 0.0
         for r in range(n):
-            d += Vs[r, j] * Vs[r, j]
+            d += Vs[j, r] * Vs[j, r]
         d = 1.0 / math.sqrt(d)
         for r in range(n):
-            Vs[r, j] *= d
+            Vs[j, r] *= d
     m = J.shape[0]
     for i in range(m):
         for j in range(n):
             s = 0.0
             for k in range(n):
-                s += J[i, k] * Vs[k, j]
-            Aw[i, j] = s
+                s += J[i, k] * Vs[j, k]
+            Aw[j, i] = s
     for _sweep in range(60):
         for j in range(n):
             s = 0.0
             for i in range(m):
-                s += Aw[i, j] * Aw[i, j]
+                s += Aw[j, i] * Aw[j, i]
             d2[j] = s
         largest = 0.0
         for p in range(n - 1):
@@ -599,7 +602,7 @@ def cond(J, Vs, Aw, d2):
                 be = d2[q]
                 ga = 0.0
                 for i in range(m):
-                    ga += Aw[i, p] * Aw[i, q]
+                    ga += Aw[p, i] * Aw[q, i]
                 if ga == 0.0:
                     continue
                 cosine = abs(ga) / math.sqrt(al * be)
@@ -611,16 +614,16 @@ def cond(J, Vs, Aw, d2):
                 c = 1.0 / math.sqrt(1.0 + t * t)
                 s = c * t
                 for i in range(m):
-                    ap = Aw[i, p]
-                    aq = Aw[i, q]
-                    Aw[i, p] = c * ap - s * aq
-                    Aw[i, q] = s * ap + c * aq
+                    ap = Aw[p, i]
+                    aq = Aw[q, i]
+                    Aw[p, i] = c * ap - s * aq
+                    Aw[q, i] = s * ap + c * aq
                 for i in range(n):
-                    vp = Vs[i, p]
-                    vq = Vs[i, q]
-                    Vs[i, p] = c * vp - s * vq
-                    Vs[i, q] = s * vp + c * vq
-                d2[p] = al - t * ga  # the rotated columns' squared norms
+                    vp = Vs[p, i]
+                    vq = Vs[q, i]
+                    Vs[p, i] = c * vp - s * vq
+                    Vs[q, i] = s * vp + c * vq
+                d2[p] = al - t * ga  # the rotated vectors' squared norms
                 d2[q] = be + t * ga
         if largest <= 1e-4:  # what is left is round-off (see above)
             break
@@ -629,7 +632,7 @@ def cond(J, Vs, Aw, d2):
     for j in range(n):
         s = 0.0
         for i in range(m):
-            s += Aw[i, j] * Aw[i, j]
+            s += Aw[j, i] * Aw[j, i]
         s = math.sqrt(s)
         smax = max(smax, s)
         smin = min(smin, s)
