@@ -2,8 +2,10 @@
 
 Each client is tests/load/viser_client.LabClient, viser's protocol spoken over the relay at
 ws://127.0.0.1:PORT/lab as a browser tab speaks it (camera message, frames, button clicks),
-without rendering. Sandbox mode: every client has its own session and presses Play on exp1
-(and again whenever the run has finished, as a student would). Measured while it runs, every
+without rendering. Sandbox mode: every client has its own session, chooses its preset in the
+panel's Preset dropdown (issue 19's mix, `preset_mix`: one client sec5, the others exp1..exp5
+in turn; GET /api/live must list that mix) and presses Play (and again whenever the run has
+finished, as a student would). Measured while it runs, every
 SAMPLE_EVERY seconds: each session's real-time factor and simulated time (GET /api/live), the
 frames each client received, the server process's CPU (utime + stime from /proc/PID/stat) and
 memory (VmRSS) and threads (/proc/PID/status). Then every client closes: the sessions, their
@@ -19,6 +21,7 @@ are about sessions working, frames arriving, limits holding and resources coming
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import os
 import statistics
@@ -43,6 +46,8 @@ LAB_PROCESSES = os.environ.get("FORCELAB_LOAD_LAB_PROCESSES", str(os.cpu_count()
 SAMPLE_EVERY = 5.0  # [s]
 #: viser runs sync callbacks on a ThreadPoolExecutor(max_workers=32): idle pool threads stay.
 VISER_POOL_THREADS = 32
+#: Issue 19's classroom: the clients cycle through the paper's five experiments, one plays sec5.
+CYCLED, ONE_OF = ("exp1", "exp2", "exp3", "exp4", "exp5"), "sec5"
 CONNECT_PER_S = 5.0  # clients opened per second (a lecture hall's tabs do not open at once)
 TEACHER_TOKEN = "load-test-teacher-token"
 
@@ -94,6 +99,11 @@ def load_average() -> str:
     return Path("/proc/loadavg").read_text().split(" ", 3)[:3].__str__()
 
 
+def preset_mix(n: int) -> list[str]:
+    """The preset of each of n sandbox clients: the first sec5, the rest exp1..exp5 in turn."""
+    return [ONE_OF, *(CYCLED[i % len(CYCLED)] for i in range(n - 1))][:n]
+
+
 @dataclass
 class Figures:
     """What a load run measured."""
@@ -111,16 +121,22 @@ class Figures:
     frames_during: list[int] = field(default_factory=list)  # per client, while measured
     lab_processes: int = 0  # serve --lab-processes (0: the lab in the server's process)
     client_cpu_percent: float | None = None  # the load clients' process while measured
+    mix: dict[str, int] = field(default_factory=dict)  # preset -> clients (sandbox)
 
     def summary(self) -> dict[str, Any]:
         s = self.samples
         steady = s[len(s) // 3 :] or s  # after start-up
         rtf = [r for x in steady for r in x["rtf"] if r is not None]
+        by_preset: dict[str, list[float]] = {}
+        for x in steady:
+            for name, r in x.get("rtf_by_preset", {}).items():
+                by_preset.setdefault(name, []).extend(r)
         fps = [f for x in steady for f in x["fps"]]
         return {
             "mode": self.mode,
             "lab_processes": self.lab_processes,
             "clients": self.clients,
+            "mix": self.mix,
             "seconds": self.seconds,
             "load_average_before": self.load_before,
             "load_average_after": self.load_after,
@@ -128,6 +144,16 @@ class Figures:
             "rtf_median": statistics.median(rtf) if rtf else None,
             "rtf_min": min(rtf) if rtf else None,
             "rtf_p10": sorted(rtf)[len(rtf) // 10] if rtf else None,
+            "rtf_by_preset": {
+                name: {
+                    "median": statistics.median(r),
+                    "p10": sorted(r)[len(r) // 10],
+                    "min": min(r),
+                    "n": len(r),
+                }
+                for name, r in sorted(by_preset.items())
+                if r
+            },
             "fps_per_client_median": statistics.median(fps) if fps else None,
             "fps_per_client_min": min(fps) if fps else None,
             "cpu_percent_median": statistics.median(x["cpu_percent"] for x in steady)
@@ -160,9 +186,11 @@ async def _open(ws_url: str, n: int, names: str) -> list[LabClient]:
     return clients
 
 
-async def _student(c: LabClient, stop: asyncio.Event) -> None:
-    """Play, and press Play again whenever the run has finished (or failed), as a student
-    would. Every frame is decoded to read the panel's status (a browser decodes them too)."""
+async def _student(c: LabClient, stop: asyncio.Event, preset: str = "exp1") -> None:
+    """Choose `preset` (the panel opens on exp1), play, and press Play again whenever the run
+    has finished (or failed), as a student would. Every frame is decoded to read the panel's
+    status (a browser decodes them too)."""
+    await c.choose_preset(preset)
     await c.play()
     while not stop.is_set():
         await asyncio.sleep(0.5)
@@ -186,12 +214,18 @@ async def _measure(
         st = proc_stats(pid)
         live = await loop.run_in_executor(None, get_json, f"{url}/api/live")
         dt = now - last_t
+        by_preset: dict[str, list[float]] = {}
+        for x in live:
+            if x["status"] == "playing" and x["real_time_factor"] is not None:
+                by_preset.setdefault(x["preset"], []).append(x["real_time_factor"])
         fig.samples.append(
             {
                 "t": round(now - t0, 1),
                 "sessions": len(live),
                 "playing": sum(1 for x in live if x["status"] == "playing"),
                 "rtf": [x["real_time_factor"] for x in live if x["status"] == "playing"],
+                "rtf_by_preset": by_preset,
+                "presets": sorted(x["preset"] for x in live),
                 "sim_t": [round(x["t"], 2) for x in live],
                 "fps": [(c.frames - f) / dt for c, f in zip(clients, frames, strict=True)],
                 "cpu_percent": 100.0 * (st["cpu_s"] - last["cpu_s"]) / dt,
@@ -215,7 +249,7 @@ async def _wait_sessions(url: str, n: int, timeout: float = 60.0) -> int:
 
 
 def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str, Any]:
-    """n_clients students playing exp1 for `seconds`; then all close. The figures."""
+    """n_clients students playing `preset_mix(n_clients)` for `seconds`; then all close."""
     fig = Figures("sandbox", n_clients, seconds, lab_processes=int(LAB_PROCESSES))
     with server_process(tmp, ("--lab-processes", LAB_PROCESSES)) as (url, proc):
         fig.load_before = load_average()
@@ -224,8 +258,16 @@ def sandbox_run(tmp: Path, n_clients: int, seconds: float, tag: str) -> dict[str
         async def main() -> None:
             clients = await _open(url.replace("http://", "ws://") + "/lab", n_clients, "s")
             stop = asyncio.Event()
-            students = [asyncio.create_task(_student(c, stop)) for c in clients]
+            mix = preset_mix(n_clients)
+            students = [
+                asyncio.create_task(_student(c, stop, p)) for c, p in zip(clients, mix, strict=True)
+            ]
             await asyncio.wait_for(_wait_playing(clients), timeout=120.0 + 10.0 * n_clients)
+            live = await asyncio.get_running_loop().run_in_executor(
+                None, get_json, f"{url}/api/live"
+            )
+            assert sorted(x["preset"] for x in live) == sorted(mix), "the sessions run the mix"
+            fig.mix = dict(sorted(collections.Counter(mix).items()))
             used = time.process_time()  # the load clients' own CPU (this process)
             await _measure(url, proc.pid, clients, seconds, fig)
             fig.client_cpu_percent = 100.0 * (time.process_time() - used) / seconds
@@ -266,6 +308,8 @@ def _check_freed(out: dict[str, Any]) -> None:
 def test_a_few_clients_play_and_closing_frees_their_sessions(tmp_path: Path) -> None:
     out = sandbox_run(tmp_path, SHORT_CLIENTS, SHORT_SECONDS, "short")
     assert out["sessions_max"] == SHORT_CLIENTS
+    assert out["mix"] == {"exp1": 1, "exp2": 1, "exp3": 1, "exp4": 1, "sec5": 1}
+    assert set(out["rtf_by_preset"]) <= set(out["mix"]) and out["rtf_by_preset"]
     assert out["frames_per_client_min"] > 0, "every client receives frames"
     assert max(max(x["sim_t"]) for x in out["samples"]) > 0.0  # the loops advanced
     _check_freed(out)
@@ -304,6 +348,7 @@ def test_beyond_max_sessions_a_client_is_told_the_lab_is_full(tmp_path: Path) ->
 def test_sandbox_load_30_clients(tmp_path: Path) -> None:
     out = sandbox_run(tmp_path, LOAD_CLIENTS, LOAD_SECONDS, "sandbox")
     assert out["sessions_max"] == LOAD_CLIENTS
+    assert out["mix"] == {"exp1": 6, "exp2": 6, "exp3": 6, "exp4": 6, "exp5": 5, "sec5": 1}
     assert out["frames_per_client_min"] > 0, "every client receives frames"
     # memory flat: after warm-up, the resident size grows by less than 15 %
     assert out["rss_mb_end"] < 1.15 * out["rss_mb_after_warmup"], out

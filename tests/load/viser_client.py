@@ -8,7 +8,9 @@ What a viser 1.1 client does, as read from viser/infra/_infra.py and viser/_vise
 * receives frames: [8 bytes msgpack size][8 bytes zstd size][zstd(msgpack)][binary buffers],
   the msgpack holding {"messages": [{"type": ..., ...}, ...]};
 * clicks a button by sending GuiUpdateMessage {"uuid": <the button's>, "updates": {"value":
-  true}}; the button's uuid comes in the GuiButtonMessage that created it (props.label).
+  true}}; the button's uuid comes in the GuiButtonMessage that created it (props.label);
+* chooses in a dropdown the same way, {"value": <the option>}, the dropdown's uuid coming in
+  its GuiDropdownMessage (props.label, props.options).
 
 Client messages are plain msgpack of the message's fields plus "type". Frames are decoded
 only until what the test waits for is seen; afterwards they are only counted (a real browser
@@ -61,6 +63,8 @@ class LabClient:
     bytes_in: int = 0
     buttons: dict[str, str] = field(default_factory=dict)  # label -> uuid
     texts: dict[str, str] = field(default_factory=dict)  # text boxes: label -> uuid
+    dropdowns: dict[str, str] = field(default_factory=dict)  # label -> uuid
+    options: dict[str, tuple[str, ...]] = field(default_factory=dict)  # a dropdown's, by label
     markdown: list[str] = field(default_factory=list)
     notifications: list[str] = field(default_factory=list)  # "title: body" of each shown
     decode: bool = True
@@ -124,6 +128,9 @@ class LabClient:
             props = msg.get("props") or {}
             if kind == "GuiButtonMessage":
                 self.buttons[str(props.get("label"))] = str(msg["uuid"])
+            elif kind == "GuiDropdownMessage":
+                self.dropdowns[str(props.get("label"))] = str(msg["uuid"])
+                self.options[str(props.get("label"))] = tuple(map(str, props.get("options", ())))
             elif kind == "GuiTextMessage":
                 self.texts[str(props.get("label"))] = str(msg["uuid"])
             elif kind == "GuiMarkdownMessage":
@@ -139,6 +146,36 @@ class LabClient:
         del self.markdown[:-50]  # the latest texts only
         if "real-time factor" in text:  # the panel's status line
             self.status = text
+
+    @property
+    def preset(self) -> str:
+        """The preset the panel's status line names (it begins "**exp1** · ...")."""
+        head = self.status.split(" · ", 1)[0]
+        return head.strip("*") if head.startswith("**") else ""
+
+    async def choose_preset(self, preset: str, attempts: int = 10, wait: float = 3.0) -> None:
+        """Choose `preset` in the panel's Preset dropdown, as a browser does (a
+        GuiUpdateMessage with the option), until the status line names it. A choice made
+        before the panel is wired is lost (as a click is, `play`): chosen again."""
+        await self.wait_for(lambda c: "Inject" in c.buttons and "Preset" in c.dropdowns)
+        if preset not in self.options["Preset"]:
+            raise ValueError(f"{preset!r} is not offered: {self.options['Preset']}")
+        await self.wait_for(lambda c: bool(c.preset))  # the panel shows its session
+        for _ in range(attempts):
+            if self.preset == preset:
+                return
+            uuid = self.dropdowns["Preset"]
+            await self.send(
+                {"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": preset}}
+            )
+            try:
+                await self.wait_for(lambda c: c.preset == preset, timeout=wait)
+                return
+            except TimeoutError:
+                continue
+        raise TimeoutError(
+            f"{self.name}: {preset} not loaded after {attempts} tries: {self.status!r}"
+        )
 
     @property
     def playing(self) -> bool:
