@@ -318,6 +318,25 @@ def test_pacer_re_anchors_instead_of_bursting_when_it_falls_behind() -> None:
     assert n == 0 and sleep > 0.0  # on time again from the new anchor
 
 
+def test_pacer_catches_up_a_stall_of_half_a_second() -> None:
+    """A worker that got no core nor the interpreter's lock for 0.5 s (a shared machine, a
+    process of 15 sessions) is behind, not too slow: the backlog is computed, chunk by chunk,
+    and the run keeps real time (re-anchoring at 0.1 s lost it: docs/deployment.md)."""
+    pacer = Pacer(1.0)
+    pacer.anchor(wall=0.0, sim_t=0.0)
+    T, cost, sim_t, calls = 1e-3, 1e-4, 0.0, 0
+    while True:
+        n, sleep = pacer.plan(wall=0.5, sim_t=sim_t, T=T, cost=cost)
+        if n == 0:
+            break
+        assert n <= int(CHUNK_WALL_BUDGET / cost)  # never the whole backlog in one call
+        sim_t += n * T
+        calls += 1
+    assert pacer.resyncs == 0
+    assert sim_t == pytest.approx(0.5, abs=MIN_BATCH_WALL + T)
+    assert calls > 1 and sleep > 0.0
+
+
 def test_rate_meter() -> None:
     meter = RateMeter(window=1.0)
     assert meter.rate() is None

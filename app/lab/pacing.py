@@ -23,7 +23,14 @@ SPEEDS: dict[str, float | None] = {
 DEFAULT_SPEED = "1x"
 
 #: Largest lag of simulated behind wall time [s of wall time] before the pacer re-anchors.
-MAX_LAG_WALL = 0.1
+#: Not 0.1 s: a worker thread that waits that long for a core or for the interpreter's lock
+#: (one process's 15 sessions' workers and publishers, on a shared machine) is not a loop
+#: that cannot keep up, and giving up each such backlog lost the run's real time for good
+#: (15 mixed sessions in one process, load average 17: 106 to 176 re-anchors in 8 s and a
+#: median real-time factor of 0.85-0.92 at 0.1 s; 2-5 and 1.00 at 1 s; docs/deployment.md,
+#: "Lab processes"). A backlog is caught up in chunks of CHUNK_WALL_BUDGET, the inbox read
+#: between them; a loop really slower than asked still re-anchors, once a second.
+MAX_LAG_WALL = 1.0
 #: Longest stretch of computing [s] before the worker looks at its inbox again.
 CHUNK_WALL_BUDGET = 1.0 / 60.0
 #: Longest sleep [s] while ahead of the wall clock (the worker wakes early for any message).
