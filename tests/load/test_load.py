@@ -34,7 +34,7 @@ from typing import Any
 import pytest
 
 from tests.load.viser_client import LabClient
-from tests.serving import ROOT, server_process
+from tests.serving import ROOT, TEST_TEACHER_TOKEN, server_process
 
 ARTIFACTS = Path(os.environ.get("FORCELAB_ARTIFACTS", ROOT / "tmp" / "artifacts"))
 SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
@@ -49,7 +49,8 @@ VISER_POOL_THREADS = 32
 #: Issue 19's classroom: the clients cycle through the paper's five experiments, one plays sec5.
 CYCLED, ONE_OF = ("exp1", "exp2", "exp3", "exp4", "exp5"), "sec5"
 CONNECT_PER_S = 5.0  # clients opened per second (a lecture hall's tabs do not open at once)
-TEACHER_TOKEN = "load-test-teacher-token"
+#: The lecture's teacher token: the one GET /api/live is asked with (tests.serving.TEACHER_HEADERS).
+TEACHER_TOKEN = TEST_TEACHER_TOKEN
 
 
 # --- the server process, read from /proc ------------------------------------------------------
