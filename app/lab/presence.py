@@ -13,14 +13,11 @@ are time.time(). Bounded: rows not seen for KEEP_S are removed, and at most MAX_
 
 from __future__ import annotations
 
-import sqlite3
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from app.lessons.progress import DB_NAME, clean_name
+from app.lessons.progress import DB_NAME, clean_name, transaction
 
 #: Most identities remembered (a school's students over a term, many times over).
 MAX_ROWS = 10_000
@@ -69,25 +66,16 @@ class Presence:
     def __init__(self, data_dir: Path | str) -> None:
         self.path = Path(data_dir) / DB_NAME
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self._connect() as db:
+        with transaction(self.path) as db:
             for statement in _SCHEMA:
                 db.execute(statement)
-
-    @contextmanager
-    def _connect(self) -> Iterator[sqlite3.Connection]:
-        db = sqlite3.connect(self.path, timeout=10.0)
-        try:
-            with db:
-                yield db
-        finally:
-            db.close()
 
     def connected(self, identity: str, teacher: bool = False, now: float | None = None) -> None:
         """A page of `identity` opened; old rows are pruned here."""
         if not identity:
             return
         now = time.time() if now is None else now
-        with self._connect() as db:
+        with transaction(self.path) as db:
             db.execute(
                 "INSERT INTO presence (identity, first_seen, last_seen, left, teacher) "
                 "VALUES (?, ?, ?, NULL, ?) ON CONFLICT (identity) DO UPDATE SET "
@@ -109,7 +97,7 @@ class Presence:
         if not identity:
             return
         now = time.time() if now is None else now
-        with self._connect() as db:
+        with transaction(self.path) as db:
             db.execute(
                 "INSERT INTO presence (identity, name, first_seen, last_seen, left, teacher) "
                 "VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (identity) DO UPDATE SET "
@@ -121,7 +109,7 @@ class Presence:
 
     def since(self, since: float, limit: int) -> list[Seen]:
         """The identities seen at or after `since`, newest first, at most `limit`."""
-        with self._connect() as db:
+        with transaction(self.path) as db:
             rows = db.execute(SINCE, (since, max(0, int(limit)))).fetchall()
         return [
             Seen(str(i), str(n), float(f), float(s), None if g is None else float(g), bool(t))

@@ -37,6 +37,20 @@ from pathlib import Path
 from typing import Any
 
 DB_NAME = "forcelab.sqlite"  # the run store's file (app/runs/store.py)
+
+
+@contextmanager
+def transaction(path: Path) -> Iterator[sqlite3.Connection]:
+    """A connection to the store's SQLite file as one transaction (committed at the end,
+    rolled back on an error), closed after: the lesson progress's and the presence's."""
+    db = sqlite3.connect(path, timeout=10.0)
+    try:
+        with db:
+            yield db
+    finally:
+        db.close()
+
+
 MAX_NAME = 40
 #: Longest written answer kept [characters] (a short answer, not an essay; bounded storage).
 MAX_ANSWER = 500
@@ -168,7 +182,7 @@ class ProgressStore:
         self.path = Path(data_dir) / DB_NAME
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
-        with self._connect() as db:
+        with transaction(self.path) as db:
             db.execute(_SCHEMA)
             have = {row[1] for row in db.execute("PRAGMA table_info(lesson_progress)")}
             for name, definition in _ADDED:  # a table of an older ForceLab
@@ -179,18 +193,9 @@ class ProgressStore:
                 "CREATE INDEX IF NOT EXISTS lesson_progress_updated ON lesson_progress (updated)"
             )
 
-    @contextmanager
-    def _connect(self) -> Iterator[sqlite3.Connection]:
-        db = sqlite3.connect(self.path, timeout=10.0)
-        try:
-            with db:
-                yield db
-        finally:
-            db.close()
-
     def load(self, student: str, lesson: str) -> Progress:
         """The saved progress (a fresh one if there is none)."""
-        with self._lock, self._connect() as db:
+        with self._lock, transaction(self.path) as db:
             row = db.execute(
                 f"SELECT {_COLUMNS} FROM lesson_progress WHERE student = ? AND lesson = ?",
                 (clean_name(student), lesson),
@@ -204,7 +209,7 @@ class ProgressStore:
         if not name:
             raise ValueError("progress needs a student name")
         progress.updated = time.time()
-        with self._lock, self._connect() as db:
+        with self._lock, transaction(self.path) as db:
             db.execute(
                 "INSERT INTO lesson_progress (student, lesson, step, met, updated, label, "
                 "predicted, answers, runs, sweeps) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) "
@@ -229,7 +234,7 @@ class ProgressStore:
 
     def load_by_label(self, label: str, lesson: str) -> Progress:
         """The newest progress saved with this typed name (a fresh one if there is none)."""
-        with self._lock, self._connect() as db:
+        with self._lock, transaction(self.path) as db:
             row = db.execute(
                 f"SELECT {_COLUMNS} FROM lesson_progress WHERE (label = ? OR student = ?) "
                 "AND lesson = ? ORDER BY updated DESC LIMIT 1",
@@ -241,7 +246,7 @@ class ProgressStore:
         """The identities whose progress was saved at or after `since` (a time.time()), newest
         first, at most `limit`: (identity, label, its newest lesson's progress) once each (the
         class view's students of today, app.web.classview; a name-keyed row has no identity)."""
-        with self._lock, self._connect() as db:
+        with self._lock, transaction(self.path) as db:
             rows = db.execute(
                 IDENTITIES_SINCE,
                 (since, max(0, int(limit))),
@@ -254,7 +259,7 @@ class ProgressStore:
         return list(out.values())
 
     def lessons_of(self, student: str) -> dict[str, Progress]:
-        with self._lock, self._connect() as db:
+        with self._lock, transaction(self.path) as db:
             rows = db.execute(
                 f"SELECT lesson, {_COLUMNS} FROM lesson_progress WHERE student = ?",
                 (clean_name(student),),
