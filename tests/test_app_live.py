@@ -415,7 +415,10 @@ def test_save_run_stores_the_live_trace_like_an_api_run(tmp_path: Path) -> None:
     assert rec.metrics is not None and rec.metrics["samples"] == 6
     assert rec.events is not None
     assert any(e["kind"] == "gains" and e["t"] == pytest.approx(4 * T4) for e in rec.events)
-    assert store.trace_csv(run_id).exists() and store.trace_npz(run_id).exists()
+    assert store.trace_npz(run_id).exists()
+    assert not store.trace_csv(run_id).exists(), "the CSV is made when it is asked for"
+    rows = store.ensure_csv(run_id).read_text().splitlines()
+    assert rows[0].startswith("t,") and len(rows) == 1 + 6
 
 
 # --- snapshots --------------------------------------------------------------------------------

@@ -115,7 +115,7 @@ def test_forcelab_csv_writes_the_stores_csv_from_a_bundle(
     zipped.write_bytes(archive)
     out = tmp_path / "trace.csv"
     assert main(["csv", str(zipped), "--out", str(out)]) == 0
-    assert out.read_bytes() == store.trace_csv(a.id).read_bytes()
+    assert out.read_bytes() == store.ensure_csv(a.id).read_bytes()
     (tmp_path / "bad.zip").write_bytes(b"not a zip")
     assert main(["csv", str(tmp_path / "bad.zip"), "--out", str(out)]) == 2
 
@@ -172,7 +172,7 @@ def test_an_older_bundle_with_its_csv_is_still_read(
     old = zip_of(
         {
             "run.json": json.dumps(json_safe(a.to_json())).encode(),
-            "trace.csv": store.trace_csv(a.id).read_bytes(),
+            "trace.csv": store.ensure_csv(a.id).read_bytes(),
             "trace.npz": store.trace_npz(a.id).read_bytes(),
         }
     )
@@ -226,7 +226,7 @@ def test_an_import_is_a_new_run_with_the_same_trace(
         a.events,
     )
     assert rec.metrics == a.metrics
-    assert store.trace_csv(rec.id).read_bytes() == store.trace_csv(a.id).read_bytes()
+    assert store.ensure_csv(rec.id).read_bytes() == store.ensure_csv(a.id).read_bytes()
     store.delete(rec.id)
 
 

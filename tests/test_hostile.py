@@ -78,7 +78,7 @@ def base(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunStore, RunRecord]
 def members(store: RunStore, rec: RunRecord, doc: dict[str, Any] | None = None) -> dict[str, bytes]:
     return {
         "run.json": json.dumps(doc if doc is not None else rec.to_json()).encode(),
-        "trace.csv": store.trace_csv(rec.id).read_bytes(),
+        "trace.csv": store.ensure_csv(rec.id).read_bytes(),
         "trace.npz": store.trace_npz(rec.id).read_bytes(),
     }
 

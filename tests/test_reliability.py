@@ -31,6 +31,7 @@ from app.lab import messages as m
 from app.lab.live import LiveRun, LoopFailed
 from app.lab.snapshot import SnapshotSlot
 from app.lab.worker import Worker
+from app.runs import store as store_module
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore
 from app.web.limits import BURST, MAX_BODY_BYTES, RATE_PER_S, TokenBucket
@@ -78,22 +79,24 @@ def test_a_server_killed_mid_run_loses_no_finished_run(tmp_path: Path) -> None:
     assert leftovers == [], "a killed computation leaves no half-written file"
 
 
-def test_a_run_is_done_only_after_its_files_are_in_place(tmp_path: Path) -> None:
-    """RunExecutor._finish: trace.csv and trace.npz (each via write_atomic), then the row."""
+def test_a_run_is_done_only_after_its_files_are_in_place(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """RunExecutor._finish: trace.npz (via write_atomic), then the row."""
     store = RunStore(tmp_path)
     trace = run(with_overrides(get_preset("exp1"), {"duration": 0.05}))
     run_id = store.create("exp1", "paper", {})
 
-    def broken_csv(path: Path | str) -> None:
-        Path(path).write_text("t,lambda\n0.0,")  # half a file, then the disk fails
+    def broken_npz(fh: Any, arrays: Any) -> None:
+        fh.write(b"PK\x03\x04half")  # half a file, then the disk fails
         raise OSError("disk full")
 
-    trace.to_csv = broken_csv  # type: ignore[method-assign]
+    monkeypatch.setattr(store_module, "write_npz", broken_npz)
     with pytest.raises(OSError, match="disk full"):
         RunExecutor(store)._finish(run_id, trace)
     rec = store.get(run_id)
     assert rec is not None and rec.status == "queued"  # never 'done'
-    assert not store.trace_csv(run_id).exists(), "no half-written trace.csv"
+    assert not store.trace_npz(run_id).exists(), "no half-written trace.npz"
     assert list(store.run_dir(run_id).glob("*")) == [], "the temporary file is removed"
 
 

@@ -279,5 +279,5 @@ def test_save_arrays_round_trips_and_writes_the_csv(tmp_path: Path) -> None:
     assert set(again) == set(arrays)
     for key in arrays:
         np.testing.assert_array_equal(again[key], arrays[key])
-    assert store.trace_csv(b).read_text() == store.trace_csv(a).read_text()
+    assert store.ensure_csv(b).read_text() == store.ensure_csv(a).read_text()
     assert not list(store.run_dir(b).glob(".*.tmp"))  # no temporary file left behind

@@ -11,8 +11,8 @@
         replay.html            the run played without a server (app.runs.export)
 
 The arrays are the primary trace, exact. The CSV is not in the archive (since FORMAT 2): it is
-the same arrays as text, from GET /api/runs/{id}/trace.csv (the store writes it when the run is
-stored) or offline from the archive by `forcelab csv forcelab-<id>.zip --out trace.csv`.
+the same arrays as text, from GET /api/runs/{id}/trace.csv (the store makes it from trace.npz on
+its first request) or offline from the archive by `forcelab csv forcelab-<id>.zip --out trace.csv`.
 
 A bundle weighs at most BUDGET (10 MB, issue 17 item 9). A run whose exact arrays fit is bundled
 whole: every sample, bit for bit (exp1..exp5 at T = 10 ms: about 1 MB). A run whose arrays do not

@@ -1,9 +1,9 @@
 """Where runs live: an embedded SQLite database (stdlib sqlite3) with the trace files beside it.
 
     DATA_DIR/forcelab.sqlite          one row per run: settings, status, metrics, events
-    DATA_DIR/runs/<id>/trace.csv      one row per sample (sim.engine.runner.Trace.to_csv)
-    DATA_DIR/runs/<id>/trace.npz      the same arrays, exact (compressed, write_npz), for figures
-                                      and bundles
+    DATA_DIR/runs/<id>/trace.npz      the trace's arrays, exact (compressed, write_npz): the run
+    DATA_DIR/runs/<id>/trace.csv      the same as text, one row per sample (Trace.to_csv), made
+                                      from trace.npz on its first request (ensure_csv)
     DATA_DIR/runs/<id>/<figure>.png   figures, made on first request (and <figure>.svg)
     DATA_DIR/runs/<id>/cache/         bundle.zip (at most 10 MB), bundle-full.zip (every sample)
                                       and replay.html, keyed by the record's hash
@@ -20,7 +20,7 @@ so a reader never sees half a file. Each call opens its own connection (sqlite3 
 not shared between threads); WAL mode lets readers go on while a run is being stored.
 
 The order of writes keeps every crash at the old state or the new one:
-  * a run: row inserted (queued), then trace.csv and trace.npz, then the row set to done in one
+  * a run: row inserted (queued), then trace.npz, then the row set to done in one
     transaction; files are served only for a done row, so a crash before that leaves a run
     marked interrupted when a store next opens, never a done run with missing files. Several
     processes may share one store: a row names the process computing it (process_token), and
@@ -829,8 +829,11 @@ class RunStore:
         return path
 
     def save_trace(self, run_id: str, trace: Trace) -> None:
-        """trace.csv and trace.npz (compressed), each written atomically."""
-        write_atomic(self.trace_csv(run_id), trace.to_csv)
+        """trace.npz (compressed), written atomically: the run's one stored trace.
+
+        Not the CSV: in Python it cost 20-40 times the arrays' write (a classroom's lab process
+        spent 62 % of its CPU writing the CSVs of runs nobody downloaded, py-spy, 30 clients,
+        docs/performance.md), so it is made on its first request (ensure_csv)."""
 
         def write_arrays(tmp: Path) -> None:
             with open(tmp, "wb") as fh:
@@ -838,12 +841,27 @@ class RunStore:
 
         write_atomic(self.trace_npz(run_id), write_arrays)
 
+    def ensure_csv(self, run_id: str) -> Path:
+        """trace.csv of a stored run, made from trace.npz the first time (atomically; a second
+        caller waits for the first). Costly for a long run (sec5: 80 000 rows): the server
+        asks under its render gate."""
+        path = self.trace_csv(run_id)
+        with self._cache_lock:
+            making = self._making.setdefault(path, threading.Lock())
+        with making:
+            if not path.exists():
+                arrays = self.load_arrays(run_id)
+                T = float(arrays.pop("T"))
+                trace = Trace(preset="", controller="", T=T, data=arrays, events=[], settings={})
+                write_atomic(path, trace.to_csv)
+        return path
+
     def discard_files(self, run_id: str) -> None:
         """Remove a run's directory (an import that failed half-way; no row points to it)."""
         shutil.rmtree(self.run_dir(run_id), ignore_errors=True)
 
     def save_arrays(self, run_id: str, arrays: dict[str, np.ndarray]) -> None:
-        """trace.npz from arrays (as load_arrays gives them) and trace.csv made from them."""
+        """trace.npz from arrays (as load_arrays gives them)."""
         data = {k: np.asarray(v) for k, v in arrays.items() if k != "T"}
         trace = Trace(
             preset="", controller="", T=float(arrays["T"]), data=data, events=[], settings={}

@@ -787,15 +787,21 @@ def make_router(
 
     @router.get(
         "/runs/{run_id}/trace.csv",
-        summary="The trace, one row per sample",
+        summary="The trace, one row per sample (made from trace.npz on its first request)",
         response_class=FileResponse,
-        responses={404: {"description": "no such run"}, 409: {"description": "not done yet"}},
+        responses={
+            404: {"description": "no such run"},
+            409: {"description": "not done yet"},
+            **RENDER_RESPONSES,
+        },
     )
     def trace_csv(run_id: RunId) -> FileResponse:
         get_done(run_id)
-        return FileResponse(
-            store.trace_csv(run_id), media_type="text/csv", filename=f"forcelab-{run_id}.csv"
-        )
+        path = store.trace_csv(run_id)
+        if not path.exists():  # made on its first request (sec5: 80 000 rows)
+            with gate.slot():
+                path = store.ensure_csv(run_id)
+        return FileResponse(path, media_type="text/csv", filename=f"forcelab-{run_id}.csv")
 
     @router.get(
         "/runs/{run_id}/trace.npz",

@@ -165,11 +165,12 @@ class Trace:
         blocks = [self.data[c].reshape(n, 1) for c in SCALAR_COLUMNS]
         blocks += [self.data[k].reshape(n, -1) for k in VECTOR_COLUMNS]
         table = np.hstack(blocks)
+        # each value as f"{v:.10g}", the rows as csv.writer ends them, in one % per row (half
+        # the time of csv.writer's row of f-strings, the same bytes)
+        row = ",".join(["%.10g"] * table.shape[1]) + "\r\n"
         with open(path, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(self.header())
-            for row in table:
-                writer.writerow([f"{v:.10g}" for v in row])
+            csv.writer(fh).writerow(self.header())
+            fh.writelines(row % tuple(values) for values in table.tolist())
 
 
 class Recorder:
