@@ -22,6 +22,8 @@ class _Record:
         self.preset = timeline.initial.name
         self.controller = timeline.initial.controller
         self.name = ""
+        self.status = "queued"  # not done: run_summary decodes it each time
+        self.id, self.created, self.finished = "0123456789ab", 0.0, None
 
     def timeline(self) -> Timeline:
         return self._timeline
@@ -40,6 +42,24 @@ def test_a_run_is_named_by_its_preset_gains_and_changes_in_time() -> None:
     # a baseline controller is named; the duration that follows the surface's path is not
     other = with_overrides(PRESETS["sec5"], {"controller": "ref10", "surface": "plane"})
     assert run_summary(_Record(Timeline(other))) == "sec5 · printed gains · ref10 · surface plane"  # type: ignore[arg-type]
+
+
+def test_a_done_runs_summary_is_decoded_once() -> None:
+    """A run list names 50 runs a refresh: a done run's timeline (which never changes) is decoded
+    the first time only; one not done yet each time (its events may still come)."""
+    calls = []
+
+    class Counted(_Record):
+        def timeline(self) -> Timeline:
+            calls.append(self.status)
+            return super().timeline()
+
+    rec = Counted(Timeline(PRESETS["exp3"]))
+    assert run_summary(rec) == run_summary(rec) == "exp3 · printed gains"  # type: ignore[arg-type]
+    assert calls == ["queued", "queued"]
+    rec.status, rec.id, rec.finished = "done", "ba9876543210", 1.0e9
+    assert run_summary(rec) == run_summary(rec) == "exp3 · printed gains"  # type: ignore[arg-type]
+    assert calls == ["queued", "queued", "done"]
 
 
 def test_a_change_reads_in_the_papers_notation() -> None:

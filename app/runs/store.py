@@ -409,10 +409,35 @@ def changed_text(changed: dict[str, tuple[Any, Any]]) -> str:
     return ", ".join(parts)
 
 
+#: run_summary of done runs by (id, created, finished): a done run's timeline never changes (a
+#: rename changes its name, which run_label puts first), and decoding it is what a run list
+#: spends its time on (50 timelines a refresh, one refresh each time a session's run is saved:
+#: 6 % of a classroom's lab process, py-spy). Bounded, oldest dropped first.
+_SUMMARIES: dict[tuple[str, float, float | None], str] = {}
+_SUMMARIES_MAX = 4096
+_summaries_lock = threading.Lock()
+
+
 def run_summary(rec: RunRecord) -> str:
     """A run's default name, from what defines it (its timeline): the preset, the gain set, the
     controller if not the paper's, what differs at t = 0 from the preset, and each change at its
     time: 'exp1 · printed gains · coulomb μ 0.2 at 2.9 s'."""
+    if rec.status != "done":
+        return _summary(rec)
+    key = (rec.id, rec.created, rec.finished)
+    with _summaries_lock:
+        known = _SUMMARIES.get(key)
+    if known is not None:
+        return known
+    text = _summary(rec)
+    with _summaries_lock:
+        _SUMMARIES[key] = text
+        while len(_SUMMARIES) > _SUMMARIES_MAX:
+            del _SUMMARIES[next(iter(_SUMMARIES))]
+    return text
+
+
+def _summary(rec: RunRecord) -> str:
     try:
         timeline = rec.timeline()
     except (PresetError, ValueError, TypeError, KeyError):
