@@ -281,7 +281,7 @@ def test_pacer_computes_the_samples_due_and_sleeps_when_ahead() -> None:
     pacer = Pacer(1.0)
     pacer.anchor(wall=100.0, sim_t=0.0)
     n, sleep = pacer.plan(wall=100.0, sim_t=0.0, T=0.01, cost=1e-4)
-    assert n == 0 and sleep == pytest.approx(0.01)
+    assert n == 0 and sleep == pytest.approx(max(0.01, MIN_BATCH_WALL))  # a batch is due then
     n, _ = pacer.plan(wall=100.05, sim_t=0.0, T=0.01, cost=1e-4)
     assert n == 5
     pacer.set_speed(0.5, wall=200.0, sim_t=1.0)

@@ -39,8 +39,12 @@ MAX_SLEEP = 1.0 / 30.0
 RATE_WINDOW = 1.0
 #: Least wall time [s] of samples computed per call when on time: each advance() call has a fixed
 #: cost of about 0.1 ms (benchmarks/live.py), so at T = 0.1 ms waking for every sample or two
-#: spent 5x the loop's own CPU. 4 ms is far below a display frame (33 ms).
-MIN_BATCH_WALL = 1.0 / 250.0
+#: spent 5x the loop's own CPU; and each wake of a worker is a turn at the interpreter's lock,
+#: which a process's 15 sessions share with their display and viser's event loop (at 4 ms, an
+#: exp preset at T = 10 ms woke its worker for every sample: 1500 wakes a second per process,
+#: its workers 30 % of a core). One display frame (1/30 s): nothing shown waits for it, and a
+#: student's change still wakes the worker at once (the inbox), applied at the run's present.
+MIN_BATCH_WALL = 1.0 / 30.0
 
 
 class Pacer:

@@ -2,7 +2,8 @@
 
     GUI callbacks --post--> Inbox --take--> Worker (owns the LiveRun) --put--> SnapshotSlot
                                                                                   |
-    client scene and plots <--show-- Publisher (~30 Hz, latest snapshot only) <---+
+    client scene and plots <--show-- Publisher (at most 30 Hz, latest snapshot only) <---+
+                                     (a turn of the process's display thread, app.lab.display)
 
 A `Loop` is the live run with its inbox, snapshot slot and worker thread. In sandbox mode each
 session owns one; in lecture mode (`forcelab serve --lecture`) every session shows the one shared
@@ -12,11 +13,11 @@ A lecture's viewer may *branch*: the shared run as it stands (settings, recordin
 controller and sensor state: app.lab.live.LiveState) becomes a loop of the viewer's own, a
 sandbox whose next sample is the shared run's; "Back to the lecture" shows the shared loop again.
 
-Per session: viser's callback pool (shared), the publisher, and a replay thread once a stored run
-is opened (app.runs.replay.ReplayPlayer). The publisher drops snapshots it has no time for; the
-worker
-never waits for it. While the client replays a stored run the publisher leaves the scene and the
-live plots to the replay (one display lock for both).
+Per session: viser's callback pool (shared), the worker, the publisher (one of the display's
+sources) and a replay thread once a stored run is opened (app.runs.replay.ReplayPlayer). The
+publisher drops snapshots it has no time for; the worker never waits for it. While the client
+replays a stored run the publisher leaves the scene and the live plots to the replay (one
+display lock for both).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import viser
 
 from app.controllers.library import ControllerLibrary
 from app.lab import messages as m
+from app.lab.display import DISPLAY, Display
 from app.lab.live import LiveRun, LiveState
 from app.lab.messages import Inbox
 from app.lab.pacing import DEFAULT_SPEED, SPEEDS
@@ -59,6 +61,9 @@ DISPLAY_HZ = 30.0
 FRAME_BUDGET = 120.0
 LECTURE_MIN_HZ = 1.0
 SANDBOX_MIN_HZ = 2.0
+#: Seconds without a new snapshot (a paused run) after which a publisher refreshes what changes
+#: without one (the teacher's schedule file).
+IDLE_REFRESH = 0.25
 
 
 def shared_display_hz(clients: int, min_hz: float = LECTURE_MIN_HZ) -> float:
@@ -138,8 +143,9 @@ class TokenThrottled(RuntimeError):
         self.wait = wait
 
 
-class Publisher(threading.Thread):
-    """Shows the latest snapshot in the client's scene and panel, at most DISPLAY_HZ times/s."""
+class Publisher:
+    """Shows the latest snapshot in the client's scene and panel, at most `hz` times a second:
+    one source of the process's display thread (app.lab.display), which gives it its turns."""
 
     def __init__(
         self,
@@ -149,21 +155,33 @@ class Publisher(threading.Thread):
         name: str,
         lock: threading.Lock | None = None,
         hz: float = DISPLAY_HZ,
+        display: Display = DISPLAY,
     ) -> None:
-        super().__init__(name=name, daemon=True)
+        self.name = name
         self.slot = slot
         self.scene = scene
         self.panel = panel
         self.lock = lock if lock is not None else threading.Lock()
-        self.hz = hz
+        self.hz = hz  # may change (a lecture shares a budget among its viewers)
+        self.display = display
         self.frames = 0
         self.show_time = 0.0  # [s] spent showing, in all
-        self._stop_event = threading.Event()
+        self._seq = 0  # the snapshot shown last
+        self._next = 0.0  # [perf_counter s] the next frame's earliest time
+        self._quiet_since = time.perf_counter()  # the last frame or refresh
+        self._running = False
+
+    def start(self) -> None:
+        self._running = True
+        self.display.add(self)
+
+    def is_alive(self) -> bool:
+        return self._running
 
     def stop(self, timeout: float = 2.0) -> None:
-        self._stop_event.set()
-        if self.is_alive():
-            self.join(timeout)
+        """No more frames; returns once a frame under way has been shown."""
+        self._running = False
+        self.display.remove(self, timeout)
 
     def show(self, snap: Snapshot) -> None:
         """One frame: the scene unless a replay has it, then the panel. One atomic block: viser
@@ -174,32 +192,31 @@ class Publisher(threading.Thread):
                 self.scene.show(snap)
             self.panel.show(snap)
 
-    def run(self) -> None:
-        seq = 0
-        while not self._stop_event.is_set():
-            period = 1.0 / self.hz  # may change (lecture mode shares a budget among viewers)
-            snap = self.slot.wait_newer(seq, timeout=0.25)
-            if snap is None:  # a paused run: only what changes without it (the teacher's file)
-                try:
-                    with self.lock:
-                        self.panel.refresh_schedule()
-                except Exception:
-                    if self._stop_event.is_set():
-                        return
-                    log.exception("publisher")
-                continue
-            start = time.perf_counter()
-            try:
-                self.show(snap)
-            except Exception:  # a closing client may refuse messages: stop quietly
-                if self._stop_event.is_set():
-                    return
-                log.exception("publisher")
-            seq = snap.seq
-            self.frames += 1
-            spent = time.perf_counter() - start
-            self.show_time += spent
-            self._stop_event.wait(max(0.0, period - spent))
+    def turn(self, now: float) -> float:
+        """The display's turn: a frame of the latest snapshot if it is newer than the one shown
+        and the frame is due; while none comes (a paused run), what changes without one (the
+        teacher's schedule file) every IDLE_REFRESH seconds."""
+        if now < self._next:
+            return self._next
+        snap = self.slot.latest()
+        if snap is None or snap.seq <= self._seq:
+            if now - self._quiet_since >= IDLE_REFRESH:
+                self._quiet_since = now
+                with self.lock:
+                    self.panel.refresh_schedule()
+            return self._quiet_since + IDLE_REFRESH
+        start = time.perf_counter()
+        try:
+            self.show(snap)
+        except Exception:  # a closing client may refuse messages: stop quietly
+            if self._running:
+                log.exception("publisher %s", self.name)
+        self._seq = snap.seq
+        self.frames += 1
+        self.show_time += time.perf_counter() - start
+        self._quiet_since = now
+        self._next = start + 1.0 / self.hz
+        return self._next
 
 
 class Loop:
