@@ -29,7 +29,14 @@ import pytest
 from app.lab import messages as m
 from app.lab.live import LiveRun
 from app.lab.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, MIN_BATCH_WALL, Pacer, RateMeter
-from app.lab.session import DISPLAY_HZ, FRAME_BUDGET, SANDBOX_MIN_HZ, shared_display_hz
+from app.lab.pool import LabSettings
+from app.lab.session import (
+    DISPLAY_HZ,
+    FRAME_BUDGET,
+    POOL_FRAME_BUDGET,
+    SANDBOX_MIN_HZ,
+    shared_display_hz,
+)
 from app.lab.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
 from app.lab.viser_lab import Lab
 from app.lab.worker import Worker
@@ -833,6 +840,25 @@ def test_the_clients_share_a_budget_of_display_frames(tmp_path: Path) -> None:
         assert all(s.worker.publish_hz == DISPLAY_HZ for s in lab.sessions.values())
     finally:
         for c in clients[3:]:
+            c.close()
+        lab.stop()
+
+
+def test_a_lab_process_shares_its_part_of_the_pools_frames(tmp_path: Path) -> None:
+    """A pool's processes share POOL_FRAME_BUDGET (each its part), not FRAME_BUDGET each."""
+    settings = LabSettings(str(tmp_path), 1, 10.0, None)
+    assert settings.frame_budget == FRAME_BUDGET  # one process: its own budget
+    part = replace(settings, frame_budget=POOL_FRAME_BUDGET / 4)
+    lab = part.build(RunExecutor(RunStore(tmp_path)))
+    clients = []
+    try:
+        clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(6)]
+        wait_for(lambda: lab.session_count == 6, timeout=60.0)
+        hz = shared_display_hz(6, SANDBOX_MIN_HZ, POOL_FRAME_BUDGET / 4)
+        assert hz < shared_display_hz(6, SANDBOX_MIN_HZ)
+        wait_for(lambda: all(s.publisher.hz == hz for s in lab.sessions.values()))
+    finally:
+        for c in clients:
             c.close()
         lab.stop()
 

@@ -52,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from app.lab.session import FRAME_BUDGET, POOL_FRAME_BUDGET
 from app.lab.snapshot import PlotWindow, Snapshot
 from app.lab.teacher_schedule import TeacherSchedule
 from app.lab.viser_lab import (
@@ -109,6 +110,8 @@ class LabSettings:
     log_level: str = "WARNING"
     #: The teacher's schedule file (`serve --schedule`), read by each process's Lab.
     schedule_file: str | None = None
+    #: Display frames per second the Lab's clients share (a pool gives each process its part).
+    frame_budget: float = FRAME_BUDGET
 
     def build(
         self,
@@ -140,6 +143,7 @@ class LabSettings:
             controllers=controllers,
             look=self.look,
             schedule=schedule,
+            frame_budget=self.frame_budget,
         )
 
 
@@ -287,7 +291,9 @@ class LabPool:
     ) -> None:
         if processes < 1:
             raise ValueError("a pool needs at least one lab process")
-        self.settings = settings
+        # the sessions are spread evenly (a new identity goes to the least loaded process), so
+        # each process's part of the frames is the pool's over the processes
+        self.settings = dataclasses.replace(settings, frame_budget=POOL_FRAME_BUDGET / processes)
         self.processes = processes
         #: The lessons the class view names (the children read the same folder).
         self.lessons = lessons

@@ -59,6 +59,12 @@ DISPLAY_HZ = 30.0
 #: benchmarks/frame.py, under the GIL the loops need: measured, a lecture's shared loop fell to
 #: a real-time factor of 0.12 with 30 viewers at full rate), and the least a client gets.
 FRAME_BUDGET = 120.0
+#: Frames per second for all the sandbox's clients together when its sessions run in lab
+#: processes (app.lab.pool): shared among the processes, not each process's own (two processes
+#: of 15 sessions drew up to twice the frames of one of 30). 180: 6 frames a second for each of
+#: 30 students (issue 19 asks at least 4), at about 5 ms of CPU a frame (the snapshot, the
+#: frame, viser's encoding) 0.9 of the two cores' 2 s a second.
+POOL_FRAME_BUDGET = 180.0
 LECTURE_MIN_HZ = 1.0
 SANDBOX_MIN_HZ = 2.0
 #: Seconds without a new snapshot (a paused run) after which a publisher refreshes what changes
@@ -66,12 +72,14 @@ SANDBOX_MIN_HZ = 2.0
 IDLE_REFRESH = 0.25
 
 
-def shared_display_hz(clients: int, min_hz: float = LECTURE_MIN_HZ) -> float:
-    """Frames per second for each of `clients` clients sharing FRAME_BUDGET (at most DISPLAY_HZ:
-    up to four clients each see every frame)."""
+def shared_display_hz(
+    clients: int, min_hz: float = LECTURE_MIN_HZ, budget: float = FRAME_BUDGET
+) -> float:
+    """Frames per second for each of `clients` clients sharing `budget` frames a second (at most
+    DISPLAY_HZ: with FRAME_BUDGET up to four clients each see every frame)."""
     if clients <= 0:
         return DISPLAY_HZ
-    return min(DISPLAY_HZ, max(min_hz, FRAME_BUDGET / clients))
+    return min(DISPLAY_HZ, max(min_hz, budget / clients))
 
 
 DEFAULT_PRESET = "exp1"

@@ -26,6 +26,7 @@ from app.controllers.library import ControllerLibrary
 from app.lab.presence import Presence
 from app.lab.session import (
     DISPLAY_HZ,
+    FRAME_BUDGET,
     LECTURE_MIN_HZ,
     SANDBOX_MIN_HZ,
     Attempts,
@@ -154,8 +155,11 @@ class Lab:
         controllers: ControllerLibrary | None = None,
         look: PageLook = DEFAULT_LOOK,
         schedule: TeacherSchedule | None = None,
+        frame_budget: float = FRAME_BUDGET,
     ) -> None:
         self.executor = executor
+        #: Frames per second this lab's clients share (a lab process: its part of the pool's).
+        self.frame_budget = frame_budget
         #: The teacher's schedule every run of every session takes (`serve --schedule FILE`).
         self.schedule = schedule
         #: How every page opens (`forcelab serve --projector --graphics fast`).
@@ -329,19 +333,19 @@ class Lab:
         return became_teacher
 
     def _share_display(self) -> None:
-        """The clients share a budget of frames per second (session.FRAME_BUDGET). Lecture: the
+        """The clients share a budget of frames per second (self.frame_budget). Lecture: the
         teacher sees every frame, the viewers share the budget. Sandbox: every session shares
         it, and its worker publishes snapshots only as often as they are shown."""
         with self._lock:
             sessions = list(self.sessions.values())
         if self.lecture is None:
-            hz = shared_display_hz(len(sessions), SANDBOX_MIN_HZ)
+            hz = shared_display_hz(len(sessions), SANDBOX_MIN_HZ, self.frame_budget)
             for s in sessions:
                 s.publisher.hz = hz
                 s.worker.publish_hz = hz
             return
         viewers = sum(not s.is_teacher for s in sessions)
-        hz = shared_display_hz(viewers, LECTURE_MIN_HZ)
+        hz = shared_display_hz(viewers, LECTURE_MIN_HZ, self.frame_budget)
         for s in sessions:
             s.publisher.hz = DISPLAY_HZ if s.is_teacher else hz
 

@@ -33,6 +33,7 @@ from typing import Any
 
 import pytest
 
+from app.cli import LAB_PROCESSES_PER_CORE
 from tests.load.viser_client import LabClient
 from tests.serving import ROOT, TEST_TEACHER_TOKEN, server_process
 
@@ -41,8 +42,10 @@ SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
 LOAD_CLIENTS, LECTURE_VIEWERS = 30, 100
 LOAD_SECONDS = float(os.environ.get("FORCELAB_LOAD_SECONDS", "600"))
 #: `serve --lab-processes` of the sandbox runs ($FORCELAB_LOAD_LAB_PROCESSES; default: the
-#: server's own default, one per core). The figures count the server and its lab processes.
-LAB_PROCESSES = os.environ.get("FORCELAB_LOAD_LAB_PROCESSES", str(os.cpu_count() or 1))
+#: server's own default, two per core). The figures count the server and its lab processes.
+LAB_PROCESSES = os.environ.get(
+    "FORCELAB_LOAD_LAB_PROCESSES", str(LAB_PROCESSES_PER_CORE * (os.cpu_count() or 1))
+)
 SAMPLE_EVERY = 5.0  # [s]
 #: viser runs sync callbacks on a ThreadPoolExecutor(max_workers=32): idle pool threads stay.
 VISER_POOL_THREADS = 32
