@@ -108,15 +108,26 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
         time.sleep(0.5)
         period = 1.0 / DISPLAY_HZ
         thread_cpu: list[float] = []
-        profiler = cProfile.Profile() if profile else None
+        # FRAME_CLOCK=cpu: profile by each thread's CPU time (time.thread_time), not the wall
+        # clock, which counts the waits (the event loop's in epoll, either thread's for the GIL)
+        timer = time.thread_time if os.environ.get("FRAME_CLOCK") == "cpu" else None
+        profiler = (cProfile.Profile(timer) if timer else cProfile.Profile()) if profile else None
         # viser's event loop (encoding and sending), profiled in its own thread: FRAME_VISER_STATS
         loop = lab.server._websock_server._background_event_loop
-        viser_profiler = cProfile.Profile() if os.environ.get("FRAME_VISER_STATS") else None
+        viser_profiler = (
+            (cProfile.Profile(timer) if timer else cProfile.Profile())
+            if os.environ.get("FRAME_VISER_STATS")
+            else None
+        )
         if viser_profiler is not None and loop is not None:
             loop.call_soon_threadsafe(viser_profiler.enable)
-        others = [t for t in threading.enumerate() if t is not threading.current_thread()]
-        clocks = [time.pthread_getcpuclockid(t.ident) for t in others if t.ident is not None]
-        others_start = sum(time.clock_gettime(c) for c in clocks)
+        others = [
+            t
+            for t in threading.enumerate()
+            if t is not threading.current_thread() and t.ident is not None
+        ]
+        clocks = [time.pthread_getcpuclockid(t.ident) for t in others]  # type: ignore[arg-type]
+        others_start = [time.clock_gettime(c) for c in clocks]
         process_start = time.process_time()
         for snap in snaps:
             start = time.thread_time()
@@ -134,7 +145,12 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
             loop.call_soon_threadsafe(lambda: (viser_profiler.disable(), done.set()))
             done.wait(5.0)
             viser_profiler.dump_stats(os.environ["FRAME_VISER_STATS"])
-        others_cpu = sum(time.clock_gettime(c) for c in clocks) - others_start
+        others_each = [time.clock_gettime(c) - s for c, s in zip(clocks, others_start, strict=True)]
+        others_cpu = sum(others_each)
+        if os.environ.get("FRAME_THREADS"):  # each of the other threads' CPU per frame
+            for t, cpu in sorted(zip(others, others_each, strict=True), key=lambda x: -x[1]):
+                if cpu > 0.0:
+                    print(f"  thread {t.name}: {1e3 * cpu / frames:.3f} ms a frame")
         result = {
             "frames": float(frames),
             "thread_ms": 1e3 * statistics.fmean(thread_cpu),

@@ -53,6 +53,7 @@ from app.ui.plots import (
 )
 from app.ui.plots import PLOT_HEIGHT as PLOT_HEIGHT
 from app.ui.scene import LabScene
+from app.ui.send import set_markdown
 from app.ui.sliding_plots import SlidingPlots
 from app.ui.text import md_body, md_lines, md_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
@@ -1103,8 +1104,7 @@ class LabPanel:
 
     @staticmethod
     def _set(handle: viser.GuiMarkdownHandle, content: str) -> None:
-        if handle.content != content:  # send only what changed
-            handle.content = content
+        set_markdown(handle, content)  # only what changed (app.ui.send)
 
 
 def schedule_markdown(state: ScheduleState, in_run: tuple[Scheduled, ...], origin: str) -> str:

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from app.lab.live import World
 from app.lab.snapshot import MAX_POINTS, Snapshot
 from app.runs.replay import Frame, OrientationError, Pose, orientation_error
-from app.ui.send import set_array, set_position, set_wxyz, translate_camera
+from app.ui.send import set_array, set_position, set_text, set_wxyz, translate_camera
 from sim.control.quaternion import quaternion_from_rotation
 from sim.model.robot import LINK_NAMES, URDF_PATH
 from sim.model.surfaces import Surface
@@ -614,9 +614,7 @@ class LabScene:
             self._show_contact(pose, arrow, scale)
             self._show_orientation(pose)
             set_position(self.label, label_anchor(pose.p, pose.normal, side).tolist())
-            text = label_text(self.rows)
-            if self.label.text != text:
-                self.label.text = text
+            set_text(self.label, "text", label_text(self.rows))
             self.show_ghost(ghost, ghost_tool)
             self.last_pose = pose
             if self.follow:

@@ -12,6 +12,23 @@ property update), keeping the handle's state as viser keeps it. They rely on vis
 handle internals (`_impl`, `_queue_update`, `_queue_scene_message`); tests/test_send.py checks
 them against a real server's message buffer, so that a viser upgrade that moves them fails
 there.
+
+Encoding (viser's event-loop thread, once per message and client): viser's
+`Message.as_serializable_dict` walks every field by its type hint
+(viser/infra/_messages.py `_prepare_for_serialization`: a dozen isinstance and typing checks
+a value, 3-70 us a message). The messages these helpers queue are viser's own classes with
+that one method written out for their fields (`_SetPosition`, `_SetOrientation`,
+`_SceneNodeUpdate`, `_GuiUpdate`, `_SetCameraPosition`, `_SetCameraLookAt`): the same dict,
+key for key and in viser's order, so the same msgpack bytes; numpy arrays go into the frame's
+binary buffers with viser's placeholder dicts (`_binary`). Their values are already what
+viser's walk makes of them (tuples of Python floats, str, C-contiguous arrays), which the
+helpers ensure. The classes' names begin with "_": viser's `Message.get_subclasses` skips such
+names, so a message from the client still decodes as viser's own class (viser dispatches
+incoming messages by their exact type, `_infra.py` `_incoming_handlers`); their redundancy
+key, which viser derives from the class's name for pose and camera messages, is written out
+as viser's (`redundancy_key`), so that a helper's message and viser's own setter's for the
+same node still replace each other in the buffer. tests/test_send.py checks each against viser's own
+serialization (dict and msgpack bytes) and through a real client.
 """
 
 from __future__ import annotations
@@ -23,12 +40,156 @@ from typing import Any, TypeVar, get_type_hints
 
 import numpy as np
 from viser import _messages
+from viser._gui_handles import _parse_markdown
+from viser.infra._messages import _prepare_for_serialization
 
 H = TypeVar("H")
 
 #: np.allclose's default tolerances, as viser's pose setters use them.
 RTOL = 1e-5
 ATOL = 1e-8
+
+
+# --- messages encoded for their own fields (viser's event loop) ------------------------------
+
+
+def _binary(value: np.ndarray, binary_buffers: list[memoryview] | None) -> Any:
+    """An array as viser's _prepare_for_serialization makes it: appended to the frame's binary
+    buffers and replaced by its placeholder, or inline (a memoryview) without buffers."""
+    data = value.data if value.flags.c_contiguous else value.copy().data
+    if binary_buffers is None:
+        return data
+    binary_buffers.append(data)
+    return {"__binary_index": len(binary_buffers) - 1, "dtype": value.dtype.str}
+
+
+def _value(value: Any, binary_buffers: list[memoryview] | None) -> Any:
+    """A property's value as viser's walk makes it (annotation Any): arrays extracted, a tuple
+    element by element, Python str / bool / float / int as they are, anything else by viser."""
+    kind = type(value)
+    if kind is np.ndarray:
+        return _binary(value, binary_buffers)
+    if kind is tuple:
+        return tuple(_value(v, binary_buffers) for v in value)
+    if kind is str or kind is bool or kind is float or kind is int or value is None:
+        return value
+    return _prepare_for_serialization(value, Any, binary_buffers)
+
+
+class _SetPosition(_messages.SetPositionMessage):
+    """viser's SetPositionMessage; `position` a tuple of three Python floats."""
+
+    def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
+        return {
+            "name": self.name,
+            "position": self.position,
+            "owner": self.owner,
+            "type": "SetPositionMessage",
+        }
+
+    def redundancy_key(self) -> str:
+        return f"scene:{self.name}:update:SetPositionMessage"
+
+
+class _SetOrientation(_messages.SetOrientationMessage):
+    """viser's SetOrientationMessage; `wxyz` a tuple of four Python floats."""
+
+    def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
+        return {
+            "name": self.name,
+            "wxyz": self.wxyz,
+            "owner": self.owner,
+            "type": "SetOrientationMessage",
+        }
+
+    def redundancy_key(self) -> str:
+        return f"scene:{self.name}:update:SetOrientationMessage"
+
+
+class _SceneNodeUpdate(_messages.SceneNodeUpdateMessage):
+    """viser's SceneNodeUpdateMessage (a scene node's property update)."""
+
+    def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
+        return {
+            "name": self.name,
+            "updates": {k: _value(v, binary_buffers) for k, v in self.updates.items()},
+            "owner": self.owner,
+            "type": "SceneNodeUpdateMessage",
+        }
+
+    def redundancy_key(self) -> str:
+        return f"scene:{self.name}:update:{','.join(sorted(self.updates))}"
+
+
+class _GuiUpdate(_messages.GuiUpdateMessage):
+    """viser's GuiUpdateMessage (a GUI element's property update)."""
+
+    def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
+        return {
+            "uuid": self.uuid,
+            "updates": {k: _value(v, binary_buffers) for k, v in self.updates.items()},
+            "type": "GuiUpdateMessage",
+        }
+
+    def redundancy_key(self) -> str:
+        return f"gui:{self.uuid}:update:{','.join(sorted(self.updates))}"
+
+
+class _SetCameraPosition(_messages.SetCameraPositionMessage):
+    """viser's SetCameraPositionMessage; `position` a tuple of three Python floats."""
+
+    def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
+        return {
+            "position": self.position,
+            "initial": self.initial,
+            "type": "SetCameraPositionMessage",
+        }
+
+    def redundancy_key(self) -> str:
+        return "SetCameraPositionMessage"
+
+
+class _SetCameraLookAt(_messages.SetCameraLookAtMessage):
+    """viser's SetCameraLookAtMessage; `look_at` a tuple of three Python floats."""
+
+    def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
+        return {"look_at": self.look_at, "initial": self.initial, "type": "SetCameraLookAtMessage"}
+
+    def redundancy_key(self) -> str:
+        return "SetCameraLookAtMessage"
+
+
+def position_message(name: str, position: tuple[float, float, float]) -> Any:
+    """viser's SetPositionMessage for node `name` (Python floats), quick to encode."""
+    return _SetPosition(name, position)
+
+
+def orientation_message(name: str, wxyz: tuple[float, float, float, float]) -> Any:
+    """viser's SetOrientationMessage for node `name` (Python floats), quick to encode."""
+    return _SetOrientation(name, wxyz)
+
+
+def scene_update_message(name: str, prop: str, value: Any) -> Any:
+    """viser's SceneNodeUpdateMessage of one property of node `name`, quick to encode."""
+    return _SceneNodeUpdate(name, {prop: value})
+
+
+def gui_update_message(uuid: str, prop: str, value: Any) -> Any:
+    """viser's GuiUpdateMessage of one property of GUI element `uuid`, quick to encode."""
+    return _GuiUpdate(uuid, {prop: value})
+
+
+def _queue_prop(handle: Any, name: str, value: Any) -> None:
+    """What the handle's _queue_update queues (viser/_scene_handles.py SceneNodeHandle,
+    viser/_gui_handles.py _GuiHandle), as the quick classes above."""
+    impl = handle._impl
+    if hasattr(impl, "api"):  # a scene node: stamped with its scope's owner
+        impl.api._queue_scene_message(scene_update_message(impl.name, name, value))
+    else:
+        impl.gui_api._websock_interface.queue_message(gui_update_message(impl.uuid, name, value))
+
+
+# --- property sets -------------------------------------------------------------------------
 
 
 def _moved(new: Sequence[float], current: Any) -> bool:
@@ -46,7 +207,7 @@ def set_position(handle: Any, position: Sequence[float]) -> bool:
     if not _moved(p, impl.position):
         return False
     impl.position[:] = p
-    impl.api._queue_scene_message(_messages.SetPositionMessage(impl.name, p))
+    impl.api._queue_scene_message(position_message(impl.name, p))
     return True
 
 
@@ -57,7 +218,7 @@ def set_wxyz(handle: Any, wxyz: Sequence[float]) -> bool:
     if not _moved(q, impl.wxyz):
         return False
     impl.wxyz[:] = q
-    impl.api._queue_scene_message(_messages.SetOrientationMessage(impl.name, q))
+    impl.api._queue_scene_message(orientation_message(impl.name, q))
     return True
 
 
@@ -75,15 +236,32 @@ def set_array(handle: Any, name: str, value: Any) -> bool:
         current[:] = value
     else:
         setattr(impl.props, name, value.copy())
-    handle._queue_update(name, value.copy())  # the wire's own copy, as viser queues it
+    _queue_prop(handle, name, value.copy())  # the wire's own copy, as viser queues it
     return True
 
 
 def set_text(handle: Any, name: str, value: str) -> bool:
-    """A text property (a label's text, a markdown's content), sent if it changed."""
-    if getattr(handle, name) == value:
+    """A text property (a label's text), sent if it changed: viser's setter for a str (its
+    props_setattr, which compares the property's hint with four numpy array types first)."""
+    impl = handle._impl
+    if getattr(impl.props, name) == value:
         return False
-    setattr(handle, name, value)
+    if impl.removed:
+        raise RuntimeError(f"Cannot assign to {name!r} on a removed {type(handle).__name__}.")
+    setattr(impl.props, name, value)
+    _queue_prop(handle, name, value)
+    handle._on_prop_assigned(name)
+    return True
+
+
+def set_markdown(handle: Any, content: str) -> bool:
+    """A markdown element's content, sent if it changed: what viser's `content` setter does
+    (viser/_gui_handles.py GuiMarkdownHandle: its images' paths made data URLs, into the
+    `_markdown` property)."""
+    if handle._content == content:
+        return False
+    handle._content = content
+    set_text(handle, "_markdown", _parse_markdown(content, handle._image_root))
     return True
 
 
@@ -96,7 +274,7 @@ def set_uplot_data(handle: Any, data: tuple[np.ndarray, ...]) -> None:
         raise RuntimeError("Cannot assign to 'data' on a removed GuiUplotHandle.")
     data = tuple(a if a.dtype == np.float64 else a.astype(np.float64) for a in data)
     impl.props.data = data
-    handle._queue_update("data", data)
+    _queue_prop(handle, "data", data)
 
 
 def translate_camera(camera: Any, position: Any, look_at: Any) -> bool:
@@ -114,8 +292,8 @@ def translate_camera(camera: Any, position: Any, look_at: Any) -> bool:
     state.look_at = np.array(at)
     state.update_timestamp = time.time()
     connection = state.client._websock_connection
-    connection.queue_message(_messages.SetCameraPositionMessage(p))
-    connection.queue_message(_messages.SetCameraLookAtMessage(at))
+    connection.queue_message(_SetCameraPosition(p))
+    connection.queue_message(_SetCameraLookAt(at))
     return True
 
 
