@@ -9,6 +9,7 @@ send nothing; a frame drawn twice (the scene, a chart) sends nothing the second 
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import threading
 import time
 from collections.abc import Iterator
@@ -23,9 +24,11 @@ from viser import _messages
 from viser.infra._messages import _prepare_for_serialization
 
 from app.lab.live import LiveRun
+from app.lab.messages import Inbox
 from app.lab.snapshot import make_snapshot
 from app.runs.replay import Pose
-from app.ui.plots import Plot, PlotsPanel
+from app.ui.panel import LabPanel, events_markdown
+from app.ui.plots import Plot, PlotsPanel, marks_md, marks_of
 from app.ui.scene import LabScene
 from app.ui.send import (
     _binary,
@@ -44,6 +47,7 @@ from app.ui.send import (
     set_wxyz,
     translate_camera,
 )
+from sim.engine.runner import Event
 from tests.load.viser_client import LabClient
 
 
@@ -466,3 +470,30 @@ def test_text_helpers_send_as_viser_setters(client: viser.ClientHandle) -> None:
     mine.remove()
     with pytest.raises(RuntimeError):
         set_text(mine, "text", "b")
+
+
+def test_event_texts_made_when_the_events_change(client: viser.ClientHandle) -> None:
+    """The panel's list of recent events and the plots' marks follow the snapshot's events;
+    a frame with the same events sends neither again."""
+    live = LiveRun("exp1")
+    live.advance(300)
+    snap = make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None)
+    scene = LabScene(client)
+    panel = LabPanel(client, Inbox(), scene)
+    record = Recorder(client._websock_connection.get_message_buffer())
+    panel.show(snap)
+    assert panel.events_md.content == events_markdown(snap.recent_events)
+    record.take()
+    panel.show(snap)
+    assert record.take() == []
+    gain = Event(snap.t, "gains", {"Kf": 2.0})
+    window = dataclasses.replace(snap.window, events=(*snap.window.events, gain))
+    later = dataclasses.replace(
+        snap, seq=2, recent_events=(*snap.recent_events, gain), window=window
+    )
+    panel.show(later)
+    assert panel.events_md.content == events_markdown(later.recent_events)
+    assert "Kf=2" in panel.events_md.content
+    plots = panel.plots
+    assert plots._marks[1] == marks_of(window.events)
+    assert all(md.content == marks_md(window.events) for md in plots.events_md)

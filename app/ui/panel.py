@@ -16,7 +16,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import viser
@@ -57,6 +57,7 @@ from app.ui.send import set_markdown
 from app.ui.sliding_plots import SlidingPlots
 from app.ui.text import md_body, md_lines, md_text
 from sim.control.controller import CONTROLLER_NAMES, GAIN_EQUATIONS, GainError, Gains
+from sim.engine.runner import Event
 from sim.experiments import PRESETS, Preset, PresetError, with_overrides
 from sim.model.friction import CONTACT_FRICTION_PRESETS, ContactFriction
 from sim.spec import SETTINGS, Scheduled, diff, friction_value, schedule_text, surface_choice
@@ -351,6 +352,8 @@ class LabPanel:
         self.on_saved: Callable[[], None] | None = None  # a run was stored from this loop
         self.on_replot: Callable[[], None] | None = None  # the replay's plots, new axes
         self._saved_seen = ""
+        #: The recent events last shown and their text (made again only when they change).
+        self._events_text: tuple[tuple[Event, ...], str] = ((), "")
         gui = client.gui
         self.status = gui.add_markdown("**ForceLab** starting ...")
         self.note = gui.add_markdown("")
@@ -1036,12 +1039,9 @@ class LabPanel:
         if not self.replaying:
             self.show_orientation(self.scene.last_orientation)
             self._show_plots(snap)
-        events = "  \n".join(
-            f"t = {e.t:.3f} s · {md_text(e.kind, 40)} "
-            + ", ".join(f"{md_text(k, 40)}={md_text(_short(v), 80)}" for k, v in e.detail.items())
-            for e in snap.recent_events
-        )
-        self._set(self.events_md, f"**Events of this run**  \n{events}" if events else "")
+        if snap.recent_events != self._events_text[0]:  # the same events: the same text
+            self._events_text = (snap.recent_events, events_markdown(snap.recent_events))
+        self._set(self.events_md, self._events_text[1])
 
     def refresh_schedule(self) -> None:
         """The schedule's lines again if the teacher's file changed (a paused run publishes
@@ -1105,6 +1105,16 @@ class LabPanel:
     @staticmethod
     def _set(handle: viser.GuiMarkdownHandle, content: str) -> None:
         set_markdown(handle, content)  # only what changed (app.ui.send)
+
+
+def events_markdown(events: Sequence[Event]) -> str:
+    """The panel's list of the run's recent events (every text escaped)."""
+    text = "  \n".join(
+        f"t = {e.t:.3f} s · {md_text(e.kind, 40)} "
+        + ", ".join(f"{md_text(k, 40)}={md_text(_short(v), 80)}" for k, v in e.detail.items())
+        for e in events
+    )
+    return f"**Events of this run**  \n{text}" if text else ""
 
 
 def schedule_markdown(state: ScheduleState, in_run: tuple[Scheduled, ...], origin: str) -> str:

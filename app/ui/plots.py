@@ -269,6 +269,8 @@ class PlotsPanel:
         self.events_md: list[viser.GuiMarkdownHandle] = []
         self.tabs: dict[str, viser.GuiTabHandle] = {}
         self.live: list[Plot] = []
+        #: The events last marked, their marks and their list (marks_of, marks_md).
+        self._marks: tuple[tuple[Event, ...], list[tuple[float, str]], str] = ((), [], "")
         for label, keys in TABS.items():
             with self.tab(label):
                 if label == next(iter(TABS)):
@@ -325,11 +327,12 @@ class PlotsPanel:
         self.replay_box.visible = not visible
 
     def show(self, t: np.ndarray, series: dict[str, np.ndarray], events: Sequence[Event]) -> None:
-        marks = marks_of(events)
+        if tuple(events) != self._marks[0]:  # the marks and their list: made when they change
+            self._marks = (tuple(events), marks_of(events), marks_md(events))
+        _, marks, text = self._marks
         memo: dict[Any, Any] = {}
         for plot in self.live:
             plot.show(t, series, marks, self.mode, memo)
-        text = marks_md(events)
         for md in self.events_md:
             if md.content != text:
                 md.content = text
