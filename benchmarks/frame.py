@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/frame.py               # exp1 and sec5, 150 frames each
     .venv/bin/python benchmarks/frame.py --profile     # and where the time goes (cumulative)
     .venv/bin/python benchmarks/frame.py --profile tottime   # by each function's own time
+    .venv/bin/python benchmarks/frame.py --floor 1,22  # frames of 1 and of 22 positions only
 
 A real lab (app.lab.viser_lab.Lab, in this process) and one client speaking viser's protocol
 (tests/load/viser_client.py) in a process of its own, on loopback. The client presses Play;
@@ -14,6 +15,14 @@ Three figures per frame: the publisher's thread (time.thread_time: building vise
 messages), the server's other threads (viser's event loop, which encodes, compresses and sends
 them; the paused worker costs nothing) and the whole server process (time.process_time).
 Issue 19 asks for at most 1 ms.
+
+--floor K,...: instead of the lab's frames, frames of K scene positions each (one atomic block
+one per 1/30 s, app.ui.send.set_position, the same lab and client): what viser's sending loop
+costs for a frame whatever is in it, and what each message adds.
+
+Environment: FRAME_CLOCK=cpu profiles by thread CPU time instead of the wall clock;
+FRAME_VISER_STATS=FILE profiles viser's event-loop thread into FILE; FRAME_STATS=FILE keeps
+the publisher's profile; FRAME_THREADS=1 prints each other thread's CPU a frame.
 
 Not a test: the machine's load moves these numbers; run it when it is quiet.
 """
@@ -41,6 +50,7 @@ from app.lab import messages as m  # noqa: E402
 from app.lab.session import DISPLAY_HZ, Session  # noqa: E402
 from app.lab.snapshot import Snapshot  # noqa: E402
 from app.lab.viser_lab import Lab  # noqa: E402
+from app.ui.send import set_position  # noqa: E402
 
 #: The client: connects, presses Play, then reads (decoding few frames) until stdin closes.
 CLIENT = """
@@ -85,20 +95,81 @@ def _collect(session: Session, count: int, timeout: float = 120.0) -> list[Snaps
     return out
 
 
-def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
-    lab = Lab()
-    client = subprocess.Popen(
+def _client(lab: Lab) -> subprocess.Popen[str]:
+    return subprocess.Popen(
         [sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{lab.port}/"],
         cwd=ROOT,
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
     )
+
+
+def _close(client: subprocess.Popen[str], lab: Lab) -> None:
+    if client.stdin is not None:
+        client.stdin.close()
     try:
-        session = _session(lab)
-        if client.stdout is None or client.stdout.readline().strip() != "playing":
-            raise RuntimeError("the benchmark's client did not get to play")
-        session.publisher.stop()
+        client.wait(10.0)
+    except subprocess.TimeoutExpired:
+        client.kill()
+    lab.stop()
+
+
+def _started(lab: Lab, client: subprocess.Popen[str]) -> Session:
+    """The client's session, its run playing, its publisher stopped."""
+    session = _session(lab)
+    if client.stdout is None or client.stdout.readline().strip() != "playing":
+        raise RuntimeError("the benchmark's client did not get to play")
+    session.publisher.stop()
+    return session
+
+
+def _other_clocks() -> list[int]:
+    """The CPU clocks of the process's threads but this one (viser's event loop, ...)."""
+    me = threading.current_thread()
+    return [
+        time.pthread_getcpuclockid(t.ident)
+        for t in threading.enumerate()
+        if t is not me and t.ident is not None
+    ]
+
+
+def floor(counts: list[int], frames: int) -> None:
+    """Frames of k positions each (k in counts): viser's threads' and this thread's CPU."""
+    lab = Lab()
+    client = _client(lab)
+    try:
+        session = _started(lab, client)
+        session.inbox.post(m.Pause())
+        scene = session.scene.client
+        nodes = [scene.scene.add_frame(f"/floor/{i}", show_axes=False) for i in range(max(counts))]
+        time.sleep(1.0)
+        clocks = _other_clocks()
+        for k in counts:
+            others, mine = sum(time.clock_gettime(c) for c in clocks), time.thread_time()
+            for f in range(frames):
+                with scene.atomic():
+                    for i in range(k):
+                        set_position(nodes[i], (0.001 * f, 0.0, float(i)))
+                time.sleep(1.0 / DISPLAY_HZ)
+            time.sleep(0.2)
+            others = sum(time.clock_gettime(c) for c in clocks) - others
+            mine = time.thread_time() - mine
+            print(
+                f"floor: frames of {k} position(s): {1e3 * others / frames:.3f} ms a frame in "
+                f"viser's threads, {1e3 * mine / frames:.3f} ms in the sending thread "
+                f"({frames} frames)",
+                flush=True,
+            )
+    finally:
+        _close(client, lab)
+
+
+def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
+    lab = Lab()
+    client = _client(lab)
+    try:
+        session = _started(lab, client)
         if preset != "exp1":
             session.inbox.post(m.LoadPreset(preset))
             session.inbox.post(m.Play())
@@ -165,13 +236,7 @@ def measure(preset: str, frames: int, profile: str) -> dict[str, float]:
                 profiler.dump_stats(os.environ["FRAME_STATS"])
         return result
     finally:
-        if client.stdin is not None:
-            client.stdin.close()
-        try:
-            client.wait(10.0)
-        except subprocess.TimeoutExpired:
-            client.kill()
-        lab.stop()
+        _close(client, lab)
 
 
 def main() -> None:
@@ -186,8 +251,14 @@ def main() -> None:
         help="print a profile of the frames, sorted by this pstats key (cumulative, tottime)",
     )
     parser.add_argument("--repeat", type=int, default=1, help="measure each preset this often")
+    parser.add_argument(
+        "--floor", default="", help="frames of K positions only (K,...), not the lab's frames"
+    )
     args = parser.parse_args()
     print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
+    if args.floor:
+        floor([int(k) for k in args.floor.split(",")], args.frames)
+        return
     for preset in args.presets.split(","):
         for _ in range(args.repeat):
             r = measure(preset, args.frames, args.profile)

@@ -497,3 +497,24 @@ def test_event_texts_made_when_the_events_change(client: viser.ClientHandle) -> 
     plots = panel.plots
     assert plots._marks[1] == marks_of(window.events)
     assert all(md.content == marks_md(window.events) for md in plots.events_md)
+
+
+def test_sliding_charts_hidden_while_off(client: viser.ClientHandle) -> None:
+    """The sliding-mode charts (off by default) stay hidden and unsent whatever the window;
+    turned on, a recorded window shows them."""
+    live = LiveRun("sec5")
+    live.advance(300)
+    snap = make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None)
+    assert snap.sliding is not None
+    panel = LabPanel(client, Inbox(), LabScene(client))
+    sliding = panel.sliding
+    record = Recorder(client._websock_connection.get_message_buffer())
+    sliding.show(snap.sliding)
+    assert not any(p.visible for p in sliding.plots)
+    assert record.take() == []
+    sliding.enabled.value = True
+    sliding.show(snap.sliding)
+    assert all(p.visible for p in sliding.plots)
+    sliding.enabled.value = False
+    sliding.show(snap.sliding)
+    assert not any(p.visible for p in sliding.plots)

@@ -128,10 +128,12 @@ class SlidingPlots:
         on = bool(self.enabled.value)
         w, source = self._last
         i = self.axis_index
-        recorded = w is not None and bool(np.all(np.isfinite(w.series["s1"][:, i])))
+        # the samples checked only when the charts show (off, the default: every chart hidden
+        # whatever the window; the check was a scan of the window every frame)
+        recorded = on and w is not None and bool(np.all(np.isfinite(w.series["s1"][:, i])))
         for plot in self.plots:  # no chart of stale samples where there is nothing to draw
-            if plot.visible != (on and recorded):
-                plot.visible = on and recorded
+            if plot.visible != recorded:
+                plot.visible = recorded
         if not on:
             return
         xu, vu = _unit(i)
