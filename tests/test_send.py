@@ -32,8 +32,8 @@ from app.ui.plots import Plot, PlotsPanel, marks_md, marks_of
 from app.ui.scene import LabScene
 from app.ui.send import (
     _binary,
-    _SetCameraLookAt,
-    _SetCameraPosition,
+    _SetCameraLookAtMessage,
+    _SetCameraPositionMessage,
     gui_update_message,
     orientation_message,
     position_message,
@@ -318,8 +318,8 @@ def message_pairs(owner: str) -> list[tuple[Any, Any]]:
             gui_update_message("u-3", "options", ["a", np.str_("b")]),
             _messages.GuiUpdateMessage("u-3", {"options": ["a", np.str_("b")]}),
         ),
-        (_SetCameraPosition(p), _messages.SetCameraPositionMessage(p)),  # type: ignore[arg-type]
-        (_SetCameraLookAt(p), _messages.SetCameraLookAtMessage(p)),  # type: ignore[arg-type]
+        (_SetCameraPositionMessage(p), _messages.SetCameraPositionMessage(p)),  # type: ignore[arg-type]
+        (_SetCameraLookAtMessage(p), _messages.SetCameraLookAtMessage(p)),  # type: ignore[arg-type]
     ]
     for mine, theirs in pairs:
         if hasattr(theirs, "owner"):

@@ -17,18 +17,20 @@ Encoding (viser's event-loop thread, once per message and client): viser's
 `Message.as_serializable_dict` walks every field by its type hint
 (viser/infra/_messages.py `_prepare_for_serialization`: a dozen isinstance and typing checks
 a value, 3-70 us a message). The messages these helpers queue are viser's own classes with
-that one method written out for their fields (`_SetPosition`, `_SetOrientation`,
-`_SceneNodeUpdate`, `_GuiUpdate`, `_SetCameraPosition`, `_SetCameraLookAt`): the same dict,
-key for key and in viser's order, so the same msgpack bytes; numpy arrays go into the frame's
-binary buffers with viser's placeholder dicts (`_binary`). Their values are already what
-viser's walk makes of them (tuples of Python floats, str, C-contiguous arrays), which the
-helpers ensure. The classes' names begin with "_": viser's `Message.get_subclasses` skips such
-names, so a message from the client still decodes as viser's own class (viser dispatches
-incoming messages by their exact type, `_infra.py` `_incoming_handlers`); their redundancy
-key, which viser derives from the class's name for pose and camera messages, is written out
-as viser's (`redundancy_key`), so that a helper's message and viser's own setter's for the
-same node still replace each other in the buffer. tests/test_send.py checks each against viser's own
-serialization (dict and msgpack bytes) and through a real client.
+that one method written out for their fields (`_SetPositionMessage`,
+`_SetOrientationMessage`, `_SceneNodeUpdateMessage`, `_GuiUpdateMessage`,
+`_SetCameraPositionMessage`, `_SetCameraLookAtMessage`): the same dict, key for key and in
+viser's order, so the same msgpack bytes; numpy arrays go into the frame's binary buffers
+with viser's placeholder dicts (`_binary`). Their values are already what viser's walk makes
+of them (tuples of Python floats, str, C-contiguous arrays), which the helpers ensure. The
+classes' names begin with "_": viser's `Message.get_subclasses` skips such names, so a
+message from the client still decodes as viser's own class (viser dispatches incoming
+messages by their exact type, `_infra.py` `_incoming_handlers`); their redundancy key, which
+viser derives from the class's name for pose and camera messages, is written out as viser's
+(`redundancy_key`), so that a helper's message and viser's own setter's for the same node
+still replace each other in the buffer. tests/test_send.py checks each against viser's own
+serialization (dict and msgpack bytes) and through a real client. (viser's warning about a
+message queued on a closed connection names these classes, e.g. `_GuiUpdateMessage`.)
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ def _value(value: Any, binary_buffers: list[memoryview] | None) -> Any:
     return _prepare_for_serialization(value, Any, binary_buffers)
 
 
-class _SetPosition(_messages.SetPositionMessage):
+class _SetPositionMessage(_messages.SetPositionMessage):
     """viser's SetPositionMessage; `position` a tuple of three Python floats."""
 
     def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
@@ -91,7 +93,7 @@ class _SetPosition(_messages.SetPositionMessage):
         return f"scene:{self.name}:update:SetPositionMessage"
 
 
-class _SetOrientation(_messages.SetOrientationMessage):
+class _SetOrientationMessage(_messages.SetOrientationMessage):
     """viser's SetOrientationMessage; `wxyz` a tuple of four Python floats."""
 
     def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
@@ -106,7 +108,7 @@ class _SetOrientation(_messages.SetOrientationMessage):
         return f"scene:{self.name}:update:SetOrientationMessage"
 
 
-class _SceneNodeUpdate(_messages.SceneNodeUpdateMessage):
+class _SceneNodeUpdateMessage(_messages.SceneNodeUpdateMessage):
     """viser's SceneNodeUpdateMessage (a scene node's property update)."""
 
     def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
@@ -121,7 +123,7 @@ class _SceneNodeUpdate(_messages.SceneNodeUpdateMessage):
         return f"scene:{self.name}:update:{','.join(sorted(self.updates))}"
 
 
-class _GuiUpdate(_messages.GuiUpdateMessage):
+class _GuiUpdateMessage(_messages.GuiUpdateMessage):
     """viser's GuiUpdateMessage (a GUI element's property update)."""
 
     def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
@@ -135,7 +137,7 @@ class _GuiUpdate(_messages.GuiUpdateMessage):
         return f"gui:{self.uuid}:update:{','.join(sorted(self.updates))}"
 
 
-class _SetCameraPosition(_messages.SetCameraPositionMessage):
+class _SetCameraPositionMessage(_messages.SetCameraPositionMessage):
     """viser's SetCameraPositionMessage; `position` a tuple of three Python floats."""
 
     def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
@@ -149,7 +151,7 @@ class _SetCameraPosition(_messages.SetCameraPositionMessage):
         return "SetCameraPositionMessage"
 
 
-class _SetCameraLookAt(_messages.SetCameraLookAtMessage):
+class _SetCameraLookAtMessage(_messages.SetCameraLookAtMessage):
     """viser's SetCameraLookAtMessage; `look_at` a tuple of three Python floats."""
 
     def as_serializable_dict(self, binary_buffers: list[memoryview] | None = None) -> Any:
@@ -161,22 +163,22 @@ class _SetCameraLookAt(_messages.SetCameraLookAtMessage):
 
 def position_message(name: str, position: tuple[float, float, float]) -> Any:
     """viser's SetPositionMessage for node `name` (Python floats), quick to encode."""
-    return _SetPosition(name, position)
+    return _SetPositionMessage(name, position)
 
 
 def orientation_message(name: str, wxyz: tuple[float, float, float, float]) -> Any:
     """viser's SetOrientationMessage for node `name` (Python floats), quick to encode."""
-    return _SetOrientation(name, wxyz)
+    return _SetOrientationMessage(name, wxyz)
 
 
 def scene_update_message(name: str, prop: str, value: Any) -> Any:
     """viser's SceneNodeUpdateMessage of one property of node `name`, quick to encode."""
-    return _SceneNodeUpdate(name, {prop: value})
+    return _SceneNodeUpdateMessage(name, {prop: value})
 
 
 def gui_update_message(uuid: str, prop: str, value: Any) -> Any:
     """viser's GuiUpdateMessage of one property of GUI element `uuid`, quick to encode."""
-    return _GuiUpdate(uuid, {prop: value})
+    return _GuiUpdateMessage(uuid, {prop: value})
 
 
 def _queue_prop(handle: Any, name: str, value: Any) -> None:
@@ -292,8 +294,8 @@ def translate_camera(camera: Any, position: Any, look_at: Any) -> bool:
     state.look_at = np.array(at)
     state.update_timestamp = time.time()
     connection = state.client._websock_connection
-    connection.queue_message(_SetCameraPosition(p))
-    connection.queue_message(_SetCameraLookAt(at))
+    connection.queue_message(_SetCameraPositionMessage(p))
+    connection.queue_message(_SetCameraLookAtMessage(at))
     return True
 
 
