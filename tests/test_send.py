@@ -466,7 +466,10 @@ def test_text_helpers_send_as_viser_setters(client: viser.ClientHandle) -> None:
     assert mine.text == theirs.text and md_mine.content == md_theirs.content
     assert not set_text(mine, "text", "λ 1.0 N")
     assert not set_markdown(md_mine, "**t = 0.1 s** [runs](/api/runs)")
+    assert not set_text(md_mine, "content", "**t = 0.1 s** [runs](/api/runs)")
     assert record.take() == []
+    assert set_text(md_mine, "content", "t = 0.2 s")  # a handle's own property: its setter
+    assert md_mine.content == "t = 0.2 s" and len(record.take()) == 1
     mine.remove()
     with pytest.raises(RuntimeError):
         set_text(mine, "text", "b")

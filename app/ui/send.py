@@ -244,8 +244,15 @@ def set_array(handle: Any, name: str, value: Any) -> bool:
 
 def set_text(handle: Any, name: str, value: str) -> bool:
     """A text property (a label's text), sent if it changed: viser's setter for a str (its
-    props_setattr, which compares the property's hint with four numpy array types first)."""
+    props_setattr, which compares the property's hint with four numpy array types first). A
+    name that is not a props field (a markdown's `content`) goes through the handle's own
+    setter, as before (set_markdown is the quick one for it)."""
     impl = handle._impl
+    if not hasattr(impl.props, name):
+        if getattr(handle, name) == value:
+            return False
+        setattr(handle, name, value)
+        return True
     if getattr(impl.props, name) == value:
         return False
     if impl.removed:
