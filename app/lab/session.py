@@ -40,9 +40,10 @@ from app.lab.teacher_schedule import TeacherSchedule
 from app.lab.worker import Worker
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
+from app.ui import broadcast
 from app.ui.lesson_panel import LessonPanel
 from app.ui.look import DEFAULT_LOOK, PageLook
-from app.ui.panel import LabPanel, ReplayPanel
+from app.ui.panel import PLOT_HZ, LabPanel, ReplayPanel
 from app.ui.scene import LabScene
 from app.ui.text import md_text
 from sim.engine.runner import Trace
@@ -59,6 +60,23 @@ DISPLAY_HZ = 30.0
 FRAME_BUDGET = 120.0
 LECTURE_MIN_HZ = 1.0
 SANDBOX_MIN_HZ = 2.0
+
+
+#: A lecture's viewers that watch the shared run as the server draws it (app.ui.scene.LabScene
+#: `needs_own` False) build only their panel's frames (the status, the charts): a frame of
+#: the panel alone costs a fraction of a scene's, and the viewers share these budgets of
+#: them (measured: docs/performance.md, "One encoding for all lecture viewers").
+PANEL_BUDGET = 400.0  # panel frames per second, all viewers together
+PLOT_BUDGET = 100.0  # live charts' redraws per second, all viewers together
+PLOT_MIN_HZ = 0.5
+
+
+def shared_panel_hz(viewers: int) -> tuple[float, float]:
+    """(panel frames, chart redraws) per second for each of `viewers` lecture viewers."""
+    if viewers <= 0:
+        return DISPLAY_HZ, PLOT_HZ
+    panel = min(DISPLAY_HZ, max(LECTURE_MIN_HZ, PANEL_BUDGET / viewers))
+    return panel, min(PLOT_HZ, panel, max(PLOT_MIN_HZ, PLOT_BUDGET / viewers))
 
 
 def shared_display_hz(clients: int, min_hz: float = LECTURE_MIN_HZ) -> float:
@@ -156,6 +174,9 @@ class Publisher(threading.Thread):
         self.panel = panel
         self.lock = lock if lock is not None else threading.Lock()
         self.hz = hz
+        #: Frames per second at most while the scene draws nodes of its own (a lecture's
+        #: viewer with an overlay, a branch: a whole frame); None: `hz` always.
+        self.own_hz: float | None = None
         self.frames = 0
         self.show_time = 0.0  # [s] spent showing, in all
         self._stop_event = threading.Event()
@@ -164,6 +185,12 @@ class Publisher(threading.Thread):
         self._stop_event.set()
         if self.is_alive():
             self.join(timeout)
+
+    def period(self) -> float:
+        hz = self.hz
+        if self.own_hz is not None and self.scene.needs_own:
+            hz = min(hz, self.own_hz)
+        return 1.0 / hz
 
     def show(self, snap: Snapshot) -> None:
         """One frame: the scene unless a replay has it, then the panel. One atomic block: viser
@@ -177,7 +204,7 @@ class Publisher(threading.Thread):
     def run(self) -> None:
         seq = 0
         while not self._stop_event.is_set():
-            period = 1.0 / self.hz  # may change (lecture mode shares a budget among viewers)
+            period = self.period()  # may change (lecture mode shares a budget among viewers)
             snap = self.slot.wait_newer(seq, timeout=0.25)
             if snap is None:  # a paused run: only what changes without it (the teacher's file)
                 try:
@@ -200,6 +227,50 @@ class Publisher(threading.Thread):
             spent = time.perf_counter() - start
             self.show_time += spent
             self._stop_event.wait(max(0.0, period - spent))
+
+
+#: Frames per second of a lecture's shared scene, drawn once for all its clients (viser's
+#: server-level scene: one build and, app.ui.broadcast, one encoding a frame).
+LECTURE_SCENE_HZ = 20.0
+
+
+class LecturePublisher(threading.Thread):
+    """Draws the lecture's shared run into the server-level scene (`LabScene(server)`), which
+    every client of the lecture shows unless it draws its own (app.ui.scene.LabScene): one
+    build a frame for all viewers, and with app.ui.broadcast one encoding."""
+
+    def __init__(self, slot: SnapshotSlot, scene: LabScene, hz: float = LECTURE_SCENE_HZ) -> None:
+        super().__init__(name="forcelab-publish-lecture", daemon=True)
+        self.slot = slot
+        self.scene = scene
+        self.hz = hz
+        self.frames = 0
+        self.show_time = 0.0  # [s] spent drawing, in all
+        self._stop_event = threading.Event()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop_event.set()
+        if self.is_alive():
+            self.join(timeout)
+
+    def run(self) -> None:
+        seq = 0
+        while not self._stop_event.is_set():
+            snap = self.slot.wait_newer(seq, timeout=0.25)
+            if snap is None:
+                continue
+            start = time.perf_counter()
+            try:
+                self.scene.show(snap)  # in one atomic block: one window for every connection
+            except Exception:
+                if self._stop_event.is_set():
+                    return
+                log.exception("lecture publisher")
+            seq = snap.seq
+            self.frames += 1
+            spent = time.perf_counter() - start
+            self.show_time += spent
+            self._stop_event.wait(max(0.0, 1.0 / self.hz - spent))
 
 
 class Loop:
@@ -286,6 +357,20 @@ class Lecture:
         self._lock = threading.Lock()
         #: Places for the viewers' branches (each a loop of its own).
         self.branches = threading.BoundedSemaphore(MAX_BRANCHES)
+        #: The shared run's scene on the server, drawn once for all (start_broadcast).
+        self.scene: LabScene | None = None
+        self.publisher: LecturePublisher | None = None
+
+    def start_broadcast(self, server: viser.ViserServer) -> None:
+        """Draw the shared run into `server`'s scene from now on, for every client at once."""
+        broadcast.install()  # one encoding of a frame for all the connections that send it
+        self.scene = LabScene(server)
+        self.publisher = LecturePublisher(self.loop.slot, self.scene)
+        self.publisher.start()
+
+    def stop_broadcast(self) -> None:
+        if self.publisher is not None:
+            self.publisher.stop()
 
     def check(self, typed: str) -> bool:
         return check_token(typed, self._token)
@@ -363,7 +448,9 @@ class Session:
         self.live = self.loop.live
         self.worker = self.loop.worker
         self.display_lock = threading.Lock()
-        self.scene = LabScene(client)
+        # A lecture's client shows the server's scene of the shared run (Lecture.scene) until
+        # it needs nodes of its own (an overlay, a replay, a branch: app.ui.scene.LabScene).
+        self.scene = LabScene(client, shared=lecture is not None and lecture.scene is not None)
         gate: Callable[[], str | None] | None = None
         if lecture is not None:
             gate = self._lecture_gate
@@ -552,12 +639,17 @@ class Session:
         self.panel._shown_gain.clear()
         self.panel._shown_world.clear()
         self.scene.world_version = -(10**9)  # draw the world of the loop shown now
+        lecture = self.lecture
+        self.scene.shared = (
+            lecture is not None and loop is lecture.loop and lecture.scene is not None
+        )  # fmt: skip
         lp = self.lesson_panel
         with lp._lock:
             lp.inbox, lp.slot, lp.worker = loop.inbox, loop.slot, loop.worker
         self.publisher = Publisher(
             loop.slot, self.scene, self.panel, old.name, self.display_lock, old.hz
         )
+        self.publisher.own_hz = old.own_hz
         self.publisher.start()
 
     def check_token(self, typed: str) -> bool:

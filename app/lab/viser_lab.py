@@ -33,12 +33,14 @@ from app.lab.session import (
     Loop,
     Session,
     shared_display_hz,
+    shared_panel_hz,
 )
 from app.lab.snapshot import Snapshot
 from app.lab.teacher_schedule import TeacherSchedule
 from app.lessons.library import LessonLibrary
 from app.runs.jobs import RunExecutor
 from app.ui.look import DEFAULT_LOOK, PageLook
+from app.ui.panel import PLOT_HZ
 
 log = logging.getLogger(__name__)
 
@@ -190,6 +192,8 @@ class Lab:
             control_width="large",
             brand_color=(40, 90, 160),
         )
+        if self.lecture is not None:  # the shared run's scene: drawn once, for every client
+            self.lecture.start_broadcast(self.server)
         self.sessions: dict[int, Session] = {}
         #: identity -> (time.time() its tab closed, it was the teacher's): since this server
         #: started, at most MAX_DEPARTURES (the class view's "left at", app.web.classview).
@@ -341,9 +345,13 @@ class Lab:
                 s.worker.publish_hz = hz
             return
         viewers = sum(not s.is_teacher for s in sessions)
-        hz = shared_display_hz(viewers, LECTURE_MIN_HZ)
+        hz = shared_display_hz(viewers, LECTURE_MIN_HZ)  # a whole frame (a scene of its own)
+        panel_hz, plot_hz = shared_panel_hz(viewers)  # the panel alone (the server's scene)
         for s in sessions:
-            s.publisher.hz = DISPLAY_HZ if s.is_teacher else hz
+            if s.is_teacher:
+                s.publisher.hz, s.publisher.own_hz, s.panel.plot_hz = DISPLAY_HZ, None, PLOT_HZ
+            else:
+                s.publisher.hz, s.publisher.own_hz, s.panel.plot_hz = panel_hz, hz, plot_hz
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -427,5 +435,6 @@ class Lab:
         for s in sessions:
             s.close()
         if self.lecture is not None:
+            self.lecture.stop_broadcast()
             self.lecture.loop.stop()
         self.server.stop()

@@ -47,6 +47,7 @@ from app.ui.plots import (
     T_SERIES,
     PlotsPanel,
     axes_style,
+    frame_memo,
     mark_series,
     series_style,
     y_scales,
@@ -583,6 +584,8 @@ class LabPanel:
         self._posted: dict[str, object] = {}
         self._plotted = False
         self._plot_time = -math.inf  # when the live plots were last drawn (time.monotonic)
+        #: Live plots' redraws per second at most (a lecture's viewers share a budget of them).
+        self.plot_hz = PLOT_HZ
         self.events_md = gui.add_markdown("")
         self.controls: list[Any] = [
             self.preset, self.gain_set, self.controller, self.play, self.pause, self.step,
@@ -1085,11 +1088,11 @@ class LabPanel:
         self.sliding.show(snap.sliding)
         w = snap.window
         now = time.monotonic()
-        if snap.status == "playing" and not force and now - self._plot_time < 1.0 / PLOT_HZ:
+        if snap.status == "playing" and not force and now - self._plot_time < 1.0 / self.plot_hz:
             return  # the scene moves at the display rate; the plots need fewer redraws
         self._plot_time = now
         if len(w.t) >= 2:
-            self.plots.show(w.t, w.series, w.events)
+            self.plots.show(w.t, w.series, w.events, frame_memo(w))
         elif self._plotted:  # a new run: back to the placeholder (uPlot needs two points)
             self.plots.clear()
         self._plotted = len(w.t) >= 2

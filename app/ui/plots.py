@@ -241,6 +241,22 @@ class Plot:
         self._shown = None
 
 
+_memo: tuple[Any, dict[Any, Any]] = (None, {})
+
+
+def frame_memo(window: Any) -> dict[Any, Any]:
+    """The charts' memo of one snapshot window (Plot.show's ranges and data), shared by every
+    panel that shows it: a lecture's viewers show the same snapshots, whose charts were
+    computed once per viewer (docs/performance.md). The newest window's only; the window is
+    kept with it, so that its identity stays its own."""
+    global _memo
+    held, memo = _memo
+    if held is not window:
+        memo = {}
+        _memo = (window, memo)  # one assignment: a thread sees the old pair or the new one
+    return memo
+
+
 def same_data(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...] | None) -> bool:
     """The same chart data (each series the same object or equal, NaN equal to NaN)."""
     if b is None or len(a) != len(b):
@@ -324,9 +340,17 @@ class PlotsPanel:
                 plot.handle.visible = visible
         self.replay_box.visible = not visible
 
-    def show(self, t: np.ndarray, series: dict[str, np.ndarray], events: Sequence[Event]) -> None:
+    def show(
+        self,
+        t: np.ndarray,
+        series: dict[str, np.ndarray],
+        events: Sequence[Event],
+        memo: dict[Any, Any] | None = None,
+    ) -> None:
+        """Every live plot of t and series. `memo`: the charts' data of this window (shared by
+        the panels that show the same window: frame_memo), else computed here."""
         marks = marks_of(events)
-        memo: dict[Any, Any] = {}
+        memo = {} if memo is None else memo
         for plot in self.live:
             plot.show(t, series, marks, self.mode, memo)
         text = marks_md(events)

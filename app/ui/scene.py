@@ -410,53 +410,42 @@ def split_trail(
 
 
 class LabScene:
-    """The scene of one client, updated from snapshots by the session's publisher."""
+    # The nodes every drawn scene has (made by _build: `own` tells whether they exist).
+    grid: viser.GridHandle
+    R_n: viser.FrameHandle
+    R_d: viser.FrameHandle
+    label: viser.LabelHandle
+    force: viser.ArrowsHandle
+    force_d: viser.ArrowsHandle
+    trail: viser.LineSegmentsHandle
 
-    def __init__(self, client: viser.ClientHandle) -> None:
+    """The scene of one client, updated from snapshots by the session's publisher; or, made on
+    a viser server (`LabScene(server)`), the scene every client of the server shows (a
+    lecture's shared run: app.lab.session.LecturePublisher draws it once for all).
+
+    A lecture's client watching the shared run as the lecture draws it (`shared` True, no
+    overlay, no projector sizes, no replay) has no nodes of its own: viser shows it the
+    server's. Otherwise (an overlay, projector mode, a replay, a branch) it has its own nodes
+    of the same names, which viser shows that client in place of the server's ("real client >
+    real broadcast", viser/_scene_api.py), and draws them itself; back to watching, it removes
+    them. The camera (the close-up, its following the tool) is always the client's own."""
+
+    def __init__(
+        self, client: viser.ClientHandle | viser.ViserServer, shared: bool = False
+    ) -> None:
         self.client = client
-        scene = client.scene
-        scene.set_up_direction("+z")
-        scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, section_size=0.5)
+        #: The loop shown is the lecture's, whose scene the server draws for every client.
+        self.shared = shared
+        #: A lecture's client: its own nodes must hide every node of the server's.
+        self.lecture_client = shared
+        #: This scene's nodes exist (a sandbox's always; a lecture's client's when needed).
+        self.own = False
         self.frames: dict[str, viser.FrameHandle] = {}
         self.tools: dict[str, viser.MeshHandle] = {}
-        for mesh in link_meshes():
-            parent = "link6" if mesh.name in TOOLS else mesh.name
-            if parent not in self.frames:
-                self.frames[parent] = scene.add_frame(f"/robot/{parent}", show_axes=False)
-            handle = scene.add_mesh_simple(
-                f"/robot/{parent}/{mesh.name}_mesh",
-                mesh.vertices,
-                mesh.faces,
-                color=mesh.color,
-                visible=mesh.name not in TOOLS,
-            )
-            if mesh.name in TOOLS:
-                self.tools[mesh.name] = handle
-        missing = set(LINK_NAMES) - set(self.frames)
-        for name in sorted(missing):  # a link without a visual still gets its frame
-            self.frames[name] = scene.add_frame(f"/robot/{name}", show_axes=False)
-
-        self.R_n = scene.add_frame("/tool/R_n", axes_length=FRAME_AXES, axes_radius=0.004)
-        self.R_d = scene.add_frame(
-            "/tool/R_d", axes_length=1.4 * FRAME_AXES, axes_radius=0.0018, origin_radius=0.004
-        )
         #: Projector mode's factor (1: normal): labels, arrows and the trail are this much larger.
         self.factor = 1.0
         #: The labels: one block of lines beside the contact (label_anchor, label_text).
         self.rows: dict[str, str] = {"frames": "R_n thick axes, R_d thin"}
-        self.label = scene.add_label(
-            "/labels/block",
-            label_text(self.rows),
-            font_screen_scale=LABEL_FONT,
-            anchor="bottom-left",
-        )
-        self.force = add_arrow(scene, "/force/measured", COLOR_FORCE, ARROW_SIZES["force"])
-        self.force_d = add_arrow(
-            scene, "/force/desired", COLOR_FORCE_DESIRED, ARROW_SIZES["desired"]
-        )
-        self.trail = scene.add_line_segments(
-            "/trail", np.zeros((TRAIL_SEGMENTS, 2, 3)), COLOR_TRAIL, thickness=TRAIL_THICKNESS
-        )
         #: The close-up follows the tool (the panel's checkbox): where it was last framed.
         self.follow = False
         self._followed: NDArray[np.float64] | None = None
@@ -464,27 +453,116 @@ class LabScene:
         self.last_pose: Pose | None = None
         #: metres of the orientation error's arrow per radian (chosen by nice_scale)
         self.orient_scale: float | None = None
+        self.world_version = -1
+        self.world: World | None = None
+        self.last: Snapshot | None = None
+        # Overlays (off until the panel turns them on): made on first use.
+        self.contact_overlay = False
+        self.orientation_overlay = False
+        self.last_orientation: OrientationError | None = None
+        self.fill_light: viser.HemisphereLightHandle | None = None  # fast graphics only
+        #: Frames drawn into this scene's own nodes (tests: a lecture's viewers draw none).
+        self.drawn = 0
+        self._no_nodes()
+        if not shared:
+            self._build()
+
+    def _no_nodes(self) -> None:
+        """The handles of a scene without nodes (before _build, after _drop)."""
+        self.frames, self.tools = {}, {}
         self.path: viser.LineSegmentsHandle | None = None
         self.surface: viser.MeshHandle | None = None
         self.surface_model: viser.MeshHandle | None = None
         self.world_version = -1
-        self.world: World | None = None
-        self.last: Snapshot | None = None
-        # Overlays (off until the panel turns them on) and the ghost arm: made on first use.
-        self.contact_overlay = False
-        self.orientation_overlay = False
         self.tangential: viser.ArrowsHandle | None = None
         self.cone: viser.MeshHandle | None = None
         self._trail_coloured = False
         self.trail_stick: viser.LineSegmentsHandle | None = None
         self.trail_slip: viser.LineSegmentsHandle | None = None
         self.orient_arrow: viser.ArrowsHandle | None = None
-        self.last_orientation: OrientationError | None = None
         self.ghost_root: viser.FrameHandle | None = None
         self.ghost_frames: dict[str, viser.FrameHandle] = {}
         self.ghost_tools: dict[str, viser.MeshHandle] = {}
         self.ghost_visible = False
-        self.fill_light: viser.HemisphereLightHandle | None = None  # fast graphics only
+        self.own = False
+
+    def _build(self) -> None:
+        """This scene's nodes: the grid, the robot, the tool's frames, the labels, the force
+        arrows and the trail (the world's once drawn, the overlays on first use)."""
+        scene = self.client.scene
+        with self.client.atomic():
+            scene.set_up_direction("+z")
+            self.grid = scene.add_grid(
+                "/grid", width=2.0, height=2.0, cell_size=0.1, section_size=0.5
+            )
+            for mesh in link_meshes():
+                parent = "link6" if mesh.name in TOOLS else mesh.name
+                if parent not in self.frames:
+                    self.frames[parent] = scene.add_frame(f"/robot/{parent}", show_axes=False)
+                handle = scene.add_mesh_simple(
+                    f"/robot/{parent}/{mesh.name}_mesh",
+                    mesh.vertices,
+                    mesh.faces,
+                    color=mesh.color,
+                    visible=mesh.name not in TOOLS,
+                )
+                if mesh.name in TOOLS:
+                    self.tools[mesh.name] = handle
+            missing = set(LINK_NAMES) - set(self.frames)
+            for name in sorted(missing):  # a link without a visual still gets its frame
+                self.frames[name] = scene.add_frame(f"/robot/{name}", show_axes=False)
+
+            self.R_n = scene.add_frame("/tool/R_n", axes_length=FRAME_AXES, axes_radius=0.004)
+            self.R_d = scene.add_frame(
+                "/tool/R_d", axes_length=1.4 * FRAME_AXES, axes_radius=0.0018,
+                origin_radius=0.004,
+            )  # fmt: skip
+            on = self.factor != 1.0
+            self.label = scene.add_label(
+                "/labels/block",
+                label_text(self.rows),
+                font_screen_scale=LABEL_FONT * (PROJECTOR_FONT if on else 1.0),
+                anchor="bottom-left",
+            )
+            self.force = add_arrow(
+                scene, "/force/measured", COLOR_FORCE, ARROW_SIZES["force"], self.factor
+            )
+            self.force_d = add_arrow(
+                scene, "/force/desired", COLOR_FORCE_DESIRED, ARROW_SIZES["desired"], self.factor
+            )
+            self.trail = scene.add_line_segments(
+                "/trail", np.zeros((TRAIL_SEGMENTS, 2, 3)), COLOR_TRAIL,
+                thickness=TRAIL_THICKNESS * self.factor,
+            )  # fmt: skip
+        self.own = True
+
+    def _drop(self) -> None:
+        """Remove this scene's nodes (a lecture's client back to watching the shared run: the
+        server's nodes show again)."""
+        if not self.own:
+            return
+        handles: list[viser.SceneNodeHandle | None] = [
+            *self.frames.values(), self.R_n, self.R_d, self.label, self.force, self.force_d,
+            self.trail, self.grid, self.path, self.surface, self.surface_model,
+            self.tangential, self.cone, self.trail_stick, self.trail_slip, self.orient_arrow,
+            self.ghost_root,
+        ]  # fmt: skip
+        with self.client.atomic():
+            for h in handles:
+                if h is not None and not h._impl.removed:  # children go with their parents
+                    h.remove()
+        self._no_nodes()
+
+    @property
+    def needs_own(self) -> bool:
+        """The client must see nodes of its own: not the lecture's shared run as the server
+        draws it (a branch or a sandbox), or with an overlay or projector sizes."""
+        return (
+            not self.shared
+            or self.contact_overlay
+            or self.orientation_overlay
+            or self.factor != 1.0
+        )
 
     def set_fast_graphics(self, on: bool) -> None:
         """Fast graphics (no shadows, no environment light: a hemisphere light fills in for the
@@ -506,6 +584,8 @@ class LabScene:
         """Projector mode: arrows and the trail PROJECTOR_FACTOR times thicker, the labels'
         type PROJECTOR_FONT times larger, as the page's (or back)."""
         self.factor = PROJECTOR_FACTOR if on else 1.0
+        if not self.own:  # _build makes them at this size
+            return
         with self.client.atomic():
             self.label.font_screen_scale = LABEL_FONT * (PROJECTOR_FONT if on else 1.0)
             for key, handle in (
@@ -532,6 +612,11 @@ class LabScene:
             self.surface_model = self._add_surface(
                 "/surface/model", world.surface_model, COLOR_MODEL, 0.25
             )
+        elif self.lecture_client:  # hides the server's model surface (a lecture on exp5)
+            self.surface_model = self._add_surface(
+                "/surface/model", world.surface_model, COLOR_MODEL, 0.25
+            )
+            self.surface_model.visible = False
         self.path = scene.add_line_segments(
             "/path", _segments(world.path, len(world.path) - 1), COLOR_PATH, thickness=0.002
         )
@@ -556,25 +641,32 @@ class LabScene:
 
     # --- every frame --------------------------------------------------------------------------
     def show(self, snap: Snapshot) -> None:
-        """Move everything to the snapshot's state (call from the publisher thread)."""
+        """Move everything to the snapshot's state (call from the publisher thread). A lecture's
+        client watching the shared run as the server draws it only moves its camera."""
         w = snap.window
-        self.draw(
-            snap.world,
-            Pose(
-                link_poses=snap.link_poses,
-                p=snap.p,
-                R_n=snap.R_n,
-                R_d=snap.R_d,
-                normal=snap.normal,
-                lam=snap.lam,
-                lam_d=snap.lam_d,
-                f_f=snap.f_f,
-                mu=snap.mu,
-                trail=w.trail,
-                stick=w.stick,
-                eta_used=snap.eta_used,
-            ),
+        pose = Pose(
+            link_poses=snap.link_poses,
+            p=snap.p,
+            R_n=snap.R_n,
+            R_d=snap.R_d,
+            normal=snap.normal,
+            lam=snap.lam,
+            lam_d=snap.lam_d,
+            f_f=snap.f_f,
+            mu=snap.mu,
+            trail=w.trail,
+            stick=w.stick,
+            eta_used=snap.eta_used,
         )
+        if self.needs_own:
+            self.draw(snap.world, pose)
+        else:
+            if self.own:
+                self._drop()  # the server's nodes show again
+            self.last_pose = pose
+            self.last_orientation = None
+            if self.follow:
+                self._follow(pose.p)
         self.last = snap
 
     def show_frame(self, world: World, frame: Frame) -> None:
@@ -594,6 +686,9 @@ class LabScene:
         ghost_tool: str | None = None,
     ) -> None:
         with self.client.atomic():
+            if not self.own:
+                self._build()
+            self.drawn += 1
             if world.version != self.world_version:
                 self._show_world(world)
             for name, m in pose.link_poses.items():

@@ -376,7 +376,9 @@ def test_lecture_load_100_viewers(tmp_path: Path) -> None:
             stop = asyncio.Event()
             lecturer = asyncio.create_task(_student(teacher, stop))
             await asyncio.wait_for(_wait_playing([teacher]), timeout=120.0)
+            used = time.process_time()  # the load clients' own CPU (this process)
             await _measure(url, proc.pid, [teacher, *viewers], LOAD_SECONDS, fig)
+            fig.client_cpu_percent = 100.0 * (time.process_time() - used) / LOAD_SECONDS
             stop.set()
             await asyncio.gather(lecturer, return_exceptions=True)
             fig.restarts = teacher.restarts
