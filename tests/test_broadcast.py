@@ -51,14 +51,22 @@ class FrameReader:
         self.ws.close()
 
 
-def decode(frame: bytes) -> tuple[list[Any], bytes]:
-    """(the messages without the frame's timestamp, the binary part) of one wire frame."""
+def decode(frame: bytes) -> tuple[list[Any], list[bytes]]:
+    """(the messages and their buffers' lengths, the binary buffers) of one wire frame: all
+    but the frame's timestamp (and the padding before the buffers, which follows the size of
+    the compressed part)."""
     size = int.from_bytes(frame[:8], "little")
     csize = int.from_bytes(frame[8:16], "little")
     inner = msgspec.msgpack.decode(
         zstandard.ZstdDecompressor().decompress(frame[16 : 16 + csize], max_output_size=size)
     )
-    return [inner["messages"], inner["binaryBufferLengths"]], frame[16 + csize :]
+    buffers, at = [], 16 + csize
+    for n in inner["binaryBufferLengths"]:
+        at += (8 - at % 8) % 8
+        buffers.append(frame[at : at + n])
+        at += n
+    assert at == len(frame)
+    return [inner["messages"], inner["binaryBufferLengths"]], buffers
 
 
 @pytest.fixture
@@ -93,12 +101,14 @@ def test_a_broadcast_window_is_encoded_once_and_sent_as_viser_sends_it(
     counted = [len(r.frames) for r in (reference, *readers)]
     encoded, reused = broadcast.COUNTS.encoded, broadcast.COUNTS.reused
 
+    everyone = list(zip((reference, *readers), counted, strict=True))
     for i in range(5):
         _frame(server, arrow, 0.1 * (i + 1))
-        time.sleep(0.1)  # the connections take the frame before the next one
-    everyone = list(zip((reference, *readers), counted, strict=True))
-    wait_for(lambda: all(len(r.frames) >= n + 5 for r, n in everyone))
+        # every connection takes the frame before the next one (one window a frame)
+        wait_for(lambda i=i: all(len(r.frames) >= n + i + 1 for r, n in everyone))
+    time.sleep(0.2)
     new = [r.frames[n:] for r, n in everyone]
+    assert [len(f) for f in new] == [5] * 4
 
     # the three cached connections received the same bytes, encoded once a frame
     assert new[1] == new[2] == new[3]
@@ -111,7 +121,7 @@ def test_a_broadcast_window_is_encoded_once_and_sent_as_viser_sends_it(
     kinds = [m["type"] for m in messages[0]]
     assert kinds == ["SetPositionMessage", "SceneNodeUpdateMessage"], kinds
     assert messages[0][0]["position"] == [0.5, 0.5, 0.25]
-    assert np.frombuffer(binary[-24:], dtype=np.float32).tolist() == pytest.approx([0.5] * 6)
+    assert np.frombuffer(binary[-1], dtype=np.float32).tolist() == pytest.approx([0.5] * 6)
     for r in (reference, *readers):
         r.close()
 
@@ -147,3 +157,21 @@ def test_install_is_what_viser_calls() -> None:
     finally:
         broadcast.uninstall()
     assert _infra._message_producer is broadcast.VISER_PRODUCER
+
+
+def test_messages_serialized_once_make_the_same_frames_in_any_window() -> None:
+    """A message kept serialized (message_dict) goes into windows of other messages, its
+    binary buffers after theirs: the frame is the one viser's serialization makes."""
+    a = _messages.SceneNodeUpdateMessage("/a", {"points": np.arange(6, dtype=np.float32)})
+    b = _messages.SceneNodeUpdateMessage("/b", {"points": np.full(6, 7.0, dtype=np.float32)})
+    p = _messages.SetPositionMessage("/c", (1.0, 2.0, 3.0))
+    for m in (a, b, p):
+        m.owner = ""  # type: ignore[attr-defined]
+    for window in ([a, p], [b, a, p], [p, b], [a, b]):  # a and b at other offsets each time
+        kept = decode(broadcast.encode_window(window, keep=True))
+        plain = decode(broadcast.encode_window(window))
+        assert kept == plain
+    assert "_forcelab_wire" in a.__dict__ and "_forcelab_wire" in p.__dict__
+    messages, binary = decode(broadcast.encode_window([b, a], keep=True))
+    assert [m["updates"]["points"]["__binary_index"] for m in messages[0]] == [0, 1]
+    assert np.frombuffer(binary[1], dtype=np.float32).tolist() == list(range(6))

@@ -11,11 +11,12 @@ window taken from a *persistent* (broadcast) buffer are kept, keyed by the ident
 window's message objects, and a connection whose window holds the same message objects sends
 those bytes. Every producer runs on viser's one event-loop thread, so the cache needs no lock.
 One atomic block per frame (viser's `server.atomic()`) makes the caught-up connections' windows
-the same; a connection that lags, or a window without a message of its own client
-(`excluded_self_client`), has other message objects, hence another key, and is encoded for
-itself, as viser does. The only difference on the wire: a reused frame carries the
-`timestampSec` of its first encoding (the page uses it to pace frames that come closer than
-100 ms apart; the connections' encodings of one window are milliseconds apart).
+the same; a connection that lags (two frames in one window), or a window without a message of
+its own client (`excluded_self_client`), has other message objects, hence another key, and
+is encoded for itself, but each broadcast message in it is serialized once (message_dict).
+The only difference on the wire: a reused frame carries the `timestampSec` of its first
+encoding (the page uses it to pace frames that come closer than 100 ms apart; the
+connections' encodings of one window are milliseconds apart).
 Per-client buffers are encoded as viser encodes them.
 
 `install()` puts it in place of viser's (viser's websocket handler looks the producer up in
@@ -33,6 +34,7 @@ from typing import Any
 import msgspec
 import zstandard
 from viser.infra import _infra
+from viser.infra._messages import is_binary_placeholder
 
 #: Windows kept per broadcast buffer (the newest): the connections of one frame send it
 #: within a few milliseconds; a few frames of slack for the ones that lag.
@@ -62,11 +64,44 @@ def _compressor() -> zstandard.ZstdCompressor:
     return z
 
 
-def encode_window(outgoing: Any) -> bytes:
+def _shifted(obj: Any, offset: int) -> Any:
+    """A copy of a serialized message whose binary placeholders point `offset` further (the
+    message's buffers follow others in the window); the original stays as it is."""
+    if isinstance(obj, dict):
+        if is_binary_placeholder(obj):
+            return {**obj, "__binary_index": obj["__binary_index"] + offset}
+        return {k: _shifted(v, offset) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return type(obj)(_shifted(v, offset) for v in obj)
+    return obj
+
+
+def message_dict(message: Any, binary_buffers: list[memoryview]) -> Any:
+    """message.as_serializable_dict(binary_buffers), the message's own serialization kept on
+    it (as viser keeps its redundancy key, `_cached_redundancy_key`): a broadcast message
+    that is in the windows of several connections (one that lags takes two frames at once)
+    is serialized once. Queued messages are not changed afterwards (viser's buffers coalesce
+    by replacing a message, never by changing one)."""
+    kept = message.__dict__.get("_forcelab_wire")
+    if kept is None:
+        own: list[memoryview] = []
+        kept = (message.as_serializable_dict(own), own)
+        message.__dict__["_forcelab_wire"] = kept
+    out, own = kept
+    offset = len(binary_buffers)
+    binary_buffers.extend(own)
+    return _shifted(out, offset) if own and offset else out
+
+
+def encode_window(outgoing: Any, keep: bool = False) -> bytes:
     """viser 1.1's wire frame of a window (viser/infra/_infra.py `_message_producer`): zstd
-    msgpack of the messages with their binary buffers appended, 8-byte aligned."""
+    msgpack of the messages with their binary buffers appended, 8-byte aligned. `keep`: each
+    message's serialization kept on it (message_dict; broadcast messages)."""
     binary_buffers: list[memoryview] = []
-    serialized_messages = tuple(m.as_serializable_dict(binary_buffers) for m in outgoing)
+    if keep:
+        serialized_messages = tuple(message_dict(m, binary_buffers) for m in outgoing)
+    else:
+        serialized_messages = tuple(m.as_serializable_dict(binary_buffers) for m in outgoing)
     inner = msgspec.msgpack.encode(
         {
             "messages": serialized_messages,
@@ -106,7 +141,7 @@ def window_bytes(buffer: Any, outgoing: Any) -> bytes:
     if hit is not None and all(a is b for a, b in zip(hit[0], window, strict=True)):
         COUNTS.reused += 1
         return hit[1]
-    data = encode_window(window)
+    data = encode_window(window, keep=True)
     cache[key] = (window, data)
     while len(cache) > KEPT_WINDOWS:
         cache.popitem(last=False)
