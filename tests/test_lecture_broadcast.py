@@ -19,6 +19,8 @@ from app.lab.viser_lab import Lab
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore
 from app.ui import broadcast
+from app.ui.look import PageLook
+from app.ui.scene import PROJECTOR_FACTOR
 from tests.browser.raw_client import RawClient
 from tests.waiting import wait_for
 
@@ -122,6 +124,32 @@ def test_a_lectures_scene_is_drawn_once_for_every_viewer(tmp_path: Path) -> None
         assert brancher.back_to_lecture() is None
         wait_for(lambda: brancher.scene.shared and not brancher.scene.own)
         assert sessions[0].scene.drawn == sessions[3].scene.drawn == 0
+    finally:
+        for c in clients:
+            c.close()
+        lab.stop()
+
+
+def test_a_projector_lecture_draws_the_shared_scene_large_once(tmp_path: Path) -> None:
+    """`forcelab serve --lecture --projector`: the server's scene is in projector sizes, and
+    the viewers (whose pages open in projector mode) show it instead of drawing their own."""
+    look = PageLook(projector=True, graphics="fast")
+    lab = Lab(RunExecutor(RunStore(tmp_path)), lecture=True, teacher_token=TOKEN, look=look)
+    lecture = lab.lecture
+    assert lecture is not None and lecture.scene is not None
+    assert lecture.scene.factor == PROJECTOR_FACTOR
+    clients: list[SceneReader] = []
+    try:
+        clients = [SceneReader(f"ws://127.0.0.1:{lab.port}") for _ in range(2)]
+        wait_for(lambda: lab.session_count == 2)
+        sessions = lab.session_list()
+        lecture.loop.inbox.post(m.Play())
+        wait_for(lambda: all(s.publisher.frames >= 3 for s in sessions))
+        assert all(s.scene.factor == PROJECTOR_FACTOR for s in sessions)
+        assert [s.scene.drawn for s in sessions] == [0, 0] and lecture.scene.drawn > 0
+        sessions[0].scene.set_projector(False)  # that page turns projector mode off: its own
+        wait_for(lambda: sessions[0].scene.own)
+        assert not sessions[1].scene.own
     finally:
         for c in clients:
             c.close()

@@ -361,10 +361,12 @@ class Lecture:
         self.scene: LabScene | None = None
         self.publisher: LecturePublisher | None = None
 
-    def start_broadcast(self, server: viser.ViserServer) -> None:
-        """Draw the shared run into `server`'s scene from now on, for every client at once."""
+    def start_broadcast(self, server: viser.ViserServer, look: PageLook = DEFAULT_LOOK) -> None:
+        """Draw the shared run into `server`'s scene from now on, for every client at once, in
+        the sizes of the server's `look` (projector mode)."""
         broadcast.install()  # one encoding of a frame for all the connections that send it
         self.scene = LabScene(server)
+        self.scene.set_projector(look.projector)
         self.publisher = LecturePublisher(self.loop.slot, self.scene)
         self.publisher.start()
 
@@ -451,6 +453,8 @@ class Session:
         # A lecture's client shows the server's scene of the shared run (Lecture.scene) until
         # it needs nodes of its own (an overlay, a replay, a branch: app.ui.scene.LabScene).
         self.scene = LabScene(client, shared=lecture is not None and lecture.scene is not None)
+        if lecture is not None and lecture.scene is not None:
+            self.scene.shared_factor = lecture.scene.factor
         gate: Callable[[], str | None] | None = None
         if lecture is not None:
             gate = self._lecture_gate

@@ -193,7 +193,7 @@ class Lab:
             brand_color=(40, 90, 160),
         )
         if self.lecture is not None:  # the shared run's scene: drawn once, for every client
-            self.lecture.start_broadcast(self.server)
+            self.lecture.start_broadcast(self.server, look)
         self.sessions: dict[int, Session] = {}
         #: identity -> (time.time() its tab closed, it was the teacher's): since this server
         #: started, at most MAX_DEPARTURES (the class view's "left at", app.web.classview).

@@ -438,6 +438,8 @@ class LabScene:
         self.shared = shared
         #: A lecture's client: its own nodes must hide every node of the server's.
         self.lecture_client = shared
+        #: The server's scene's projector factor (`forcelab serve --projector` draws it large).
+        self.shared_factor = 1.0
         #: This scene's nodes exist (a sandbox's always; a lecture's client's when needed).
         self.own = False
         self.frames: dict[str, viser.FrameHandle] = {}
@@ -556,12 +558,12 @@ class LabScene:
     @property
     def needs_own(self) -> bool:
         """The client must see nodes of its own: not the lecture's shared run as the server
-        draws it (a branch or a sandbox), or with an overlay or projector sizes."""
+        draws it (a branch or a sandbox), or with an overlay or other sizes (projector mode)."""
         return (
             not self.shared
             or self.contact_overlay
             or self.orientation_overlay
-            or self.factor != 1.0
+            or self.factor != self.shared_factor
         )
 
     def set_fast_graphics(self, on: bool) -> None:
