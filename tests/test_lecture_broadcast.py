@@ -15,6 +15,8 @@ import msgspec
 import zstandard
 
 from app.lab import messages as m
+from app.lab.live import LiveRun
+from app.lab.snapshot import SnapshotSlot, make_snapshot
 from app.lab.viser_lab import Lab
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore
@@ -154,3 +156,19 @@ def test_a_projector_lecture_draws_the_shared_scene_large_once(tmp_path: Path) -
         for c in clients:
             c.close()
         lab.stop()
+
+
+def test_a_newer_snapshot_is_taken_without_the_slots_lock() -> None:
+    """A viewer's publisher that comes back for a frame finds the newer snapshot without
+    queueing on the slot's lock (held here by another thread, as 200 threads of a lecture
+    took turns on it); only one that is up to date waits."""
+    slot = SnapshotSlot()
+    snap = make_snapshot(LiveRun("exp1"), seq=3, status="paused", speed=1.0, rate=None)
+    slot.put(snap)
+    got: list[object] = []
+    with slot._cond:  # the lock busy
+        reader = threading.Thread(target=lambda: got.append(slot.wait_newer(2, timeout=5.0)))
+        reader.start()
+        reader.join(2.0)
+        assert got == [snap]
+    assert slot.wait_newer(3, timeout=0.05) is None  # none newer: waited, then nothing

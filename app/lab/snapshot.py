@@ -238,7 +238,16 @@ class SnapshotSlot:
             return self._snap
 
     def wait_newer(self, seq: int, timeout: float) -> Snapshot | None:
-        """The latest snapshot if newer than `seq`, waiting up to `timeout` seconds for one."""
+        """The latest snapshot if newer than `seq`, waiting up to `timeout` seconds for one.
+
+        One there already is taken without the lock (reading the reference is atomic): a
+        lecture's 100 viewers' publishers and lesson watchers, which come back for a frame
+        less often than snapshots are made, never queue on the lock nor wait in the
+        condition, so `put` wakes no crowd (measured: a quarter of the lab's samples were
+        threads entering this lock, docs/performance.md)."""
+        snap = self._snap
+        if snap is not None and snap.seq > seq:
+            return snap
         with self._cond:
             self._cond.wait_for(lambda: self._snap is not None and self._snap.seq > seq, timeout)
             snap = self._snap
