@@ -6,12 +6,12 @@
 A real lab in lecture mode (app.lab.viser_lab.Lab, in this process) and `--viewers` clients
 speaking viser's protocol (tests/browser/raw_client.RawClient: frames received and counted,
 not decoded) in a process of their own, on loopback. The shared run plays (the teacher's Play
-posted to its inbox). Reported: the lecture publisher's time per frame (one build of the
-server's scene, app.lab.session.LecturePublisher), a viewer publisher's time per frame (its
-panel alone: the status and the charts; its scene is the server's), the broadcast windows
-encoded and the ones sent from the cache (app.ui.broadcast), the server process's CPU and
-the shared run's real-time factor. Wall times of threads that share the GIL: they include
-waiting for it.
+posted to its inbox). Reported, CPU by each thread's own clock (the wall time of a frame
+includes waiting for the GIL among 200 threads): the lecture publisher's per frame (one build
+of the server's scene, app.lab.session.LecturePublisher), a viewer publisher's per frame (its
+panel alone: the status and the charts; its scene is the server's), viser's event-loop thread
+(it encodes and sends), the broadcast windows encoded and the ones sent from the cache
+(app.ui.broadcast), the server process's CPU and the shared run's real-time factor.
 
 Not a test: the machine's load moves these numbers; give the load average with them.
 """
@@ -30,6 +30,7 @@ import os  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 
 from app.lab import messages as m  # noqa: E402
@@ -54,11 +55,24 @@ for c in clients:
 """
 
 
+def thread_cpu(thread: threading.Thread | None) -> float:
+    """CPU seconds of a running thread (its own clock: not the time it waited for the GIL)."""
+    if thread is None or thread.native_id is None:
+        return 0.0
+    try:
+        return time.clock_gettime(time.pthread_getcpuclockid(thread.ident or 0))
+    except (OSError, OverflowError):
+        return 0.0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--viewers", type=int, default=30)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--switch", type=float, default=None, help="sys.setswitchinterval [s]")
     args = ap.parse_args()
+    if args.switch is not None:
+        sys.setswitchinterval(args.switch)
     with tempfile.TemporaryDirectory() as tmp:
         lab = Lab(RunExecutor(RunStore(Path(tmp))), lecture=True, teacher_token="bench")
         lecture = lab.lecture
@@ -75,9 +89,12 @@ def main() -> None:
         time.sleep(3.0)  # warm-up
         sessions = lab.session_list()
         pub = lecture.publisher
-        before = [(s.publisher.frames, s.publisher.show_time) for s in sessions]
+        loop_thread = getattr(lab.server._websock_server, "_server_thread", None)  # viser's
+        before = [(s.publisher.frames, thread_cpu(s.publisher)) for s in sessions]
+        lec_cpu0 = thread_cpu(pub)
+        loop_cpu0 = thread_cpu(loop_thread)
         lec0 = (pub.frames, pub.show_time)
-        enc0 = (broadcast.COUNTS.encoded, broadcast.COUNTS.reused)
+        enc0 = (broadcast.COUNTS.broadcast, broadcast.COUNTS.reused, broadcast.COUNTS.encoded)
         cpu0, wall0 = time.process_time(), time.monotonic()
         sim0 = lecture.loop.latest()
         end = time.monotonic() + args.seconds
@@ -93,7 +110,7 @@ def main() -> None:
         wall = time.monotonic() - wall0
         cpu = time.process_time() - cpu0
         per_viewer = [
-            (s.publisher.show_time - t) / max(1, s.publisher.frames - f)
+            (thread_cpu(s.publisher) - t) / max(1, s.publisher.frames - f)
             for s, (f, t) in zip(sessions, before, strict=True)
         ]
         viewer_fps = [
@@ -104,13 +121,22 @@ def main() -> None:
             "seconds": round(wall, 1),
             "load_average": os.getloadavg(),
             "lecture_frames_per_s": round((pub.frames - lec0[0]) / wall, 1),
-            "lecture_ms_per_frame": round(
+            "lecture_ms_per_frame_wall": round(
                 1e3 * (pub.show_time - lec0[1]) / max(1, pub.frames - lec0[0]), 2
             ),
+            "lecture_cpu_ms_per_frame": round(
+                1e3 * (thread_cpu(pub) - lec_cpu0) / max(1, pub.frames - lec0[0]), 2
+            ),
+            "event_loop_cpu_percent": None
+            if loop_thread is None
+            else round(100.0 * (thread_cpu(loop_thread) - loop_cpu0) / wall, 1),
             "viewer_panel_frames_per_s": round(statistics.median(viewer_fps), 2),
-            "viewer_ms_per_frame_median": round(1e3 * statistics.median(per_viewer), 2),
-            "broadcast_windows_encoded": broadcast.COUNTS.encoded - enc0[0],
+            "viewer_cpu_ms_per_frame_median": round(1e3 * statistics.median(per_viewer), 2),
+            "broadcast_windows_encoded": broadcast.COUNTS.broadcast - enc0[0],
             "broadcast_windows_reused": broadcast.COUNTS.reused - enc0[1],
+            "client_windows_encoded": broadcast.COUNTS.encoded
+            - enc0[2]
+            - (broadcast.COUNTS.broadcast - enc0[0]),
             "server_cpu_percent": round(100.0 * cpu / wall, 1),
             "real_time_factor_median": round(statistics.median(rates), 3) if rates else None,
             "t_start": None if sim0 is None else round(sim0.t, 2),

@@ -99,7 +99,7 @@ def test_a_broadcast_window_is_encoded_once_and_sent_as_viser_sends_it(
     wait_for(lambda: len(server.get_clients()) == 4)
     time.sleep(0.3)  # every connection has sent its backlog
     counted = [len(r.frames) for r in (reference, *readers)]
-    encoded, reused = broadcast.COUNTS.encoded, broadcast.COUNTS.reused
+    encoded, reused = broadcast.COUNTS.broadcast, broadcast.COUNTS.reused
 
     everyone = list(zip((reference, *readers), counted, strict=True))
     for i in range(5):
@@ -112,7 +112,7 @@ def test_a_broadcast_window_is_encoded_once_and_sent_as_viser_sends_it(
 
     # the three cached connections received the same bytes, encoded once a frame
     assert new[1] == new[2] == new[3]
-    assert broadcast.COUNTS.encoded - encoded == 5
+    assert broadcast.COUNTS.broadcast - encoded == 5
     assert broadcast.COUNTS.reused - reused == 10
     # and what viser's own producer sent for the same windows, but for the frame's timestamp
     for mine, theirs in zip(new[1], new[0], strict=True):

@@ -49,8 +49,9 @@ class EncodeCounter:
     docs/performance.md's figures)."""
 
     def __init__(self) -> None:
-        self.encoded = 0
-        self.reused = 0
+        self.encoded = 0  # windows encoded, of every buffer
+        self.broadcast = 0  # ... of which of a broadcast buffer
+        self.reused = 0  # broadcast windows sent from the cache
 
 
 COUNTS = EncodeCounter()
@@ -142,6 +143,7 @@ def window_bytes(buffer: Any, outgoing: Any) -> bytes:
         COUNTS.reused += 1
         return hit[1]
     data = encode_window(window, keep=True)
+    COUNTS.broadcast += 1
     cache[key] = (window, data)
     while len(cache) > KEPT_WINDOWS:
         cache.popitem(last=False)
