@@ -88,8 +88,14 @@ def test_a_lectures_scene_is_drawn_once_for_every_viewer(tmp_path: Path) -> None
         wait_for(lambda: all(len(moves(c)) >= 5 for c in clients))
         lecture.loop.inbox.post(m.Pause())
         time.sleep(0.5)  # the last frames reach every connection
-        first = moves(clients[0])
-        assert all(moves(c) == first for c in clients[1:])
+        # the same updates: a connection that lagged took two frames in one window, where the
+        # newer pose had replaced the older (viser's buffer keeps the latest of a node's)
+        seen = sorted((moves(c) for c in clients), key=len)
+        first = seen[-1]
+        for other in seen:
+            it = iter(first)
+            assert all(any(p == q for q in it) for p in other), "in the same order"
+            assert other[-1] == first[-1]
         assert len(set(map(tuple, first))) >= 3  # the tool moved
         assert not any(x[2] for c in clients for x in c.messages())  # no client's own nodes
 
@@ -97,7 +103,7 @@ def test_a_lectures_scene_is_drawn_once_for_every_viewer(tmp_path: Path) -> None
         late = SceneReader(url)
         clients.append(late)
         wait_for(lambda: lab.session_count == VIEWERS + 1)
-        wait_for(lambda: moves(late) and moves(late)[-1] == first[-1])
+        wait_for(lambda: bool(moves(late)) and moves(late)[-1] == first[-1])
         assert any(t == "MeshMessage" and n.startswith("/robot/") for t, n, _, _ in
                    late.messages())  # fmt: skip
 
@@ -119,13 +125,26 @@ def test_a_lectures_scene_is_drawn_once_for_every_viewer(tmp_path: Path) -> None
                  explain=lambda: sorted({x[0] for x in clients[1].messages()}))  # fmt: skip
         assert all(x[2] == owner for x in removed())
 
+        # a replay of a stored run draws into the viewer's own nodes; Back to live drops them
+        lecture.loop.inbox.post(m.SaveRun())  # as the teacher's Save run
+        saved = wait_for(lambda: (x := lecture.loop.latest()) is not None and x.saved_run)
+        replayer = sessions[3]
+        wait_for(
+            lambda: replayer.replay.open(str(saved)),
+            every=0.2,
+            explain=lambda: replayer.replay.info.content,
+        )  # once the run is written
+        wait_for(lambda: replayer.scene.own and replayer.scene.drawn >= 1)
+        replayer.replay.leave()
+        wait_for(lambda: not replayer.scene.own)
+
         # a branch draws its own loop's scene; back on the lecture it shows the server's
         brancher = sessions[2]
         assert brancher.branch() is None
         wait_for(lambda: brancher.scene.own and not brancher.scene.shared)
         assert brancher.back_to_lecture() is None
         wait_for(lambda: brancher.scene.shared and not brancher.scene.own)
-        assert sessions[0].scene.drawn == sessions[3].scene.drawn == 0
+        assert sessions[0].scene.drawn == 0
     finally:
         for c in clients:
             c.close()
