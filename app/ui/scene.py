@@ -410,15 +410,6 @@ def split_trail(
 
 
 class LabScene:
-    # The nodes every drawn scene has (made by _build: `own` tells whether they exist).
-    grid: viser.GridHandle
-    R_n: viser.FrameHandle
-    R_d: viser.FrameHandle
-    label: viser.LabelHandle
-    force: viser.ArrowsHandle
-    force_d: viser.ArrowsHandle
-    trail: viser.LineSegmentsHandle
-
     """The scene of one client, updated from snapshots by the session's publisher; or, made on
     a viser server (`LabScene(server)`), the scene every client of the server shows (a
     lecture's shared run: app.lab.session.LecturePublisher draws it once for all).
@@ -429,6 +420,15 @@ class LabScene:
     of the same names, which viser shows that client in place of the server's ("real client >
     real broadcast", viser/_scene_api.py), and draws them itself; back to watching, it removes
     them. The camera (the close-up, its following the tool) is always the client's own."""
+
+    # The nodes every drawn scene has (made by _build: `own` tells whether they exist).
+    grid: viser.GridHandle
+    R_n: viser.FrameHandle
+    R_d: viser.FrameHandle
+    label: viser.LabelHandle
+    force: viser.ArrowsHandle
+    force_d: viser.ArrowsHandle
+    trail: viser.LineSegmentsHandle
 
     def __init__(
         self, client: viser.ClientHandle | viser.ViserServer, shared: bool = False
