@@ -47,6 +47,7 @@ from app.ui.plots import (
     T_SERIES,
     PlotsPanel,
     axes_style,
+    frame_memo,
     mark_series,
     series_style,
     y_scales,
@@ -587,6 +588,8 @@ class LabPanel:
         self._posted: dict[str, object] = {}
         self._plotted = False
         self._plot_time = -math.inf  # when the live plots were last drawn (time.monotonic)
+        #: Live plots' redraws per second at most (a lecture's viewers share a budget of them).
+        self.plot_hz = PLOT_HZ
         self.events_md = gui.add_markdown("")
         self.controls: list[Any] = [
             self.preset, self.gain_set, self.controller, self.play, self.pause, self.step,
@@ -1086,11 +1089,11 @@ class LabPanel:
         self.sliding.show(snap.sliding)
         w = snap.window
         now = time.monotonic()
-        if snap.status == "playing" and not force and now - self._plot_time < 1.0 / PLOT_HZ:
+        if snap.status == "playing" and not force and now - self._plot_time < 1.0 / self.plot_hz:
             return  # the scene moves at the display rate; the plots need fewer redraws
         self._plot_time = now
         if len(w.t) >= 2:
-            self.plots.show(w.t, w.series, w.events)
+            self.plots.show(w.t, w.series, w.events, frame_memo(w))
         elif self._plotted:  # a new run: back to the placeholder (uPlot needs two points)
             self.plots.clear()
         self._plotted = len(w.t) >= 2
@@ -1144,6 +1147,28 @@ def _short(v: object) -> str:
     if isinstance(v, tuple):
         return fmt_gain(v)
     return str(v)
+
+
+#: list_label of the stored runs listed lately, by what it is made of (stored_label).
+_LABELS: dict[tuple[Any, ...], str] = {}
+MAX_LABELS = 2000
+
+
+def stored_label(rec: Any) -> str:
+    """list_label(rec), made once per run and state: every page's Replay list is refreshed
+    when a run is saved (a lecture's 100 viewers at once, each run's timeline decoded again
+    per page: 10 % of the lab's CPU, docs/performance.md). The key holds what a run's label
+    can change with (its name, status, events, decimation); the rest is fixed at its creation."""
+    events = getattr(rec, "events", None)
+    key = (rec.id, rec.name, rec.status, rec.created, getattr(rec, "damaged", ""),
+           len(events) if events else 0, repr(getattr(rec, "decimation", None)))  # fmt: skip
+    label = _LABELS.get(key)
+    if label is None:
+        label = list_label(rec)
+        _LABELS[key] = label
+        while len(_LABELS) > MAX_LABELS:
+            _LABELS.pop(next(iter(_LABELS)), None)
+    return label
 
 
 #: The Replay & compare folder's place: after every other folder of the control panel.
@@ -1316,7 +1341,7 @@ class ReplayPanel:
         records = self.store.list(limit=200 if wanted else 50) if self.store is not None else []
         # Options are text to viser (React renders them, no HTML): the name as it is
         # (tests/browser/test_plant_browser.py shows it inert).
-        listed = ((list_label(r), r.id) for r in records)
+        listed = ((stored_label(r), r.id) for r in records)
         self.runs = dict(itertools.islice(((k, v) for k, v in listed if wanted in k.lower()), 50))
         labels = tuple(self.runs) or ("(no stored run matches the filter)" if wanted else NO_RUNS,)
         current = self.run.value
