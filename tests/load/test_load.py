@@ -49,6 +49,11 @@ LAB_PROCESSES = os.environ.get(
 SAMPLE_EVERY = 5.0  # [s]
 #: viser runs sync callbacks on a ThreadPoolExecutor(max_workers=32): idle pool threads stay.
 VISER_POOL_THREADS = 32
+#: asyncio's default executor of viser's event loop (run_in_executor(None, ...)): at most
+#: min(32, cores + 4) threads, idle ones stay; and the process's display thread
+#: (app.lab.display), started with the first session. Seen after 100 viewers closed: 32 + 6 +
+#: 1 beside the server's own (py-spy dump, 25 December 2026).
+PROCESS_POOL_THREADS = VISER_POOL_THREADS + min(32, (os.cpu_count() or 1) + 4) + 1
 #: Issue 19's classroom: the clients cycle through the paper's five experiments, one plays sec5.
 CYCLED, ONE_OF = ("exp1", "exp2", "exp3", "exp4", "exp5"), "sec5"
 CONNECT_PER_S = 5.0  # clients opened per second (a lecture hall's tabs do not open at once)
@@ -301,9 +306,9 @@ async def _wait_playing(clients: list[LabClient]) -> None:
 
 def _check_freed(out: dict[str, Any]) -> None:
     base, after = out["baseline"], out["after_close"]
-    # every session's worker and publisher thread has ended; viser's pool may stay (bounded)
-    # (one such pool per process: the server's and each lab process's)
-    pools = VISER_POOL_THREADS * max(1, int(base.get("processes", 1)))
+    # every session's worker and lesson thread has ended; the pools may stay (bounded), one
+    # set per process: the server's and each lab process's
+    pools = PROCESS_POOL_THREADS * max(1, int(base.get("processes", 1)))
     assert after["threads"] <= base["threads"] + pools + 2, (base, after)
     assert after["threads"] <= out["threads_running"] - min(out["clients"], 16), out
 
