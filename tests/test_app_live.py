@@ -35,14 +35,16 @@ from app.lab.session import (
     FRAME_BUDGET,
     POOL_FRAME_BUDGET,
     SANDBOX_MIN_HZ,
+    sandbox_plot_hz,
     shared_display_hz,
 )
-from app.lab.snapshot import MAX_POINTS, SnapshotSlot, decimation, make_snapshot
+from app.lab.snapshot import MAX_POINTS, LazySeries, SnapshotSlot, decimation, make_snapshot
 from app.lab.viser_lab import Lab
 from app.lab.worker import Worker
 from app.runs import replay as rp
 from app.runs.jobs import RunExecutor
 from app.runs.store import RunStore, events_json, write_atomic
+from app.ui.panel import PLOT_HZ
 from sim.control.controller import CONTROLLER_NAMES, GainError
 from sim.engine.runner import run as run_headless
 from sim.experiments import PRESETS, PresetError, with_overrides
@@ -429,6 +431,25 @@ def test_save_run_stores_the_live_trace_like_an_api_run(tmp_path: Path) -> None:
 
 
 # --- snapshots --------------------------------------------------------------------------------
+def test_a_snapshots_chart_series_are_made_when_read_and_are_those_of_its_sample() -> None:
+    """The series are computed on first reading (LazySeries), after the run went on and its
+    recorder grew into new arrays: still the values at the snapshot's sample, made once."""
+    live = LiveRun("exp1")
+    live.advance(40)
+    snap = make_snapshot(live, seq=1, status="paused", speed=1.0, rate=None)
+    series = snap.window.series
+    assert isinstance(series, LazySeries) and series._data is None  # not made yet
+    k = live.k
+    expected = live.recorder.data["lambda"][:k].copy()
+    live.advance(live.recorder.n + 10)  # beyond the table: it grows into new arrays
+    lam = series["lambda"]
+    assert series._data is not None and series["lambda"] is lam  # made once
+    assert lam[-1] == expected[-1] and np.all(np.isin(lam, expected))
+    assert set(series) >= {"lambda", "lambda_d", "dx1", "z6", "f_n", "f_t", "mu_lambda"}
+    assert sandbox_plot_hz(DISPLAY_HZ) == PLOT_HZ  # full rate: charts at a third of the frames
+    assert sandbox_plot_hz(6.0) == pytest.approx(2.0)
+
+
 def test_decimation_is_a_fixed_grid_over_the_window() -> None:
     a = decimation(100_000, 1e-4)
     b = decimation(100_007, 1e-4)

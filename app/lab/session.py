@@ -90,6 +90,14 @@ def shared_panel_hz(viewers: int) -> tuple[float, float]:
     return panel, min(PLOT_HZ, panel, max(PLOT_MIN_HZ, PLOT_BUDGET / viewers))
 
 
+def sandbox_plot_hz(display_hz: float) -> float:
+    """A sandbox session's chart redraws per second: a third of its display frames, as at the
+    full rate (PLOT_HZ = 10 of DISPLAY_HZ = 30); the scene keeps every frame. 30 students at 6
+    frames a second: charts twice a second (their series are computed only then,
+    app.lab.snapshot.LazySeries)."""
+    return min(PLOT_HZ, max(PLOT_MIN_HZ, display_hz * PLOT_HZ / DISPLAY_HZ))
+
+
 def shared_display_hz(
     clients: int, min_hz: float = LECTURE_MIN_HZ, budget: float = FRAME_BUDGET
 ) -> float:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -40,12 +40,47 @@ RECENT_EVENTS = 6
 WINDOW_EVENTS = 40
 
 
+class LazySeries(Mapping[str, Vector]):
+    """A window's chart series, computed the first time they are read, once (any thread).
+
+    The charts redraw at a third of the display frames or fewer (app.ui.panel plot_hz) and the
+    scene needs only the trail, so most snapshots never need them: made eagerly, they were two
+    thirds of a snapshot's cost (py-spy, 30 sandbox clients). What they are made of is final
+    when the snapshot is taken: the recorder's rows up to its k are never written again (a new
+    run has a new recorder), and the timeline is immutable."""
+
+    def __init__(self, make: Callable[[], dict[str, Vector]]) -> None:
+        self._make: Callable[[], dict[str, Vector]] | None = make
+        self._data: dict[str, Vector] | None = None
+        self._lock = threading.Lock()
+
+    def _series(self) -> dict[str, Vector]:
+        data = self._data
+        if data is None:
+            with self._lock:
+                if self._data is None:
+                    assert self._make is not None
+                    self._data = self._make()
+                    self._make = None  # the recorder's arrays are not held longer than needed
+                data = self._data
+        return data
+
+    def __getitem__(self, key: str) -> Vector:
+        return self._series()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._series())
+
+    def __len__(self) -> int:
+        return len(self._series())
+
+
 @dataclass(frozen=True)
 class PlotWindow:
     """Decimated series over the last WINDOW seconds (units: s, N, mm, mrad as named)."""
 
     t: Vector
-    series: dict[str, Vector]
+    series: Mapping[str, Vector]
     trail: Vector  # (n, 3) tool positions [m]
     stick: NDArray[np.int8] | None = None  # per trail point: 1 stick, 0 slip (None: no cone)
     events: tuple[Event, ...] = ()  # the run's events inside the window (marked on the plots)
@@ -128,23 +163,28 @@ def plot_window(live: LiveRun) -> PlotWindow:
     d = live.recorder.data
     sel = np.asarray(idx, dtype=int)
     lam = d["lambda"][sel]
-    lam_d = d["lambda_d"][sel]
-    dx = d["dx"][sel]
-    z = d["z"][sel]
     t = d["t"][sel]
     mu = friction_mu(live.preset.friction)
-    f_n, f_t = friction_parts(d["f_f"][sel], d["p"][sel], surfaces_of(live.timeline), t)
-    series = {
-        "lambda": lam,
-        "lambda_d": lam_d,
-        "delta_lambda": lam - lam_d,
-        **{f"dx{i + 1}": dx[:, i] * 1e3 for i in range(6)},  # [mm] / [mrad]
-        **{f"z{i + 1}": z[:, i] * 1e3 for i in range(6)},
-        "f_n": f_n,
-        "f_t": f_t,
-        # the Coulomb cone's radius mu |lambda| (the friction in force now; NaN: no cone)
-        "mu_lambda": np.abs(lam) * (np.nan if mu is None else mu),
-    }
+    timeline = live.timeline
+
+    def series() -> dict[str, Vector]:
+        lam_d = d["lambda_d"][sel]
+        dx = d["dx"][sel]
+        z = d["z"][sel]
+        f_n, f_t = friction_parts(d["f_f"][sel], d["p"][sel], surfaces_of(timeline), t)
+        out = {
+            "lambda": lam,
+            "lambda_d": lam_d,
+            "delta_lambda": lam - lam_d,
+            **{f"dx{i + 1}": dx[:, i] * 1e3 for i in range(6)},  # [mm] / [mrad]
+            **{f"z{i + 1}": z[:, i] * 1e3 for i in range(6)},
+            "f_n": f_n,
+            "f_t": f_t,
+            # the Coulomb cone's radius mu |lambda| (the friction in force now; NaN: no cone)
+            "mu_lambda": np.abs(lam) * (np.nan if mu is None else mu),
+        }
+        return {k: _ro(v) for k, v in out.items()}
+
     t0 = float(t[0]) if len(t) else 0.0
     events = tuple(e for e in live.events if e.t >= t0 and e.kind not in ("load", "reset"))
     stick = None
@@ -153,7 +193,7 @@ def plot_window(live: LiveRun) -> PlotWindow:
         stick.setflags(write=False)
     return PlotWindow(
         t=_ro(t),
-        series={k: _ro(v) for k, v in series.items()},
+        series=LazySeries(series),
         trail=_ro(d["p"][sel]),
         stick=stick,
         events=events[-WINDOW_EVENTS:],

@@ -33,6 +33,7 @@ from app.lab.session import (
     Lecture,
     Loop,
     Session,
+    sandbox_plot_hz,
     shared_display_hz,
     shared_panel_hz,
 )
@@ -347,6 +348,7 @@ class Lab:
             for s in sessions:
                 s.publisher.hz = hz
                 s.worker.publish_hz = hz
+                s.panel.plot_hz = sandbox_plot_hz(hz)
             return
         viewers = sum(not s.is_teacher for s in sessions)
         # a whole frame (a scene of its own)

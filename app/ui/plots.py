@@ -13,7 +13,7 @@ error) or fit all, as the Axes choice says.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -201,7 +201,7 @@ class Plot:
     def show(
         self,
         t: np.ndarray,
-        series: dict[str, np.ndarray],
+        series: Mapping[str, np.ndarray],
         marks: list[tuple[float, str]],
         mode: str,
         memo: dict[Any, Any] | None = None,
@@ -345,7 +345,7 @@ class PlotsPanel:
     def show(
         self,
         t: np.ndarray,
-        series: dict[str, np.ndarray],
+        series: Mapping[str, np.ndarray],
         events: Sequence[Event],
         memo: dict[Any, Any] | None = None,
     ) -> None:
