@@ -26,6 +26,7 @@ from sim.engine.trace import Event, Recorder, Trace
 from sim.experiments import Preset, PresetError, get_preset, with_overrides
 from sim.model.robot import A465
 from sim.model.surfaces import Surface
+from sim.model.trajectory import D_LAM, D_P
 from sim.spec import (
     TIMELINE_MARKS,
     RunSettings,
@@ -224,8 +225,11 @@ class LiveRun:
     def _make_world(self) -> World:
         p = self.preset
         ts = np.linspace(0.0, p.duration, PATH_POINTS)
-        path = np.array([p.task.position(float(t))[0] for t in ts])
-        lam_max = max(abs(p.task.force(float(t))[0]) for t in ts[:: max(1, PATH_POINTS // 50)])
+        # the task's desired values at all PATH_POINTS times in one call of its kernel: a
+        # call per point was 90 % of a run's reset (30 ms; a classroom restarts runs often)
+        desired = p.task.desired(ts)
+        path = desired[:, D_P : D_P + 3]
+        lam_max = float(np.max(np.abs(desired[:: max(1, PATH_POINTS // 50), D_LAM])))
         return World(
             version=self.world_version,
             surface=p.surface,

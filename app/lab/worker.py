@@ -145,7 +145,10 @@ class Worker(threading.Thread):
             self.samples_done += done
             self._wall_run += end - start
         self.meter.add(end, live.t)
-        return 0.0
+        # how long until the next batch, asked now: the worker sleeps at once instead of
+        # waking a second time to learn it (one turn at the interpreter's lock a batch, not two)
+        more, sleep = self.pacer.plan(end, live.t, live.T, self.cost)
+        return 0.0 if more else sleep
 
     def _apply(self, pending: m.Pending) -> bool:
         """Apply the messages between two samples, each value at its place among the events;
