@@ -27,6 +27,7 @@ import pinocchio as pin
 import pytest
 
 from app.lab import messages as m
+from app.lab.display import DISPLAY
 from app.lab.live import LiveRun
 from app.lab.pacing import CHUNK_WALL_BUDGET, MAX_LAG_WALL, MIN_BATCH_WALL, Pacer, RateMeter
 from app.lab.pool import LabSettings
@@ -875,6 +876,11 @@ def test_a_lab_process_shares_its_part_of_the_pools_frames(tmp_path: Path) -> No
     try:
         clients = [RawClient(f"ws://127.0.0.1:{lab.port}") for _ in range(6)]
         wait_for(lambda: lab.session_count == 6, timeout=60.0)
+        # no thread per session: each loop and each frame is a turn of the display's one thread
+        workers = [s.worker for s in lab.sessions.values()]
+        assert all(w.display is DISPLAY and w.is_alive() for w in workers)
+        assert not any(threading.Thread.is_alive(w) for w in workers)
+        wait_for(lambda: all(w.samples_done >= 0 and w.slot.latest() is not None for w in workers))
         hz = shared_display_hz(6, SANDBOX_MIN_HZ, POOL_FRAME_BUDGET / 4)
         assert hz < shared_display_hz(6, SANDBOX_MIN_HZ)
         wait_for(lambda: all(s.publisher.hz == hz for s in lab.sessions.values()))

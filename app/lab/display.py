@@ -1,20 +1,24 @@
-"""One display thread per process: it shows every session's latest snapshot, each at its rate.
+"""One thread per process for every session: its loop's turns and its display frames.
 
-    worker --put--> SnapshotSlot --latest--> Display: for each frame source that is due and has
-                                             a newer snapshot, one frame (Publisher.turn)
+    Display thread: for each source that is due (or has a message waiting):
+        a worker's turn (Worker.turn: the inbox, the samples due, a snapshot) --put--> SnapshotSlot
+        a publisher's turn (Publisher.turn: a frame of the latest snapshot, if newer)
 
-A thread per session's display (as before) made a lab process of 15 sessions run 15 publishers
-beside its 15 workers and viser's event loop, all taking turns at the interpreter's lock: the
-publishers built their frames, but viser's event loop, which encodes and sends them, waited
-for the lock between every two steps of its own and sent them late, several frames in one
-websocket message (30 clients on two processes: 8 frames a second built per client, about one
-received). One thread for all of them builds the same frames with one turn at the lock per
-tick instead of one per session.
+A thread per session's worker and one per session's publisher (as before) made a lab process
+of 15 sessions run 30 threads beside viser's event loop, all taking turns at the interpreter's
+lock. Each numpy call of a frame or a snapshot gives the lock up and queues for it again behind
+the other threads, and the handing over counted as CPU: in a process of 8 sessions a snapshot
+took 1.2 ms of CPU against 0.32 ms alone, a live turn 0.9 ms against 0.35 (30 clients on two
+processes: 8 frames a second built per client, about one received). One thread for all of a
+process's sessions does the same work without handing the lock to itself. The compiled loop
+still runs without the lock (numba nogil), beside viser's event loop; the processes of a pool
+(app.lab.pool) give the cores their parallel work.
 
-A source's `turn(now)` does at most one frame and returns when it wants its next turn; the
-display sleeps until the earliest of those (at most TICK), so a paused source costs nothing but
-its check. Sources are shown in turn, each at its own rate; a frame that raises is logged and
-the others go on.
+A source's `turn(now)` does at most one step or frame and returns when it wants its next turn;
+the display sleeps until the earliest of those (at most TICK) or until a source's inbox wakes
+it, so a paused source costs nothing but its check. A turn that raises is logged and the
+others go on. A student's controller of one's own runs in this thread too: its time budget
+(sim.control.user) bounds what it can hold the other sessions of its process up.
 """
 
 from __future__ import annotations

@@ -116,6 +116,21 @@ class Inbox:
         self._events: deque[Event] = deque()
         self._speed: float | None = None
         self._speed_changed = False
+        self._listener: Callable[[], None] | None = None
+
+    def listen(self, listener: Callable[[], None]) -> None:
+        """Call `listener` after each post (a worker driven by the display: app.lab.display)."""
+        self._listener = listener
+
+    def _woken(self) -> None:
+        self._wake.set()
+        listener = self._listener
+        if listener is not None:
+            listener()
+
+    def pending(self) -> bool:
+        """Something was posted since the last take()."""
+        return self._wake.is_set()
 
     def post(self, event: Event) -> None:
         with self._lock:
@@ -129,7 +144,7 @@ class Inbox:
                     if not (isinstance(e, ChangeSettings) and set(e.settings) <= names)
                 )
             self._events.append(event)
-        self._wake.set()
+        self._woken()
 
     def change(self, settings: Mapping[str, Any]) -> None:
         """Post a ChangeSettings (PresetError at once for a name sim.spec does not know)."""
@@ -144,7 +159,7 @@ class Inbox:
         with self._lock:
             self._speed = speed
             self._speed_changed = True
-        self._wake.set()
+        self._woken()
 
     def take(self) -> Pending:
         with self._lock:
@@ -163,4 +178,4 @@ class Inbox:
         return self._wake.wait(timeout)
 
     def wake(self) -> None:
-        self._wake.set()
+        self._woken()

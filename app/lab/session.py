@@ -342,6 +342,7 @@ class Loop:
             speed=SPEEDS[DEFAULT_SPEED],
             on_save=save if executor is not None else None,
             name=name,
+            display=DISPLAY,  # the process's one thread runs every session's turns
         )
 
     def start(self) -> None:
@@ -376,6 +377,12 @@ class SwitchedInbox(Inbox):
 
     def wake(self) -> None:
         self.target.wake()
+
+    def pending(self) -> bool:
+        return self.target.pending()
+
+    def listen(self, listener: Callable[[], None]) -> None:
+        self.target.listen(listener)
 
 
 class Lecture:

@@ -20,6 +20,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from app.lab import messages as m
+from app.lab.display import Display
 from app.lab.live import LiveRun, LoopFailed
 from app.lab.pacing import Pacer, RateMeter
 from app.lab.snapshot import LiveMetrics, Snapshot, SnapshotSlot, Status, make_snapshot
@@ -56,8 +57,14 @@ class Worker(threading.Thread):
         on_save: SaveHook | None = None,
         clock: Callable[[], float] = time.perf_counter,
         name: str = "forcelab-worker",
+        display: Display | None = None,
     ) -> None:
         super().__init__(name=name, daemon=True)
+        #: None: a thread of its own (run); else one of the display's sources (turn), so that a
+        #: lab process's sessions take one thread, not one each (app.lab.display)
+        self.display = display
+        self._attached = False
+        self._next = 0.0  # [perf_counter s] the next turn (display mode)
         self.live = live
         self.inbox = inbox
         self.slot = slot
@@ -90,8 +97,26 @@ class Worker(threading.Thread):
         self._metrics_recorder: object = None
 
     # --- lifecycle ----------------------------------------------------------------------------
+    def start(self) -> None:
+        """A thread of its own, or (given a display) the display's turns from now on."""
+        if self.display is None:
+            super().start()
+            return
+        self._attached = True
+        self.inbox.listen(self.display.wake)  # a message: a turn at once
+        self.publish()
+        self.display.add(self)
+
+    def is_alive(self) -> bool:
+        return self._attached if self.display is not None else super().is_alive()
+
     def stop(self, timeout: float = 5.0) -> None:
         self._stop_event.set()
+        if self.display is not None:
+            if self._attached:
+                self._attached = False
+                self.display.remove(self, timeout)  # a turn under way ends first
+            return
         self.inbox.wake()
         if self.is_alive() and threading.current_thread() is not self:
             self.join(timeout)
@@ -99,22 +124,38 @@ class Worker(threading.Thread):
     def run(self) -> None:
         self.publish()
         while not self._stop_event.is_set():
-            try:
-                changed = self._apply(self.inbox.take())
-                sleep = self._tick()
-            except LoopFailed as exc:
-                self._fail(exc)
-                changed, sleep = True, 0.0
-            except Exception as exc:  # the worker must survive and say what happened
-                log.exception("live worker")
-                self.status, self.failure = "failed", f"internal error: {exc!r}"
-                changed, sleep = True, 0.0
-            now = self.clock()
-            due = now - self._last_publish >= 1 / self.publish_hz
-            if changed or (self.status == "playing" and due):
-                self.publish()
+            sleep = self.step()
             if sleep > 0.0:
                 self.inbox.wait(sleep)
+
+    def turn(self, now: float) -> float:
+        """The display's turn (app.lab.display): a step if one is due or a message waits;
+        returns the time [perf_counter s] of the next."""
+        if now < self._next and not self.inbox.pending():
+            return self._next
+        if self._stop_event.is_set():
+            return now + IDLE_WAIT
+        self._next = time.perf_counter() + self.step()
+        return self._next
+
+    def step(self) -> float:
+        """One turn of the loop: the inbox, what is due, a snapshot if due; returns how long to
+        sleep (0: go on at once; a posted message ends the sleep)."""
+        try:
+            changed = self._apply(self.inbox.take())
+            sleep = self._tick()
+        except LoopFailed as exc:
+            self._fail(exc)
+            changed, sleep = True, 0.0
+        except Exception as exc:  # the worker must survive and say what happened
+            log.exception("live worker")
+            self.status, self.failure = "failed", f"internal error: {exc!r}"
+            changed, sleep = True, 0.0
+        now = self.clock()
+        due = now - self._last_publish >= 1 / self.publish_hz
+        if changed or (self.status == "playing" and due):
+            self.publish()
+        return sleep
 
     # --- one turn -----------------------------------------------------------------------------
     def _tick(self) -> float:

@@ -306,11 +306,13 @@ async def _wait_playing(clients: list[LabClient]) -> None:
 
 def _check_freed(out: dict[str, Any]) -> None:
     base, after = out["baseline"], out["after_close"]
-    # every session's worker and lesson thread has ended; the pools may stay (bounded), one
-    # set per process: the server's and each lab process's
+    # every session's lesson thread has ended (its loop and its frames were turns of the
+    # process's display thread, app.lab.display, not threads: the sessions' end is checked by
+    # GET /api/health); the pools may stay (bounded), one set per process: the server's and
+    # each lab process's
     pools = PROCESS_POOL_THREADS * max(1, int(base.get("processes", 1)))
     assert after["threads"] <= base["threads"] + pools + 2, (base, after)
-    assert after["threads"] <= out["threads_running"] - min(out["clients"], 16), out
+    assert after["threads"] < out["threads_running"], out
 
 
 # --- the default suite: the code path, short ----------------------------------------------------
