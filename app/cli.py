@@ -273,16 +273,14 @@ def _lessons_dir(text: str) -> Path:
     return path.resolve()
 
 
-#: Lab processes per core by default (sandbox). Two, not one: a process's sessions take turns at
-#: its one interpreter lock (each numpy call of a frame or a snapshot gives it up and queues
-#: for it again behind the other threads), so 15 sessions a process on two cores delivered
-#: about 1 frame a second per client and 8 a process delivered 5, at the same load and CPU
-#: (30 clients, docs/deployment.md, "Lab processes"). A process costs about 240 MB.
-LAB_PROCESSES_PER_CORE = 2
+#: Lab processes per core by default (sandbox). One: since a process runs all its sessions in one
+#: thread (app.lab.display), two processes of 15 sessions hold 30 clients as four of 8 did
+#: (docs/performance.md, "A classroom on two cores"). A process costs about 240 MB.
+LAB_PROCESSES_PER_CORE = 1
 
 
 def _lab_processes(args: argparse.Namespace) -> int:
-    """--lab-processes, or its default: two per CPU core in sandbox mode, one for a lecture."""
+    """--lab-processes, or its default: one per CPU core in sandbox mode, one for a lecture."""
     if args.lab_processes is None:
         return 1 if args.lecture else LAB_PROCESSES_PER_CORE * max(1, os.cpu_count() or 1)
     if args.lecture and args.lab_processes > 1:
@@ -634,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="sandbox mode: run the live sessions in N lab processes behind the one port, each "
-        "session pinned to one, a crashed one restarted (default: two per CPU core; 0 or 1: "
+        "session pinned to one, a crashed one restarted (default: one per CPU core; 0 or 1: "
         "the sessions in the server's own process). A --lecture is always one process: its "
         "one shared loop lives there. docs/deployment.md, 'Lab processes'",
     )

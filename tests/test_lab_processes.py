@@ -29,13 +29,13 @@ from tests.serving import ROOT, TEACHER_HEADERS, server_process
 TWO = ("--lab-processes", "2")
 
 
-def test_lab_processes_default_to_two_per_core_in_sandbox_mode_and_one_in_a_lecture() -> None:
+def test_lab_processes_default_to_the_cores_in_sandbox_mode_and_one_in_a_lecture() -> None:
     from app.cli import _lab_processes, build_parser
 
     def parse(*args: str) -> int:
         return _lab_processes(build_parser().parse_args(["serve", *args]))
 
-    assert parse() == 2 * max(1, os.cpu_count() or 1)
+    assert parse() == max(1, os.cpu_count() or 1)
     assert parse("--lab-processes", "3") == 3
     assert parse("--lab-processes", "0") == 0
     assert parse("--lecture") == 1

@@ -42,7 +42,7 @@ SHORT_CLIENTS, SHORT_SECONDS = 5, 15.0
 LOAD_CLIENTS, LECTURE_VIEWERS = 30, 100
 LOAD_SECONDS = float(os.environ.get("FORCELAB_LOAD_SECONDS", "600"))
 #: `serve --lab-processes` of the sandbox runs ($FORCELAB_LOAD_LAB_PROCESSES; default: the
-#: server's own default, two per core). The figures count the server and its lab processes.
+#: server's own default, one per core). The figures count the server and its lab processes.
 LAB_PROCESSES = os.environ.get(
     "FORCELAB_LOAD_LAB_PROCESSES", str(LAB_PROCESSES_PER_CORE * (os.cpu_count() or 1))
 )
