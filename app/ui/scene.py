@@ -28,9 +28,11 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -409,6 +411,37 @@ def split_trail(
     return out[0], out[1]
 
 
+def add_arm(
+    scene: Any,
+    root: str,
+    frames: dict[str, viser.FrameHandle],
+    tools: dict[str, viser.MeshHandle],
+    *,
+    vertices: Callable[[Any], Any] | None = None,
+    color: tuple[int, int, int] | None = None,
+    opacity: float | None = None,
+) -> None:
+    """The arm's meshes under `root` (the robot's /robot, run b's /ghost): a frame per link with
+    its mesh (the tools in link6's, hidden), into `frames` and `tools`. `vertices` reshapes a
+    mesh's, `color` and `opacity` replace its look."""
+    for mesh in link_meshes():
+        parent = "link6" if mesh.name in TOOLS else mesh.name
+        if parent not in frames:
+            frames[parent] = scene.add_frame(f"{root}/{parent}", show_axes=False)
+        look: dict[str, Any] = {"color": mesh.color if color is None else color}
+        if opacity is not None:
+            look["opacity"] = opacity
+        handle = scene.add_mesh_simple(
+            f"{root}/{parent}/{mesh.name}_mesh",
+            mesh.vertices if vertices is None else vertices(mesh.vertices),
+            mesh.faces,
+            visible=mesh.name not in TOOLS,
+            **look,
+        )
+        if mesh.name in TOOLS:
+            tools[mesh.name] = handle
+
+
 class LabScene:
     """The scene of one client, updated from snapshots by the session's publisher; or, made on
     a viser server (`LabScene(server)`), the scene every client of the server shows (a
@@ -497,19 +530,7 @@ class LabScene:
             self.grid = scene.add_grid(
                 "/grid", width=2.0, height=2.0, cell_size=0.1, section_size=0.5
             )
-            for mesh in link_meshes():
-                parent = "link6" if mesh.name in TOOLS else mesh.name
-                if parent not in self.frames:
-                    self.frames[parent] = scene.add_frame(f"/robot/{parent}", show_axes=False)
-                handle = scene.add_mesh_simple(
-                    f"/robot/{parent}/{mesh.name}_mesh",
-                    mesh.vertices,
-                    mesh.faces,
-                    color=mesh.color,
-                    visible=mesh.name not in TOOLS,
-                )
-                if mesh.name in TOOLS:
-                    self.tools[mesh.name] = handle
+            add_arm(scene, "/robot", self.frames, self.tools)
             missing = set(LINK_NAMES) - set(self.frames)
             for name in sorted(missing):  # a link without a visual still gets its frame
                 self.frames[name] = scene.add_frame(f"/robot/{name}", show_axes=False)
@@ -844,20 +865,10 @@ class LabScene:
         scene = self.client.scene
         if self.ghost_root is None:
             self.ghost_root = scene.add_frame("/ghost", show_axes=False)
-            for mesh in link_meshes():
-                parent = "link6" if mesh.name in TOOLS else mesh.name
-                if parent not in self.ghost_frames:
-                    self.ghost_frames[parent] = scene.add_frame(f"/ghost/{parent}", show_axes=False)
-                handle = scene.add_mesh_simple(
-                    f"/ghost/{parent}/{mesh.name}_mesh",
-                    grown(mesh.vertices),  # a shell about the arm: no coincident surfaces
-                    mesh.faces,
-                    color=COLOR_GHOST,
-                    opacity=GHOST_OPACITY,
-                    visible=mesh.name not in TOOLS,
-                )
-                if mesh.name in TOOLS:
-                    self.ghost_tools[mesh.name] = handle
+            add_arm(  # a shell about the arm (grown): no coincident surfaces
+                scene, "/ghost", self.ghost_frames, self.ghost_tools,
+                vertices=grown, color=COLOR_GHOST, opacity=GHOST_OPACITY,
+            )  # fmt: skip
         for name, m in poses.items():
             frame = self.ghost_frames.get(name)
             if frame is not None:
