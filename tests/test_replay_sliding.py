@@ -59,8 +59,14 @@ def _load(raw: RawClient, session: Session, run_id: str) -> None:
     """Choose `run_id` in the Stored run dropdown and press Load, as a page does."""
     replay = session.replay
     label = next(k for k, v in replay.runs.items() if v == run_id)
+    # the page can choose only what its dropdown offers: the options come just after the
+    # panel's list of runs (refresh_list), and a value sent before them is refused
+    wait_for(lambda: label in replay.run.options)
     raw.update(replay.run, value=label)
-    wait_for(lambda: replay.run.value == label)
+    wait_for(
+        lambda: replay.run.value == label,
+        explain=lambda: (label, replay.run.value, replay.run.options, dict(replay.runs)),
+    )
     raw.click(replay.load)
 
 
