@@ -219,13 +219,17 @@ def test_replay_and_compare_two_runs_in_chromium(server: str) -> None:
 
             # The difference a - b replaces the overlays.
             page.get_by_text("Difference a − b", exact=True).click()
-            wait_until(
+            # the force chart, found by its series (the charts are ordered by their place in the
+            # page, which moves for a moment while a chart is made again for a new range)
+            force = wait_until(
                 "a − b plotted",
-                lambda: (c := replay_charts(page)) and c[0]["labels"][1] == "λ [N] a−b",
+                lambda: next(
+                    (c for c in replay_charts(page) if c["labels"][1:2] == ["λ [N] a−b"]), None
+                ),
                 explain=lambda: replay_charts(page),
             )
             # t, two a−b, a series of marks per kind of change, the cursor
-            assert len(replay_charts(page)[0]["labels"]) == 3 + len(MARK_LABELS) + 1
+            assert len(force["labels"]) == 3 + len(MARK_LABELS) + 1, force
             first_plot.evaluate("e => e.scrollIntoView({block: 'start'})")
             settled_shot(page, "replay-difference.png", scene=False)
 
