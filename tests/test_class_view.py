@@ -168,6 +168,8 @@ def test_three_students_step_checkpoints_and_answers_show_within_a_second(
         a, b, c = (session[i].lesson_panel for i in ids)
         students[1].click(b.next)  # Grace goes on to the second step, predicts and writes
         delays.append(shows(lambda r: r["step"]["index"] == 1, ids[1], "a step"))
+        # a page chooses what its dropdown offers, once the step has shown it
+        wait_for(lambda: "It jumps" in b.predict.options and b.predict.visible)
         students[1].update(b.predict, value="It jumps")
         delays.append(shows(lambda r: r["step"]["prediction"] == "It jumps", ids[1], "a choice"))
         students[1].update(b.answer, value="It jumps, <i>then</i> settles")
@@ -274,6 +276,8 @@ def test_a_student_who_closed_the_tab_today_is_still_listed_as_left(
         wait_for(lambda: c.lesson is not None)
         students[1].click(c.next)
         wait_for(lambda: c.index == 1)
+        # a page chooses what its dropdown offers: the step's answers come with its set-up
+        wait_for(lambda: "It stays near 20 N" in c.predict.options and c.predict.visible)
         students[1].update(c.predict, value="It stays near 20 N")
         # viser runs callbacks in a pool: the prediction is taken before the set-up's run
         wait_for(lambda: c.answers.get("second") == "It stays near 20 N")
