@@ -1149,28 +1149,6 @@ def _short(v: object) -> str:
     return str(v)
 
 
-#: list_label of the stored runs listed lately, by what it is made of (stored_label).
-_LABELS: dict[tuple[Any, ...], str] = {}
-MAX_LABELS = 2000
-
-
-def stored_label(rec: Any) -> str:
-    """list_label(rec), made once per run and state: every page's Replay list is refreshed
-    when a run is saved (a lecture's 100 viewers at once, each run's timeline decoded again
-    per page: 10 % of the lab's CPU, docs/performance.md). The key holds what a run's label
-    can change with (its name, status, events, decimation); the rest is fixed at its creation."""
-    events = getattr(rec, "events", None)
-    key = (rec.id, rec.name, rec.status, rec.created, getattr(rec, "damaged", ""),
-           len(events) if events else 0, repr(getattr(rec, "decimation", None)))  # fmt: skip
-    label = _LABELS.get(key)
-    if label is None:
-        label = list_label(rec)
-        _LABELS[key] = label
-        while len(_LABELS) > MAX_LABELS:
-            _LABELS.pop(next(iter(_LABELS)), None)
-    return label
-
-
 #: The Replay & compare folder's place: after every other folder of the control panel.
 REPLAY_ORDER = 1e12
 NO_RUNS = "(no stored run yet)"
@@ -1341,7 +1319,7 @@ class ReplayPanel:
         records = self.store.list(limit=200 if wanted else 50) if self.store is not None else []
         # Options are text to viser (React renders them, no HTML): the name as it is
         # (tests/browser/test_plant_browser.py shows it inert).
-        listed = ((stored_label(r), r.id) for r in records)
+        listed = ((list_label(r), r.id) for r in records)  # summaries: cached by the store
         self.runs = dict(itertools.islice(((k, v) for k, v in listed if wanted in k.lower()), 50))
         labels = tuple(self.runs) or ("(no stored run matches the filter)" if wanted else NO_RUNS,)
         current = self.run.value
